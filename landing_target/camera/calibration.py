@@ -1,0 +1,174 @@
+"""Read and write camera calibration files.
+
+Accepted on input:
+
+* OpenCV FileStorage YAML or JSON as OpenCV's calibration samples write it: ``camera_matrix``
+  and ``distortion_coefficients`` as ``!!opencv-matrix`` nodes, ``image_width``,
+  ``image_height`` (optional; without them the frame-size check is skipped), and an optional
+  ``distortion_model``/``fisheye`` flag.
+* ROS ``camera_info`` YAML: ``camera_matrix: {rows, cols, data}``, ``distortion_model``
+  (``plumb_bob``, ``rational_polynomial`` or ``equidistant``), ``distortion_coefficients``.
+
+OpenCV's reader is used for both (ROS files lack the ``%YAML`` header, so one is prepended), so
+no YAML library is needed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from landing_target.camera.model import PINHOLE_COEFF_COUNTS, CameraModel, LensModel
+from landing_target.errors import ConfigError
+
+
+def _open(path: Path) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise ConfigError(str(path), "", f"cannot read calibration file: {exc.strerror}") from exc
+    flags = cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY
+    stripped = text.lstrip()
+    if stripped.startswith("{"):
+        flags |= cv2.FILE_STORAGE_FORMAT_JSON
+    elif not stripped.startswith("%YAML"):
+        text = "%YAML:1.0\n---\n" + text
+    try:
+        fs = cv2.FileStorage(text, flags)
+    except cv2.error as exc:
+        raise ConfigError(str(path), "", f"not a readable YAML/JSON calibration ({exc.err})") from exc
+    if not fs.isOpened():
+        raise ConfigError(str(path), "", "not a readable YAML/JSON calibration")
+    return fs
+
+
+def _numbers(node: Any) -> list[float] | None:
+    """The numbers of a matrix node: an !!opencv-matrix, a {rows, cols, data} map or a list."""
+    if node is None or node.empty():
+        return None
+    mat = node.mat() if node.isMap() and not node.getNode("dt").empty() else None
+    if mat is not None:
+        return [float(v) for v in np.asarray(mat, dtype=np.float64).ravel()]
+    data = node.getNode("data") if node.isMap() else node
+    if data.empty() or not data.isSeq():
+        return None
+    return [float(data.at(i).real()) for i in range(data.size())]
+
+
+def load_calibration(path: Path) -> CameraModel:
+    """Load a calibration file; raise :class:`ConfigError` naming the bad key."""
+    fs = _open(path)
+    file = str(path)
+    try:
+        k = _numbers(fs.getNode("camera_matrix"))
+        if k is None:
+            k = _numbers(fs.getNode("K"))
+        if k is None or len(k) != 9:
+            raise ConfigError(file, "camera_matrix", "missing or not a 3x3 matrix")
+        kmat = np.array(k, dtype=np.float64).reshape(3, 3)
+        if not np.all(np.isfinite(kmat)) or kmat[0, 0] <= 0 or kmat[1, 1] <= 0:
+            raise ConfigError(file, "camera_matrix", f"focal lengths must be finite and > 0, got {k}")
+        if abs(kmat[2, 2] - 1.0) > 1e-9 or kmat[1, 0] != 0 or kmat[2, 0] != 0 or kmat[2, 1] != 0:
+            raise ConfigError(file, "camera_matrix", f"not an upper-triangular camera matrix: {k}")
+
+        d = _numbers(fs.getNode("distortion_coefficients"))
+        if d is None:
+            d = _numbers(fs.getNode("D"))
+        if d is None:
+            d = [0.0] * 5
+        model_node = fs.getNode("distortion_model")
+        model_name = model_node.string() if not model_node.empty() else ""
+        fisheye_node = fs.getNode("fisheye")
+        lens: LensModel = "pinhole"
+        if model_name in ("equidistant", "fisheye", "kannala_brandt") or (
+            not fisheye_node.empty() and fisheye_node.real() != 0
+        ):
+            lens = "fisheye"
+        elif model_name not in ("", "plumb_bob", "rational_polynomial", "pinhole", "radtan"):
+            raise ConfigError(
+                file,
+                "distortion_model",
+                f"{model_name!r} is not one of plumb_bob, rational_polynomial, equidistant, fisheye",
+            )
+        if lens == "fisheye":
+            if len(d) != 4:
+                raise ConfigError(
+                    file, "distortion_coefficients", f"the fisheye model needs 4 coefficients, got {len(d)}"
+                )
+        else:
+            # Trailing zeros beyond a valid count are common in ROS files (plumb_bob with 8).
+            if len(d) not in PINHOLE_COEFF_COUNTS:
+                raise ConfigError(
+                    file,
+                    "distortion_coefficients",
+                    f"{len(d)} coefficients; the pinhole model takes 4, 5, 8, 12 or 14",
+                )
+        dist = np.array(d, dtype=np.float64)
+        if not np.all(np.isfinite(dist)):
+            raise ConfigError(file, "distortion_coefficients", f"non-finite values: {d}")
+
+        width = _int_node(fs, "image_width", file)
+        height = _int_node(fs, "image_height", file)
+        return CameraModel(kmat, dist, width, height, lens, source=file)
+    finally:
+        fs.release()
+
+
+def _int_node(fs: Any, key: str, file: str) -> int:
+    node = fs.getNode(key)
+    if node.empty():
+        return 0
+    value = node.real()
+    if value != int(value) or value <= 0:
+        raise ConfigError(file, key, f"expected a positive integer, got {value}")
+    return int(value)
+
+
+def calibration_to_dict(model: CameraModel) -> dict[str, Any]:
+    """A JSON-friendly description (used in recordings' metadata)."""
+    return {
+        "image_width": model.width_px,
+        "image_height": model.height_px,
+        "camera_matrix": model.camera_matrix.tolist(),
+        "distortion_coefficients": model.dist_coeffs.tolist(),
+        "distortion_model": "fisheye" if model.lens == "fisheye" else "pinhole",
+    }
+
+
+def calibration_from_dict(data: dict[str, Any], source: str) -> CameraModel:
+    try:
+        lens: LensModel = "fisheye" if data.get("distortion_model") == "fisheye" else "pinhole"
+        return CameraModel(
+            np.array(data["camera_matrix"], dtype=np.float64).reshape(3, 3),
+            np.array(data["distortion_coefficients"], dtype=np.float64).ravel(),
+            int(data["image_width"]),
+            int(data["image_height"]),
+            lens,
+            source=source,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(source, "calibration", f"malformed calibration entry ({exc})") from exc
+
+
+def write_calibration(model: CameraModel, path: Path, extra: dict[str, float] | None = None) -> None:
+    """Write OpenCV FileStorage YAML (the format :func:`load_calibration` reads first)."""
+    fmt = cv2.FILE_STORAGE_FORMAT_JSON if path.suffix.lower() == ".json" else 0
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE | fmt)
+    try:
+        fs.write("image_width", model.width_px)
+        fs.write("image_height", model.height_px)
+        fs.write("camera_matrix", model.camera_matrix)
+        fs.write("distortion_coefficients", model.dist_coeffs.reshape(1, -1))
+        fs.write("distortion_model", "fisheye" if model.lens == "fisheye" else "plumb_bob")
+        for key, value in (extra or {}).items():
+            fs.write(key, float(value))
+    finally:
+        fs.release()
+
+
+def dump_json(model: CameraModel) -> str:
+    return json.dumps(calibration_to_dict(model))

@@ -1,0 +1,194 @@
+"""The project's recording format: a folder a flight (or a synthetic descent) is kept in.
+
+Layout (version 1)::
+
+    metadata.json   {"format": "landing-target-recording", "version": 1, "created_utc": "...",
+                     "source": "synth" | "camera" | ..., "fps": 30.0, "width_px": W, "height_px": H,
+                     "config_toml": "<the config file's text>", "calibration": {...}}
+    frames.csv      frame,t_capture_ns,file            one row per frame, in capture order
+    frames/         the images (PNG for lossless frames, the camera's own JPEG bytes for MJPEG)
+    truth.csv       optional ground truth: frame,t_capture_ns,rvec_x,rvec_y,rvec_z,tx_m,ty_m,tz_m
+                    (board -> camera, as the pose stage reports it)
+    poses.jsonl     optional: what the pipeline produced live, one replay-format JSON per frame
+    mavlink.tlog    optional: every MAVLink message in and out, standard .tlog
+
+``t_capture_ns`` is the capture time on the recording machine's monotonic clock.
+
+Rows are flushed as they are written and synced to disk about once a second, so a power cut
+loses at most the last second; a reader accepts a truncated last row.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import io
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+import cv2
+import numpy as np
+
+from landing_target.errors import InputError
+from landing_target.types import FloatArray, Frame
+
+FORMAT_NAME = "landing-target-recording"
+FORMAT_VERSION = 1
+FRAMES_HEADER = ["frame", "t_capture_ns", "file"]
+TRUTH_HEADER = ["frame", "t_capture_ns", "rvec_x", "rvec_y", "rvec_z", "tx_m", "ty_m", "tz_m"]
+
+
+@dataclass(frozen=True)
+class TruthPose:
+    frame: int
+    t_capture_ns: int
+    rvec: FloatArray
+    tvec_m: FloatArray
+
+
+@dataclass(frozen=True)
+class FrameEntry:
+    frame: int
+    t_capture_ns: int
+    path: Path
+
+
+def is_recording(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.json").is_file() and (path / "frames.csv").is_file()
+
+
+class _SyncedCsv:
+    """A CSV file whose rows are flushed at once and fsynced at most once a second."""
+
+    def __init__(self, path: Path, header: list[str], sync_interval_s: float = 1.0) -> None:
+        self._fh: TextIO = path.open("w", newline="", encoding="utf-8")
+        self._writer = csv.writer(self._fh)
+        self._writer.writerow(header)
+        self._interval_ns = int(sync_interval_s * 1e9)
+        self._last_sync_ns = time.monotonic_ns()
+
+    def write(self, row: list[Any]) -> None:
+        self._writer.writerow(row)
+        self._fh.flush()
+        now = time.monotonic_ns()
+        if now - self._last_sync_ns >= self._interval_ns:
+            os.fsync(self._fh.fileno())
+            self._last_sync_ns = now
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+
+
+class RecordingWriter:
+    """Writes a recording folder frame by frame."""
+
+    def __init__(
+        self,
+        folder: Path,
+        metadata: dict[str, Any],
+        with_truth: bool = False,
+        png_compression: int = 1,
+    ) -> None:
+        self.folder = folder
+        (folder / "frames").mkdir(parents=True, exist_ok=True)
+        meta = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            **metadata,
+        }
+        tmp = folder / "metadata.json.tmp"
+        tmp.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, folder / "metadata.json")
+        self._frames = _SyncedCsv(folder / "frames.csv", FRAMES_HEADER)
+        self._truth = _SyncedCsv(folder / "truth.csv", TRUTH_HEADER) if with_truth else None
+        self._png = [cv2.IMWRITE_PNG_COMPRESSION, png_compression]
+        self.frames_written = 0
+
+    def write_frame(self, frame: Frame, truth: tuple[FloatArray, FloatArray] | None = None) -> Path:
+        if frame.encoded is not None and frame.encoded_ext:
+            name = f"frames/{frame.seq:06d}{frame.encoded_ext}"
+            (self.folder / name).write_bytes(frame.encoded)
+        else:
+            name = f"frames/{frame.seq:06d}.png"
+            ok, buf = cv2.imencode(".png", frame.image, self._png)
+            if not ok:
+                raise InputError(f"{self.folder}: cannot encode frame {frame.seq}")
+            (self.folder / name).write_bytes(buf.tobytes())
+        self._frames.write([frame.seq, frame.t_capture_ns, name])
+        if truth is not None and self._truth is not None:
+            rvec, tvec = truth
+            self._truth.write(
+                [frame.seq, frame.t_capture_ns, *(f"{v:.12g}" for v in rvec), *(f"{v:.12g}" for v in tvec)]
+            )
+        self.frames_written += 1
+        return self.folder / name
+
+    def close(self) -> None:
+        self._frames.close()
+        if self._truth is not None:
+            self._truth.close()
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_metadata(folder: Path) -> dict[str, Any]:
+    try:
+        meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"{folder / 'metadata.json'}: not a readable recording metadata file ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
+        raise InputError(f"{folder / 'metadata.json'}: not a {FORMAT_NAME} (format key missing or wrong)")
+    if int(meta.get("version", 0)) > FORMAT_VERSION:
+        raise InputError(f"{folder}: recording version {meta.get('version')} is newer than this tool reads")
+    return meta
+
+
+def _rows(path: Path, header: list[str]) -> list[list[str]]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from exc
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or rows[0] != header:
+        raise InputError(f"{path}: expected the header {','.join(header)}")
+    body = rows[1:]
+    # A power cut can leave a truncated last row: drop it rather than fail the whole flight.
+    if body and (len(body[-1]) != len(header) or not text.endswith("\n")):
+        body = body[:-1]
+    return body
+
+
+def read_frame_entries(folder: Path) -> list[FrameEntry]:
+    out = []
+    for i, row in enumerate(_rows(folder / "frames.csv", FRAMES_HEADER), start=2):
+        try:
+            out.append(FrameEntry(int(row[0]), int(row[1]), folder / row[2]))
+        except (ValueError, IndexError) as exc:
+            raise InputError(f"{folder / 'frames.csv'}: line {i}: bad row {row!r}") from exc
+    return out
+
+
+def read_truth(folder: Path) -> dict[int, TruthPose]:
+    path = folder / "truth.csv"
+    if not path.exists():
+        return {}
+    out = {}
+    for i, row in enumerate(_rows(path, TRUTH_HEADER), start=2):
+        try:
+            vals = [float(v) for v in row[2:8]]
+            out[int(row[0])] = TruthPose(int(row[0]), int(row[1]), np.array(vals[:3]), np.array(vals[3:]))
+        except (ValueError, IndexError) as exc:
+            raise InputError(f"{path}: line {i}: bad row {row!r}") from exc
+    return out

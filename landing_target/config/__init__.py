@@ -1,0 +1,20 @@
+"""Configuration: one TOML file, validated up front into frozen dataclasses."""
+
+from landing_target.config.load import load_config, parse_config
+from landing_target.config.model import (
+    CameraConfig,
+    Config,
+    DetectorConfig,
+    MountConfig,
+    PoseConfig,
+)
+
+__all__ = [
+    "CameraConfig",
+    "Config",
+    "DetectorConfig",
+    "MountConfig",
+    "PoseConfig",
+    "load_config",
+    "parse_config",
+]

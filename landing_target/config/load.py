@@ -1,0 +1,170 @@
+"""Load a TOML config file into :class:`~landing_target.config.model.Config`.
+
+Everything is checked here, up front: unknown keys, wrong types, out-of-range values and
+missing files are :class:`~landing_target.errors.ConfigError` naming file, key and value.
+Paths are relative to the config file's folder.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from landing_target.camera.calibration import load_calibration
+from landing_target.config.model import (
+    CameraConfig,
+    Config,
+    DetectorConfig,
+    MountConfig,
+    PoseConfig,
+)
+from landing_target.config.reader import Table
+from landing_target.errors import ConfigError
+from landing_target.vision.board import BoardSpec, GridLayout, MarkerSpec, grid_markers, overlapping_pair
+from landing_target.vision.dictionaries import dictionary_size, load_dictionary
+
+
+def load_config(path: str | Path) -> Config:
+    file = Path(path)
+    try:
+        raw = file.read_bytes()
+    except FileNotFoundError as exc:
+        raise ConfigError(str(file), "", "config file not found") from exc
+    except OSError as exc:
+        raise ConfigError(str(file), "", f"cannot read config file: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(file), "", "not UTF-8 text") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(file), "", f"not valid TOML: {exc}") from exc
+    return parse_config(data, file.resolve())
+
+
+def parse_config(data: dict[str, Any], file: Path) -> Config:
+    root = Table(data, file)
+    camera = _camera(root.table("camera", required=True))
+    board = _board(root.table("board", required=True))
+    detector = _detector(root.table("detector"))
+    pose = _pose(root.table("pose"))
+    root.finish()
+    return Config(file=file, camera=camera, board=board, detector=detector, pose=pose)
+
+
+def _camera(t: Table) -> CameraConfig:
+    calib_path = t.path("calibration")
+    model = load_calibration(calib_path)
+    lens = t.str("model", None, choices=("pinhole", "fisheye"))
+    if lens is not None and lens != model.lens:
+        raise t.error("model", f"{lens!r} contradicts {calib_path.name}, which describes a {model.lens} lens")
+    scale = t.bool("scale_intrinsics", False)
+    m = t.table("mount")
+    mount = MountConfig(
+        yaw_deg=m.float("yaw_deg", 0.0, -180.0, 180.0),
+        offset_frd_m=m.floats("offset_frd_m", 3, (0.0, 0.0, 0.0)),
+    )
+    m.finish()
+    source = t.str("source", None)
+    fps = t.float("fps", None, 0.0, 1000.0, min_exclusive=True)
+    t.finish()
+    return CameraConfig(calib_path, model, scale, mount, source, fps)
+
+
+def _board(t: Table) -> BoardSpec:
+    dict_name = t.str("dictionary", None)
+    dict_file = t.path("dictionary_file", None)
+    if (dict_name is None) == (dict_file is None):
+        raise t.error("dictionary", "give exactly one of dictionary (a predefined name) or dictionary_file")
+    dictionary = load_dictionary(dict_name, dict_file, str(t.file))
+    n_ids = dictionary_size(dictionary)
+
+    has_grid = t.has("grid")
+    has_list = t.has("markers")
+    if has_grid == has_list:
+        raise t.error("markers", "give exactly one of [board.grid] or [[board.markers]] entries")
+    grid: GridLayout | None = None
+    if has_grid:
+        g = t.table("grid")
+        grid = GridLayout(
+            markers_x=g.int("markers_x", min_value=1, max_value=64),
+            markers_y=g.int("markers_y", min_value=1, max_value=64),
+            marker_size_m=g.float("marker_size_m", min_value=0.0, max_value=100.0, min_exclusive=True),
+            gap_m=g.float("gap_m", min_value=0.0, max_value=100.0),
+            first_id=g.int("first_id", 0, min_value=0),
+        )
+        g.finish()
+        markers = grid_markers(grid)
+        last = grid.first_id + grid.markers_x * grid.markers_y - 1
+        if last >= n_ids:
+            raise t.error("grid.first_id", f"ids up to {last} needed but the dictionary has only {n_ids}")
+    else:
+        entries = []
+        seen: set[int] = set()
+        for m in t.tables("markers"):
+            marker_id = m.int("id", min_value=0, max_value=n_ids - 1)
+            if marker_id in seen:
+                raise m.error("id", f"id {marker_id} appears twice on the board")
+            seen.add(marker_id)
+            entries.append(
+                MarkerSpec(
+                    marker_id,
+                    m.floats("center_m", 2),
+                    m.float("size_m", min_value=0.0, max_value=100.0, min_exclusive=True),
+                )
+            )
+            m.finish()
+        if not entries:
+            raise t.error("markers", "the board needs at least one marker")
+        markers = tuple(entries)
+        clash = overlapping_pair(markers)
+        if clash is not None:
+            raise t.error("markers", f"markers {clash[0]} and {clash[1]} overlap")
+    t.finish()
+    return BoardSpec(
+        dictionary=dict_name if dict_name is not None else str(dict_file),
+        dictionary_file=dict_file,
+        markers=markers,
+        kind="grid" if has_grid else "markers",
+        grid=grid,
+    )
+
+
+def _detector(t: Table) -> DetectorConfig:
+    backend = t.str("backend", "opencv", choices=("opencv", "native"))
+    refine = t.str("corner_refinement", "subpix", choices=("none", "subpix", "contour", "apriltag", "lines"))
+    min_side = t.float("min_marker_side_px", 12.0, 4.0, 10000.0)
+    windows = t.ints("adaptive_window_px", (7, 23), 3, 301)
+    if not windows or any(w % 2 == 0 for w in windows):
+        raise t.error("adaptive_window_px", f"expected a non-empty list of odd window sizes, got {list(windows)}")
+    p = t.table("opencv")
+    params = []
+    probe = cv2.aruco.DetectorParameters()
+    for name in p.keys():
+        if not hasattr(probe, name) or name.startswith("_") or callable(getattr(probe, name)):
+            raise p.error(name, "not a cv2.aruco.DetectorParameters field")
+        current = getattr(probe, name)
+        if isinstance(current, bool):
+            params.append((name, p.bool(name)))
+        elif isinstance(current, int):
+            params.append((name, p.int(name)))
+        else:
+            params.append((name, p.float(name)))
+    p.finish()
+    t.finish()
+    return DetectorConfig(backend, refine, min_side, windows, tuple(params))
+
+
+def _pose(t: Table) -> PoseConfig:
+    cfg = PoseConfig(
+        max_reproj_rms_px=t.float("max_reproj_rms_px", 2.0, 0.0, 100.0, min_exclusive=True),
+        ambiguity_ratio=t.float("ambiguity_ratio", 0.6, 0.0, 1.0),
+        max_prior_age_s=t.float("max_prior_age_s", 1.0, 0.0, 60.0),
+    )
+    t.finish()
+    return cfg
+
+
+__all__ = ["ConfigError", "load_config", "parse_config"]

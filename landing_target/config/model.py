@@ -1,0 +1,78 @@
+"""The validated configuration, as frozen dataclasses.
+
+Built only by :func:`landing_target.config.load_config`; every value here has been checked.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from landing_target.camera.model import CameraModel
+from landing_target.vision.board import BoardSpec
+
+CornerRefinement = Literal["none", "subpix", "contour", "apriltag", "lines"]
+
+
+@dataclass(frozen=True)
+class MountConfig:
+    """How the camera sits on the vehicle.
+
+    The default camera looks straight down with the top of the image toward the nose.
+    ``yaw_deg`` turns the camera about its optical axis, clockwise seen from above (the image
+    top then points yaw_deg to the right of the nose). ``offset_frd_m`` is the camera's optical
+    centre relative to the vehicle centre, body FRD.
+    """
+
+    yaw_deg: float = 0.0
+    offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    calibration_file: Path
+    model: CameraModel
+    scale_intrinsics: bool = False
+    mount: MountConfig = field(default_factory=MountConfig)
+    source: str | None = None
+    fps: float | None = None
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Marker detection settings.
+
+    ``backend`` picks the detector ("opencv" is cv2.aruco). ``opencv_params`` are raw
+    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults.
+    """
+
+    backend: Literal["opencv", "native"] = "opencv"
+    corner_refinement: CornerRefinement = "subpix"
+    min_marker_side_px: float = 12.0
+    adaptive_window_px: tuple[int, ...] = (7, 23)
+    opencv_params: tuple[tuple[str, float | int | bool], ...] = ()
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """Pose estimation settings.
+
+    ``max_reproj_rms_px``: poses whose RMS reprojection error exceeds this are rejected.
+    ``ambiguity_ratio``: for a lone marker, IPPE's two solutions are considered ambiguous when
+    the better one's error is more than this fraction of the worse one's; then the one closer
+    to the previous pose wins.
+    """
+
+    max_reproj_rms_px: float = 2.0
+    ambiguity_ratio: float = 0.6
+    max_prior_age_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class Config:
+    file: Path
+    camera: CameraConfig
+    board: BoardSpec
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    pose: PoseConfig = field(default_factory=PoseConfig)

@@ -1,0 +1,235 @@
+"""Render a board as a calibrated camera sees it, with ground truth.
+
+Each output pixel is split into ``supersample`` x ``supersample`` sub-pixel rays. Rays are the
+camera's true (distorted) rays: the sub-pixel positions are undistorted once per camera, so
+the image carries the lens's real distortion. Each ray is intersected with the board plane
+and the markers' bit cells are looked up exactly (no texture resampling), then sub-pixels are
+averaged: edges are anti-aliased to 1/supersample^2 of a grey level.
+
+Then, in image space: a lighting gradient, exposure (brightness), an occluding or shadowing
+patch, Gaussian and motion blur and sensor noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from landing_target.camera.model import CameraModel, project_points, undistort_to_normalized
+from landing_target.types import FloatArray, ImageU8
+from landing_target.vision.board import BoardSpec
+from landing_target.vision.dictionaries import load_dictionary, marker_bits
+
+F32 = npt.NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class Appearance:
+    """How a frame looks. Intensities are on a 0-255 scale before exposure."""
+
+    brightness: float = 1.0  # exposure gain; 0.25 is a dim, low-light frame
+    gradient: float = 0.25  # relative lighting change across the image
+    gradient_angle_rad: float = 0.0
+    noise_sigma: float = 2.0
+    blur_sigma_px: float = 0.6
+    motion_blur_px: float = 0.0
+    motion_angle_rad: float = 0.0
+    occlusion: float = 0.0  # fraction of the board's extent covered by a patch
+    occlusion_is_shadow: bool = True
+    white: float = 225.0
+    black: float = 30.0
+
+
+@dataclass(frozen=True)
+class _MarkerTexture:
+    x0: float
+    y1: float
+    cell_m: float
+    cells: int
+    bits: npt.NDArray[np.uint8]  # with border, 1 = white
+    corners: FloatArray
+
+
+class BoardRenderer:
+    """Renders one board for one camera; per-camera work is done once, in the constructor."""
+
+    def __init__(self, camera: CameraModel, board: BoardSpec, supersample: int = 3, margin_cells: float = 1.5) -> None:
+        if camera.width_px <= 0 or camera.height_px <= 0:
+            raise ValueError("rendering needs a calibration with image_width and image_height")
+        self.camera = camera
+        self.board = board
+        self.s = supersample
+        dictionary = load_dictionary(None if board.dictionary_file else board.dictionary, board.dictionary_file)
+        n = int(dictionary.markerSize) + 2
+        self._markers = []
+        # Largest first, so embedded (nested) markers are drawn over the marker they sit in.
+        for m in sorted(board.markers, key=lambda m: -m.size_m):
+            bits = np.zeros((n, n), dtype=np.uint8)
+            bits[1:-1, 1:-1] = marker_bits(dictionary, m.marker_id)
+            h = m.size_m / 2
+            self._markers.append(
+                _MarkerTexture(m.center_m[0] - h, m.center_m[1] + h, m.size_m / n, n, bits, m.corners_board_m())
+            )
+        max_cell = max(t.cell_m for t in self._markers)
+        x0, x1, y0, y1 = board.extent_m()
+        pad = margin_cells * max_cell
+        self.sheet_m = (x0 - pad, x1 + pad, y0 - pad, y1 + pad)
+        self._rays = self._sub_rays()
+
+    def _sub_rays(self) -> tuple[F32, F32]:
+        w, h, s = self.camera.width_px, self.camera.height_px, self.s
+        offs = (np.arange(s) + 0.5) / s - 0.5
+        xs = (np.arange(w)[:, None] + offs[None, :]).ravel()
+        ys = (np.arange(h)[:, None] + offs[None, :]).ravel()
+        cam = self.camera
+        if cam.lens == "pinhole" and not np.any(cam.dist_coeffs):
+            k = cam.camera_matrix
+            yn = (ys - k[1, 2]) / k[1, 1]
+            xn = (xs[None, :] - k[0, 2] - k[0, 1] * yn[:, None]) / k[0, 0]
+            return xn.astype(np.float32), np.broadcast_to(yn[:, None], xn.shape).astype(np.float32)
+        gx, gy = np.meshgrid(xs, ys)
+        pts = np.column_stack([gx.ravel(), gy.ravel()])
+        xy = undistort_to_normalized(cam, pts)
+        return (
+            xy[:, 0].reshape(gx.shape).astype(np.float32),
+            xy[:, 1].reshape(gx.shape).astype(np.float32),
+        )
+
+    def _bbox(self, corners_board: FloatArray, r: FloatArray, t: FloatArray) -> tuple[int, int, int, int] | None:
+        """Sub-pixel bounding box (row0, row1, col0, col1) of a board quad, or None if off-image."""
+        pts = corners_board @ r.T + t
+        if np.any(pts[:, 2] <= 1e-6):
+            # Part of the quad is behind the camera: fall back to the whole image.
+            return 0, self.camera.height_px * self.s, 0, self.camera.width_px * self.s
+        # Densify the quad's outline: under distortion its edges bow outward past the corners.
+        dense = np.concatenate(
+            [np.linspace(corners_board[i], corners_board[(i + 1) % 4], 9) for i in range(4)]
+        )
+        px = project_points(self.camera, dense @ r.T + t)
+        s = self.s
+        c0 = int(math.floor((px[:, 0].min() + 0.5) * s)) - 2 * s
+        c1 = int(math.ceil((px[:, 0].max() + 0.5) * s)) + 2 * s
+        r0 = int(math.floor((px[:, 1].min() + 0.5) * s)) - 2 * s
+        r1 = int(math.ceil((px[:, 1].max() + 0.5) * s)) + 2 * s
+        hh, ww = self.camera.height_px * s, self.camera.width_px * s
+        c0, c1, r0, r1 = max(c0, 0), min(c1, ww), max(r0, 0), min(r1, hh)
+        if c0 >= c1 or r0 >= r1:
+            return None
+        return r0, r1, c0, c1
+
+    def _plane_uv(self, hinv: FloatArray, r0: int, r1: int, c0: int, c1: int) -> tuple[F32, F32, npt.NDArray[np.bool_]]:
+        xn = self._rays[0][r0:r1, c0:c1]
+        yn = self._rays[1][r0:r1, c0:c1]
+        w = hinv[2, 0] * xn + hinv[2, 1] * yn + hinv[2, 2]
+        front = w > 1e-9
+        wsafe = np.where(front, w, 1.0).astype(np.float32)
+        u = (hinv[0, 0] * xn + hinv[0, 1] * yn + hinv[0, 2]) / wsafe
+        v = (hinv[1, 0] * xn + hinv[1, 1] * yn + hinv[1, 2]) / wsafe
+        return u.astype(np.float32), v.astype(np.float32), front
+
+    def render_linear(self, rvec: FloatArray, tvec_m: FloatArray, white: float = 1.0, black: float = 0.0) -> F32:
+        """Reflectance image in [black, white] (float32, full resolution, before lighting)."""
+        r, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+        t = np.asarray(tvec_m, dtype=np.float64).reshape(3)
+        h = np.column_stack([r[:, 0], r[:, 1], t])
+        hinv = np.linalg.inv(h)
+        s = self.s
+        hh, ww = self.camera.height_px * s, self.camera.width_px * s
+        ground = 0.45
+        big = np.full((hh, ww), ground, dtype=np.float32)
+        sx0, sx1, sy0, sy1 = self.sheet_m
+        sheet_corners = np.array([[sx0, sy1, 0], [sx1, sy1, 0], [sx1, sy0, 0], [sx0, sy0, 0]], dtype=np.float64)
+        box = self._bbox(sheet_corners, r, t)
+        if box is not None:
+            r0, r1, c0, c1 = box
+            u, v, front = self._plane_uv(hinv, r0, r1, c0, c1)
+            # Ground: a fixed pattern on the plane so it moves with the scene (texture, not noise).
+            tex = ground + 0.08 * np.sin(7.0 * u) * np.cos(5.0 * v) + 0.05 * np.sin(23.0 * u + 17.0 * v)
+            on_sheet = front & (u >= sx0) & (u <= sx1) & (v >= sy0) & (v <= sy1)
+            big[r0:r1, c0:c1] = np.where(on_sheet, np.float32(white), tex.astype(np.float32))
+            for m in self._markers:
+                mb = self._bbox(m.corners, r, t)
+                if mb is None:
+                    continue
+                q0, q1, p0, p1 = mb
+                mu, mv, mfront = self._plane_uv(hinv, q0, q1, p0, p1)
+                col = np.floor((mu - m.x0) / m.cell_m).astype(np.int32)
+                row = np.floor((m.y1 - mv) / m.cell_m).astype(np.int32)
+                inside = mfront & (col >= 0) & (col < m.cells) & (row >= 0) & (row < m.cells)
+                if not inside.any():
+                    continue
+                vals = m.bits[np.clip(row, 0, m.cells - 1), np.clip(col, 0, m.cells - 1)]
+                patch = big[q0:q1, p0:p1]
+                patch[inside] = np.where(vals[inside] > 0, np.float32(white), np.float32(black))
+        out = big.reshape(self.camera.height_px, s, self.camera.width_px, s).mean(axis=(1, 3))
+        return out.astype(np.float32)
+
+    def render(
+        self, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator
+    ) -> ImageU8:
+        refl = self.render_linear(rvec, tvec_m)
+        img = look.black + (look.white - look.black) * refl
+        hh, ww = img.shape
+        if look.occlusion > 0:
+            img = self._occlude(img, rvec, tvec_m, look, rng)
+        if look.gradient:
+            yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32)
+            d = (xx / ww - 0.5) * math.cos(look.gradient_angle_rad) + (yy / hh - 0.5) * math.sin(look.gradient_angle_rad)
+            img = img * (1.0 + look.gradient * d)
+        img = img * look.brightness
+        if look.blur_sigma_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), look.blur_sigma_px)
+        if look.motion_blur_px >= 1.0:
+            n = int(math.ceil(look.motion_blur_px)) | 1
+            kernel = np.zeros((n, n), dtype=np.float32)
+            c = n // 2
+            for i in range(n):
+                a = (i - c) * look.motion_blur_px / max(n - 1, 1)
+                kernel[int(round(c + a * math.sin(look.motion_angle_rad))), int(round(c + a * math.cos(look.motion_angle_rad)))] = 1
+            img = cv2.filter2D(img, -1, kernel / kernel.sum())
+        if look.noise_sigma > 0:
+            img = img + rng.normal(0.0, look.noise_sigma, img.shape).astype(np.float32)
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+    def _occlude(self, img: F32, rvec: FloatArray, tvec: FloatArray, look: Appearance, rng: np.random.Generator) -> F32:
+        """Cover part of the board with a shadow (darker) or an object (flat grey)."""
+        x0, x1, y0, y1 = self.board.extent_m()
+        frac = math.sqrt(look.occlusion)
+        w = (x1 - x0) * frac
+        h = (y1 - y0) * frac
+        ox = rng.uniform(x0, x1 - w) if x1 - w > x0 else x0
+        oy = rng.uniform(y0, y1 - h) if y1 - h > y0 else y0
+        quad = np.array([[ox, oy + h, 0], [ox + w, oy + h, 0], [ox + w, oy, 0], [ox, oy, 0]], dtype=np.float64)
+        r, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+        pts = quad @ r.T + np.asarray(tvec).reshape(3)
+        if np.any(pts[:, 2] <= 0):
+            return img
+        px = project_points(self.camera, pts).astype(np.int32)
+        mask = np.zeros(img.shape, dtype=np.uint8)
+        cv2.fillConvexPoly(mask, px, 255)
+        mask_f = cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), 2.0)
+        if look.occlusion_is_shadow:
+            return np.asarray(img * (1.0 - 0.6 * mask_f), dtype=np.float32)
+        return np.asarray(img * (1.0 - mask_f) + 90.0 * mask_f, dtype=np.float32)
+
+
+def marker_visibility(camera: CameraModel, board: BoardSpec, rvec: FloatArray, tvec_m: FloatArray) -> dict[int, float]:
+    """Shortest projected side (px) of each marker fully inside the image and in front."""
+    r, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+    t = np.asarray(tvec_m, dtype=np.float64).reshape(3)
+    out = {}
+    for m in board.markers:
+        pts = m.corners_board_m() @ r.T + t
+        if np.any(pts[:, 2] <= 0):
+            continue
+        px = project_points(camera, pts)
+        if (px[:, 0] < 1).any() or (px[:, 1] < 1).any() or (px[:, 0] > camera.width_px - 2).any() or (
+            px[:, 1] > camera.height_px - 2
+        ).any():
+            continue
+        out[m.marker_id] = float(np.linalg.norm(px - np.roll(px, -1, axis=0), axis=1).min())
+    return out

@@ -1,0 +1,38 @@
+"""The detector interface and the one place that chooses a backend.
+
+A detector turns a grayscale image into marker detections: ids and pixel corners only (no
+geometry, no camera model), as AprilTag's detector does. Pose is a separate, pure step.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from landing_target.camera.model import CameraModel
+from landing_target.config.model import DetectorConfig
+from landing_target.types import ImageU8, MarkerDetection
+from landing_target.vision.board import BoardSpec
+
+
+class Detector(Protocol):
+    """Finds markers in a grayscale image."""
+
+    name: str
+
+    def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
+        """All markers of the dictionary found in ``image``, sorted by id."""
+        ...
+
+
+def make_detector(config: DetectorConfig, board: BoardSpec, camera: CameraModel | None = None) -> Detector:
+    """Build the configured backend once (dictionaries and parameters are reused per frame)."""
+    if config.backend == "opencv":
+        from landing_target.vision.detect_opencv import OpenCvDetector
+
+        return OpenCvDetector(config, board, camera)
+    if config.backend == "native":
+        from landing_target.vision.native import NativeDetector  # type: ignore[import-not-found,unused-ignore]
+
+        detector: Detector = NativeDetector(config, board, camera)
+        return detector
+    raise ValueError(f"unknown detector backend {config.backend!r}")
