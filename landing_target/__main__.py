@@ -1,0 +1,5 @@
+import sys
+
+from landing_target.cli.main import main
+
+sys.exit(main())
