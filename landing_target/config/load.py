@@ -19,6 +19,7 @@ from landing_target.config.model import (
     Config,
     DetectorConfig,
     MountConfig,
+    NativeConfig,
     PoseConfig,
 )
 from landing_target.config.reader import Table
@@ -153,8 +154,30 @@ def _detector(t: Table) -> DetectorConfig:
         else:
             params.append((name, p.float(name)))
     p.finish()
+    native = _native(t.table("native"))
     t.finish()
-    return DetectorConfig(backend, refine, min_side, windows, tuple(params))
+    return DetectorConfig(backend, refine, min_side, windows, tuple(params), native)
+
+
+def _native(t: Table) -> NativeConfig:
+    d = NativeConfig()
+    cfg = NativeConfig(
+        blur_sigma_px=t.float("blur_sigma_px", d.blur_sigma_px, 0.0, 10.0),
+        window_cells=t.float("window_cells", d.window_cells, 0.5, 20.0),
+        min_border_contrast=t.float("min_border_contrast", d.min_border_contrast, 0.0, 255.0),
+        min_side_ratio=t.float("min_side_ratio", d.min_side_ratio, 0.0, 1.0),
+        error_correction_rate=t.float("error_correction_rate", d.error_correction_rate, 0.0, 1.0),
+        refine=t.str("refine", d.refine, choices=("lines", "subpix", "none")),
+        board_ids_only=t.bool("board_ids_only", d.board_ids_only),
+        tracking=t.bool("tracking", d.tracking),
+        full_search_every=t.int("full_search_every", d.full_search_every, 1, 100000),
+        roi_margin=t.float("roi_margin", d.roi_margin, 0.0, 10.0),
+        decimate=t.bool("decimate", d.decimate),
+        max_decimation=t.int("max_decimation", d.max_decimation, 1, 16),
+        decimate_min_side_px=t.float("decimate_min_side_px", d.decimate_min_side_px, 8.0, 10000.0),
+    )
+    t.finish()
+    return cfg
 
 
 def _pose(t: Table) -> PoseConfig:

@@ -39,12 +39,48 @@ class CameraConfig:
     fps: float | None = None
 
 
+NativeRefinement = Literal["lines", "subpix", "none"]
+
+
+@dataclass(frozen=True)
+class NativeConfig:
+    """Settings of the ``native`` backend (``[detector.native]``); see landing_target/vision/native.
+
+    * ``blur_sigma_px``: Gaussian blur before thresholding (0 = off).
+    * ``window_cells``: adaptive-threshold window, in cells of the smallest expected marker.
+    * ``min_border_contrast``: least grey-level step from the quiet zone to the black border.
+    * ``min_side_ratio``: shortest over longest side of a candidate quad.
+    * ``error_correction_rate``: fraction of the dictionary's correction distance used.
+    * ``refine``: corner refinement ("lines": edge line fit, "subpix": cornerSubPix, "none").
+    * ``board_ids_only``: decode against the board's ids only.
+    * ``tracking``: search a window around the previous frame's board; a full-frame search
+      runs every ``full_search_every`` frames and whenever the board is lost.
+    * ``decimate``: search a decimated image (by up to ``max_decimation``) when every marker
+      expected in view is at least ``decimate_min_side_px`` after decimation.
+    """
+
+    blur_sigma_px: float = 0.7
+    window_cells: float = 3.0
+    min_border_contrast: float = 8.0
+    min_side_ratio: float = 0.2
+    error_correction_rate: float = 0.6
+    refine: NativeRefinement = "lines"
+    board_ids_only: bool = True
+    tracking: bool = True
+    full_search_every: int = 15
+    roi_margin: float = 0.35
+    decimate: bool = True
+    max_decimation: int = 4
+    decimate_min_side_px: float = 28.0
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Marker detection settings.
 
     ``backend`` picks the detector ("opencv" is cv2.aruco). ``opencv_params`` are raw
-    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults.
+    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults. ``native``
+    holds the settings of the native backend (``[detector.native]``).
     """
 
     backend: Literal["opencv", "native"] = "opencv"
@@ -52,6 +88,7 @@ class DetectorConfig:
     min_marker_side_px: float = 12.0
     adaptive_window_px: tuple[int, ...] = (7, 23)
     opencv_params: tuple[tuple[str, float | int | bool], ...] = ()
+    native: NativeConfig = field(default_factory=NativeConfig)
 
 
 @dataclass(frozen=True)
