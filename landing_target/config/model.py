@@ -68,10 +68,10 @@ class NativeConfig:
     board_ids_only: bool = True
     tracking: bool = True
     full_search_every: int = 15
-    roi_margin: float = 0.35
+    roi_margin: float = 0.2
     decimate: bool = True
-    max_decimation: int = 4
-    decimate_min_side_px: float = 28.0
+    max_decimation: int = 8
+    decimate_min_side_px: float = 20.0
 
 
 @dataclass(frozen=True)

@@ -89,10 +89,9 @@ def decode(book: Codebook, bits: npt.NDArray[np.bool_]) -> tuple[I64, I64, I64]:
     rows = np.arange(q)
     best_d = per_marker[rows, best]
     rotation = dist[rows, best].argmin(axis=1)
-    if per_marker.shape[1] > 1:
-        second = np.partition(per_marker, 1, axis=1)[:, 1]
-    else:
-        second = np.full(q, 10**6)
+    one = per_marker.shape[1] == 1
+    second = np.full(q, 10**6) if one else np.partition(per_marker, 1, axis=1)[:, 1]
     ok = (best_d <= book.max_correction_bits) & (second > best_d)
     ids = np.where(ok, book.ids[best], -1)
-    return np.asarray(ids, dtype=np.int64), np.asarray(rotation, dtype=np.int64), np.asarray(best_d, dtype=np.int64)
+    i64 = np.int64
+    return np.asarray(ids, dtype=i64), np.asarray(rotation, dtype=i64), np.asarray(best_d, dtype=i64)

@@ -32,7 +32,7 @@ _STEP_PX = 0.25
 
 
 def edge_points(
-    image: ImageU8, quads: FloatArray, cells: int, max_reach_px: float = 3.0, samples_per_edge: int = 20
+    image: ImageU8, quads: FloatArray, cells: int, max_reach_px: float = 3.0, samples_per_edge: int = 14
 ) -> tuple[FloatArray, np.ndarray]:
     """Sub-pixel points on each quad's four outer edges.
 
@@ -44,7 +44,7 @@ def edge_points(
     m = len(quads)
     n = samples_per_edge
     p0 = quads
-    p1 = np.roll(quads, -1, axis=1)
+    p1 = quads[:, [1, 2, 3, 0]]
     vec = p1 - p0  # M x 4 x 2
     length = np.linalg.norm(vec, axis=2)
     d = vec / np.maximum(length, 1e-9)[..., None]
@@ -67,28 +67,25 @@ def edge_points(
         prof[i : i + rows] = cv2.remap(
             image, mapx[i : i + rows], mapy[i : i + rows], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
-    prof = prof.reshape(m, 4, n, -1)
+    profiles = prof.reshape(m, 4, n, -1)
     # Offsets beyond this marker's reach are left out, so the black and white levels come from
     # within the border and the quiet zone only.
     inside = (np.abs(steps)[None, :] <= reach[:, None] + 1e-9)[:, None, None, :]  # M x 1 x 1 x S
     big = np.float32(1e6)
-    black = np.where(inside, prof, big)[..., : k + 1].min(axis=3)
-    white = np.where(inside, prof, -big)[..., k:].max(axis=3)
+    black = np.where(inside, profiles, big)[..., : k + 1].min(axis=3)
+    white = np.where(inside, profiles, -big)[..., k:].max(axis=3)
     mid = 0.5 * (black + white)
-    above = prof >= mid[..., None]
+    above = profiles >= mid[..., None]
     # A crossing between offset j and j + 1, both within reach.
     cross = ~above[..., :-1] & above[..., 1:] & inside[..., :-1] & inside[..., 1:]
-    grad = np.diff(prof, axis=3)
+    grad = np.diff(profiles, axis=3)
     # The crossing with the steepest rise is the edge (noise can add spurious crossings).
-    score = np.where(cross, grad, -np.inf)
-    j = np.argmax(score, axis=3)
-    has = np.isfinite(np.take_along_axis(score, j[..., None], axis=3)[..., 0])
-    a = np.take_along_axis(prof, j[..., None], axis=3)[..., 0]
-    b = np.take_along_axis(prof, (j + 1)[..., None], axis=3)[..., 0]
-    frac = np.clip((mid - a) / np.where(b - a > 1e-9, b - a, 1.0), 0.0, 1.0)
-    offset = steps[j] + _STEP_PX * frac.astype(np.float64)
-    contrast = (white - black).astype(np.float64)
-    valid = has & (contrast > 8.0) & (length[..., None] >= 6.0)
+    j = np.argmax(np.where(cross, grad, -np.inf), axis=3)[..., None]
+    a = np.take_along_axis(profiles, j, axis=3)[..., 0]
+    rise = np.take_along_axis(grad, j, axis=3)[..., 0]
+    frac = np.clip((mid - a) / np.maximum(rise, 1e-6), 0.0, 1.0)
+    offset = steps[j[..., 0]] + _STEP_PX * frac.astype(np.float64)
+    valid = cross.any(axis=3) & (white - black > 8.0) & (length[..., None] >= 6.0)
     points = base + offset[..., None] * normal[:, :, None, :]
     return points, valid
 
@@ -99,25 +96,22 @@ def fit_lines(points: FloatArray, valid: np.ndarray) -> tuple[FloatArray, FloatA
     Returns (centroid ...x2, unit direction ...x2, ok ...) over the leading axes of ``points``.
     """
     w = valid.astype(np.float64)
-    for _ in range(2):
-        sw = w.sum(axis=-1)
-        safe = np.maximum(sw, 1e-9)
-        c = (points * w[..., None]).sum(axis=-2) / safe[..., None]
+    for rejection in (True, False):
+        sw = np.maximum(w.sum(axis=-1), 1e-9)
+        c = np.einsum("...n,...nk->...k", w, points) / sw[..., None]
         r = points - c[..., None, :]
-        sxx = (w * r[..., 0] ** 2).sum(axis=-1)
-        syy = (w * r[..., 1] ** 2).sum(axis=-1)
-        sxy = (w * r[..., 0] * r[..., 1]).sum(axis=-1)
-        theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # direction of largest spread
+        cov = np.einsum("...n,...ni,...nj->...ij", w, r, r)
+        theta = 0.5 * np.arctan2(2 * cov[..., 0, 1], cov[..., 0, 0] - cov[..., 1, 1])  # largest spread
         direction = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-        nrm = np.stack([-direction[..., 1], direction[..., 0]], axis=-1)
-        resid = np.abs((r * nrm[..., None, :]).sum(axis=-1))
-        # Median residual of the points still in use (unused ones sort to the end).
+        if not rejection:
+            break
+        # Points farther from the first line than 3 sigma (robust: from the median absolute
+        # residual of the points in use, which sort first) are left out of the second fit.
+        resid = np.abs(r[..., 0] * direction[..., None, 1] - r[..., 1] * direction[..., None, 0])
         srt = np.sort(np.where(w > 0, resid, np.inf), axis=-1)
-        mid_i = np.clip((sw // 2).astype(int), 0, resid.shape[-1] - 1)
-        med = np.take_along_axis(srt, mid_i[..., None], axis=-1)[..., 0]
-        med = np.where(np.isfinite(med), med, 0.0)
-        limit = np.maximum(3.0 * 1.4826 * med, 0.05)
-        w = w * (resid <= limit[..., None])
+        mid_i = np.minimum((sw // 2).astype(int), resid.shape[-1] - 1)[..., None]
+        med = np.nan_to_num(np.take_along_axis(srt, mid_i, axis=-1), posinf=0.0)
+        w = w * (resid <= np.maximum(3.0 * 1.4826 * med, 0.05))
     ok = w.sum(axis=-1) >= 4
     return c, direction, ok
 
@@ -142,7 +136,7 @@ def refine_quads(
         pts = to_ideal(pts.reshape(-1, 2)).reshape(pts.shape)
     c, d, ok = fit_lines(pts, valid)
     # Corner k is where edge k-1 meets edge k.
-    ca, da = np.roll(c, 1, axis=1), np.roll(d, 1, axis=1)
+    ca, da = c[:, [3, 0, 1, 2]], d[:, [3, 0, 1, 2]]
     cb, db = c, d
     det = da[..., 0] * (-db[..., 1]) - (-db[..., 0]) * da[..., 1]
     rhs = cb - ca
@@ -153,5 +147,6 @@ def refine_quads(
     if to_pixels is not None:
         corners = to_pixels(corners.reshape(-1, 2)).reshape(corners.shape)
     okq = ok.all(axis=1) & good_det.all(axis=1) & np.all(np.isfinite(corners), axis=(1, 2))
-    okq &= np.linalg.norm(np.where(np.isfinite(corners), corners, 1e9) - quads, axis=2).max(axis=1) <= max_shift_px
+    shift = np.linalg.norm(np.where(np.isfinite(corners), corners, 1e9) - quads, axis=2)
+    okq &= shift.max(axis=1) <= max_shift_px
     return np.where(okq[:, None, None], corners, quads), np.asarray(okq, dtype=bool)

@@ -11,17 +11,20 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
 from landing_target.vision.board import BoardSpec
 from landing_target.vision.dictionaries import load_dictionary
-from landing_target.vision.native.corners import refine_quads
 from landing_target.vision.native.codebook import Codebook, build_codebook, decode
+from landing_target.vision.native.corners import refine_quads
+from landing_target.vision.native.lens import lookup_maps
 from landing_target.vision.native.stages import (
     BoolArray,
     QuadFilter,
@@ -36,8 +39,13 @@ from landing_target.vision.native.stages import (
     threshold_window_px,
     warp_cells,
 )
-from landing_target.vision.native.tracking import BoardPrediction, Region, choose_decimation, predict_board
-from landing_target.vision.refine import ideal_maps
+from landing_target.vision.native.tracking import (
+    BoardPrediction,
+    Region,
+    board_geometry,
+    choose_decimation,
+    predict_board,
+)
 
 log = logging.getLogger(__name__)
 
@@ -60,10 +68,12 @@ class NativeDetector:
         self._config = config
         self._cfg = config.native
         self._board = board
-        dictionary = load_dictionary(None if board.dictionary_file else board.dictionary, board.dictionary_file)
+        name = None if board.dictionary_file else board.dictionary
+        dictionary = load_dictionary(name, board.dictionary_file)
         ids = board.ids if self._cfg.board_ids_only else None
         self._book: Codebook = build_codebook(dictionary, ids, self._cfg.error_correction_rate)
-        self._maps = ideal_maps(camera) if camera is not None else (None, None)
+        self._maps = lookup_maps(camera) if camera is not None else (None, None)
+        self._geometry = board_geometry(board)
         self._prediction: BoardPrediction | None = None
         self._since_full = 0
         self.last_stage_times_ns: dict[str, int] = dict.fromkeys((*STAGES, "total"), 0)
@@ -85,49 +95,76 @@ class NativeDetector:
             image = np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
         h, w = image.shape[:2]
         cfg = self._cfg
-        full = Region(0, 0, w, h)
         pred = self._prediction if cfg.tracking else None
         full_due = pred is None or self._since_full + 1 >= cfg.full_search_every
-        expected = pred.min_expected_side_px if pred is not None else None
-        factor = choose_decimation(expected, cfg.decimate_min_side_px, cfg.max_decimation) if cfg.decimate else 1
-        region = full if full_due or pred is None else pred.region
-        kind = "full" if region == full else "window"
-        dets = self._search(image, region, factor, expected, times)
-        if not self._has_board_marker(dets) and (region != full or factor > 1):
-            # Lost in the window (or by the decimated pass): search everything at full resolution.
-            dets = self._search(image, full, 1, None, times)
-            kind += "+full"
-            full_due = True
-        self.last_search = kind + (f"/{factor}" if factor > 1 else "")
+        dets: tuple[MarkerDetection, ...] = ()
+        kind = "full"
+        if pred is not None and not full_due:
+            expected = pred.min_expected_side_px
+            factor = 1
+            if cfg.decimate:
+                factor = choose_decimation(expected, cfg.decimate_min_side_px, cfg.max_decimation)
+            side = (expected if expected is not None else self._config.min_marker_side_px) / factor
+            window = threshold_window_px(side, self._book.cells, cfg.window_cells)
+            found = self._candidates(image, pred.region, factor, window, times)
+            dets = self._finish(image, [found], times)
+            kind = "window" + (f"/{factor}" if factor > 1 else "")
+            if not self._has_board_marker(dets):
+                kind += "+full"  # lost in the window: search everything
+                full_due = True
+        if full_due:
+            dets = self._full_search(image, times)
+        self.last_search = kind
         self._since_full = 0 if full_due else self._since_full + 1
         t1 = time.perf_counter_ns()
         if cfg.tracking:
             self._prediction = predict_board(
-                self._board, dets, w, h, self._config.min_marker_side_px, cfg.roi_margin
+                self._geometry, dets, w, h, self._config.min_marker_side_px, cfg.roi_margin, self._prediction
             )
         times["track"] += time.perf_counter_ns() - t1
         times["total"] = time.perf_counter_ns() - t0
         self.last_stage_times_ns = times
         return dets
 
+    def _full_search(self, image: ImageU8, times: dict[str, int]) -> tuple[MarkerDetection, ...]:
+        """The whole frame, for markers of every size.
+
+        With ``decimate``, one pass per pyramid level (decimation 1, 2, 4, ...): each level's
+        smallest window suits markers a few times its own minimum size, and larger markers are
+        found on the coarser levels, at a quarter of the cost each. Without it, one
+        full-resolution pass per configured window (``adaptive_window_px``), as OpenCV does.
+        """
+        h, w = image.shape[:2]
+        full = Region(0, 0, w, h)
+        min_side = self._config.min_marker_side_px
+        cells = self._book.cells
+        passes = []
+        if self._cfg.decimate:
+            factor = 1
+            while factor <= self._cfg.max_decimation and min(h, w) / factor >= 3.0 * min_side:
+                window = threshold_window_px(min_side, cells, self._cfg.window_cells)
+                passes.append(self._candidates(image, full, factor, window, times))
+                factor *= 2
+        else:
+            for window in sorted(set(self._config.adaptive_window_px)):
+                passes.append(self._candidates(image, full, 1, max(3, window), times))
+        return self._finish(image, passes, times)
+
     def _has_board_marker(self, dets: tuple[MarkerDetection, ...]) -> bool:
         ids = self._board.ids
         return any(d.marker_id in ids for d in dets)
 
-    def _search(
-        self,
-        image: ImageU8,
-        region: Region,
-        factor: int,
-        expected_side_px: float | None,
-        times: dict[str, int],
-    ) -> tuple[MarkerDetection, ...]:
+    def _candidates(
+        self, image: ImageU8, region: Region, factor: int, window: int, times: dict[str, int]
+    ) -> _Candidates:
+        """One pass over ``region`` decimated by ``factor``: the decoded candidates, with their
+        corners in full-frame pixels, clockwise, not yet in the marker's own order."""
         cfg = self._cfg
         book = self._book
         cells = book.cells
         crop = image[region.y0 : region.y1, region.x0 : region.x1]
         if crop.shape[0] < 8 or crop.shape[1] < 8:
-            return ()
+            return _Candidates.empty(region, factor)
         t = time.perf_counter_ns()
         if factor > 1:
             small = cv2.resize(
@@ -136,12 +173,9 @@ class NativeDetector:
             crop = np.asarray(small, dtype=np.uint8)
         work = gaussian_blur(crop, cfg.blur_sigma_px)
         t, times["blur"] = _lap(t, times["blur"])
-        min_side = self._config.min_marker_side_px
-        side_for_window = (expected_side_px if expected_side_px is not None else min_side) / factor
-        window = threshold_window_px(max(side_for_window, min_side), cells, cfg.window_cells)
         binary = adaptive_threshold(work, window)
         t, times["threshold"] = _lap(t, times["threshold"])
-        qf = QuadFilter(min_side, float(max(crop.shape)), cfg.min_side_ratio)
+        qf = QuadFilter(self._config.min_marker_side_px, float(max(crop.shape)), cfg.min_side_ratio)
         quads = find_quads(binary, qf)
         t, times["quads"] = _lap(t, times["quads"])
         means = warp_cells(crop, quads, cells)
@@ -151,32 +185,43 @@ class NativeDetector:
         ok &= border_errors(bits) <= int(BORDER_ERROR_RATE * book.marker_size**2)
         t, times["bits"] = _lap(t, times["bits"])
         ids, rotation, dist = decode(book, bits[ok][:, 1:-1, 1:-1])
-        quads_ok = quads[ok]
         found = ids >= 0
-        ids, rotation, dist, quads_ok = ids[found], rotation[found], dist[found], quads_ok[found]
-        t, times["decode"] = _lap(t, times["decode"])
-        keep = remove_duplicates(ids, quads_ok)
-        t, times["dedupe"] = _lap(t, times["dedupe"])
+        quads = quads[ok][found]
         offset = np.array([region.x0, region.y0], dtype=np.float64)
-        # Corners in full-frame pixels (a decimated pixel centre u is at (u + 0.5) * f - 0.5).
-        full_quads = (quads_ok[keep] + 0.5) * factor - 0.5 + offset
-        refined, fitted = self._refine(image, full_quads, factor)
-        # A marker cut by the edge of the image (or of the window) can still decode, but its
-        # contour follows the cut, not the marker: where the edge fit could not confirm its
-        # corners, one that close to the edge is dropped rather than given a wrong pose.
-        cell = np.linalg.norm(full_quads - np.roll(full_quads, -1, axis=1), axis=2).min(axis=1) / cells
-        edge_dist = np.minimum(
-            np.minimum(full_quads[..., 0].min(axis=1) - region.x0, region.x1 - 1 - full_quads[..., 0].max(axis=1)),
-            np.minimum(full_quads[..., 1].min(axis=1) - region.y0, region.y1 - 1 - full_quads[..., 1].max(axis=1)),
-        )
-        trusted = fitted | (edge_dist > np.maximum(cell, 3.0 * factor))
+        # A decimated pixel centre u lies at (u + 0.5) * factor - 0.5 in the full frame.
+        quads = (quads + 0.5) * factor - 0.5 + offset
+        t, times["decode"] = _lap(t, times["decode"])
+        return _Candidates(ids[found], rotation[found], dist[found], quads, region, factor)
+
+    def _finish(
+        self, image: ImageU8, passes: list[_Candidates], times: dict[str, int]
+    ) -> tuple[MarkerDetection, ...]:
+        """Merge the passes' candidates: duplicates out, corners refined, marker order."""
+        t = time.perf_counter_ns()
+        ids = np.concatenate([p.ids for p in passes])
+        if len(ids) == 0:
+            return ()
+        quads = np.concatenate([p.quads for p in passes])
+        rotation = np.concatenate([p.rotation for p in passes])
+        dist = np.concatenate([p.dist for p in passes])
+        factor = np.concatenate([np.full(len(p.ids), p.factor) for p in passes])
+        region = [p.region for p in passes for _ in range(len(p.ids))]
+        keep = remove_duplicates(ids, quads, factor)
+        t, times["dedupe"] = _lap(t, times["dedupe"])
+        cells = self._book.cells
         out = []
-        for n, k in enumerate(keep):
-            if not trusted[n]:
-                continue
-            q = order_corners(refined[n], int(rotation[k]))
-            quality = 1.0 - float(dist[k]) / (book.max_correction_bits + 1)
-            out.append(MarkerDetection(int(ids[k]), q, quality))
+        for f in sorted(set(factor[keep].tolist())):
+            sel = keep[factor[keep] == f]
+            refined, fitted = self._refine(image, quads[sel], int(f))
+            for n, k in enumerate(sel):
+                if not fitted[n] and _near_edge(quads[k], region[k], cells, int(f)):
+                    # A marker cut by the edge of the image (or window) can still decode, but
+                    # its contour follows the cut: unconfirmed by the edge fit, it is dropped
+                    # rather than handed to the pose with wrong corners.
+                    continue
+                q = order_corners(refined[n], int(rotation[k]))
+                quality = 1.0 - float(dist[k]) / (self._book.max_correction_bits + 1)
+                out.append(MarkerDetection(int(ids[k]), q, quality))
         t, times["refine"] = _lap(t, times["refine"])
         out.sort(key=lambda d: d.marker_id)
         return tuple(out)
@@ -202,6 +247,35 @@ class NativeDetector:
         # from the first one's, so its profiles cross the edges squarely and where they are.
         q2, ok2 = refine_quads(image, q, cells, to_ideal, to_pixels, 1.5, 2.0)
         return q2, ok & ok2
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """Decoded candidates of one pass: ids, rotations, Hamming distances, full-frame quads."""
+
+    ids: npt.NDArray[np.int64]
+    rotation: npt.NDArray[np.int64]
+    dist: npt.NDArray[np.int64]
+    quads: FloatArray
+    region: Region
+    factor: int
+
+    @staticmethod
+    def empty(region: Region, factor: int) -> _Candidates:
+        z = np.zeros(0, dtype=np.int64)
+        return _Candidates(z, z, z, np.zeros((0, 4, 2)), region, factor)
+
+
+def _near_edge(quad: FloatArray, region: Region, cells: int, factor: int) -> bool:
+    """Whether a quad comes within a cell (or a few pixels) of its search region's edge."""
+    cell = float(np.linalg.norm(quad - np.roll(quad, -1, axis=0), axis=1).min()) / cells
+    d = min(
+        quad[:, 0].min() - region.x0,
+        region.x1 - 1 - quad[:, 0].max(),
+        quad[:, 1].min() - region.y0,
+        region.y1 - 1 - quad[:, 1].max(),
+    )
+    return bool(d <= max(cell, 3.0 * factor))
 
 
 def _lap(t: int, acc: int) -> tuple[int, int]:

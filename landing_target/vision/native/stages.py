@@ -44,8 +44,9 @@ def threshold_window_px(expected_side_px: float, cells: int, window_cells: float
     edge for any window, so one window (one threshold pass, unlike OpenCV's several) serves
     every marker at least this large.
     """
-    w = int(round(window_cells * max(expected_side_px, 1.0) / max(cells, 1)))
-    w = int(np.clip(w, 3, 61))
+    w = round(window_cells * max(expected_side_px, 1.0) / max(cells, 1))
+    # Below 7 px the dark ring along a large marker's soft edge gets thin enough to break.
+    w = int(np.clip(w, 7, 61))
     return w if w % 2 == 1 else w + 1
 
 
@@ -85,27 +86,25 @@ def find_quads(binary: ImageU8, f: QuadFilter) -> FloatArray:
     h, w = binary.shape[:2]
     min_len = 4.0 * f.min_side_px
     max_len = 4.0 * f.max_side_px
-    out = []
+    found = []
     for c in contours:
         n = len(c)
         if n < min_len or n > max_len:
             continue
         approx = cv2.approxPolyDP(c, f.approx_rate * n, True)
-        if len(approx) != 4 or not cv2.isContourConvex(approx):
-            continue
-        q = approx.reshape(4, 2).astype(np.float64)
-        sides = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)
-        shortest = float(sides.min())
-        if shortest < f.min_side_px or shortest < f.min_side_ratio * float(sides.max()):
-            continue
-        b = f.min_border_px
-        if q[:, 0].min() < b or q[:, 1].min() < b or q[:, 0].max() > w - 1 - b or q[:, 1].max() > h - 1 - b:
-            continue
-        out.append(q)
-    if not out:
+        if len(approx) == 4 and cv2.isContourConvex(approx):
+            found.append(approx)
+    if not found:
         return np.zeros((0, 4, 2))
-    quads = np.stack(out)
-    return make_clockwise(quads)
+    # The geometric tests, on all quads at once.
+    q = np.concatenate(found).reshape(-1, 4, 2).astype(np.float64)
+    sides = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2)
+    shortest = sides.min(axis=1)
+    b = f.min_border_px
+    keep = (shortest >= f.min_side_px) & (shortest >= f.min_side_ratio * sides.max(axis=1))
+    keep &= (q[..., 0].min(axis=1) >= b) & (q[..., 1].min(axis=1) >= b)
+    keep &= (q[..., 0].max(axis=1) <= w - 1 - b) & (q[..., 1].max(axis=1) <= h - 1 - b)
+    return make_clockwise(q[keep])
 
 
 def make_clockwise(quads: FloatArray) -> FloatArray:
@@ -121,27 +120,31 @@ def make_clockwise(quads: FloatArray) -> FloatArray:
 def square_to_quad(quads: FloatArray) -> FloatArray:
     """Homographies (Qx3x3) taking the unit square's (0,0),(1,0),(1,1),(0,1) to each quad.
 
-    Heckbert's closed form, vectorised: no per-candidate solver call.
+    The 8x8 direct linear systems of all quads, solved in one batched call.
     """
+    q = len(quads)
     x = quads[:, :, 0]
     y = quads[:, :, 1]
-    dx1, dx2, dx3 = x[:, 1] - x[:, 2], x[:, 3] - x[:, 2], x[:, 0] - x[:, 1] + x[:, 2] - x[:, 3]
-    dy1, dy2, dy3 = y[:, 1] - y[:, 2], y[:, 3] - y[:, 2], y[:, 0] - y[:, 1] + y[:, 2] - y[:, 3]
-    den = dx1 * dy2 - dx2 * dy1
-    den = np.where(np.abs(den) < 1e-12, 1e-12, den)
-    g = (dx3 * dy2 - dx2 * dy3) / den
-    h = (dx1 * dy3 - dx3 * dy1) / den
-    hm = np.empty((len(quads), 3, 3))
-    hm[:, 0, 0] = x[:, 1] - x[:, 0] + g * x[:, 1]
-    hm[:, 0, 1] = x[:, 3] - x[:, 0] + h * x[:, 3]
-    hm[:, 0, 2] = x[:, 0]
-    hm[:, 1, 0] = y[:, 1] - y[:, 0] + g * y[:, 1]
-    hm[:, 1, 1] = y[:, 3] - y[:, 0] + h * y[:, 3]
-    hm[:, 1, 2] = y[:, 0]
-    hm[:, 2, 0] = g
-    hm[:, 2, 1] = h
-    hm[:, 2, 2] = 1.0
-    return hm
+    u = np.array([0.0, 1.0, 1.0, 0.0])
+    v = np.array([0.0, 0.0, 1.0, 1.0])
+    a = np.zeros((q, 8, 8))
+    # x = (h0 u + h1 v + h2) / (h6 u + h7 v + 1), likewise y with h3..h5.
+    a[:, 0:4, 0] = u
+    a[:, 0:4, 1] = v
+    a[:, 0:4, 2] = 1.0
+    a[:, 0:4, 6] = -u * x
+    a[:, 0:4, 7] = -v * x
+    a[:, 4:8, 3] = u
+    a[:, 4:8, 4] = v
+    a[:, 4:8, 5] = 1.0
+    a[:, 4:8, 6] = -u * y
+    a[:, 4:8, 7] = -v * y
+    b = np.concatenate([x, y], axis=1)
+    try:
+        h = np.linalg.solve(a, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        h = np.stack([np.linalg.lstsq(a[i], b[i], rcond=None)[0] for i in range(q)])
+    return np.concatenate([h, np.ones((q, 1))], axis=1).reshape(q, 3, 3)
 
 
 def sample_offsets(samples_per_cell: int) -> FloatArray:
@@ -232,9 +235,9 @@ def read_bits(cell_means: F32, min_std: float = 5.0) -> tuple[BoolArray, BoolArr
     """
     inner = cell_means[:, 1:-1, 1:-1]
     q = len(inner)
-    flat = inner.reshape(q, -1)
     if q == 0:
         return np.zeros(inner.shape, dtype=bool), np.zeros(0, dtype=bool)
+    flat = inner.reshape(q, -1)
     thr = otsu_thresholds(flat)
     bits = inner > thr[:, None, None].astype(np.float32)
     valid = flat.std(axis=1) >= min_std
@@ -244,8 +247,8 @@ def read_bits(cell_means: F32, min_std: float = 5.0) -> tuple[BoolArray, BoolArr
 def border_errors(bits: BoolArray) -> npt.NDArray[np.int64]:
     """White cells in each candidate's black border ring."""
     b = bits
-    ring = b[:, 0, :].sum(axis=1) + b[:, -1, :].sum(axis=1) + b[:, 1:-1, 0].sum(axis=1) + b[:, 1:-1, -1].sum(axis=1)
-    return np.asarray(ring, dtype=np.int64)
+    total = b.sum(axis=(1, 2)) - b[:, 1:-1, 1:-1].sum(axis=(1, 2))
+    return np.asarray(total, dtype=np.int64)
 
 
 def order_corners(quad: FloatArray, rotation: int) -> FloatArray:
@@ -254,28 +257,34 @@ def order_corners(quad: FloatArray, rotation: int) -> FloatArray:
     return np.asarray(np.roll(quad, rotation, axis=0), dtype=np.float64)
 
 
-def remove_duplicates(ids: npt.NDArray[np.int64], quads: FloatArray) -> npt.NDArray[np.int64]:
+def remove_duplicates(
+    ids: npt.NDArray[np.int64], quads: FloatArray, rank: npt.NDArray[np.int64] | None = None
+) -> npt.NDArray[np.int64]:
     """Indices of the detections to keep, dropping duplicate and nested candidates.
 
     Two detections are the same marker when one's centre lies inside the other and their sizes
     are alike (within 2x): the outer and inner contours of one thresholded border ring, or one
     marker found by two passes. The larger (outer) one is kept: its contour follows the
-    marker's true outer edge. A much smaller marker inside a larger one is kept: that is an
-    embedded marker printed in a host marker's cell.
+    marker's true outer edge; between candidates of different ``rank`` (the decimation of the
+    pass that found them) the lowest rank wins, its corners being the most precise. A much
+    smaller marker inside a larger one is kept: that is an embedded marker printed in a host
+    marker's cell.
     """
     n = len(ids)
     if n < 2:
         return np.arange(n, dtype=np.int64)
-    perim = np.linalg.norm(quads - np.roll(quads, -1, axis=1), axis=2).sum(axis=1)
+    perim = np.linalg.norm(quads - quads[:, [1, 2, 3, 0]], axis=2).sum(axis=1)
     centre = quads.mean(axis=1)
-    order = np.argsort(-perim, kind="stable")
+    r = np.zeros(n, dtype=np.int64) if rank is None else np.asarray(rank, dtype=np.int64)
+    order = np.lexsort((-perim, r))
     keep: list[int] = []
     for i in order:
         duplicate = False
         for j in keep:
             if perim[i] * 2.0 < perim[j]:
                 continue
-            if cv2.pointPolygonTest(quads[j].astype(np.float32), (float(centre[i, 0]), float(centre[i, 1])), False) >= 0:
+            point = (float(centre[i, 0]), float(centre[i, 1]))
+            if cv2.pointPolygonTest(quads[j].astype(np.float32), point, False) >= 0:
                 duplicate = True
                 break
         if not duplicate:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from landing_target.types import FloatArray, MarkerDetection
 from landing_target.vision.board import BoardSpec
@@ -38,17 +39,37 @@ class BoardPrediction:
 
     region: Region
     min_expected_side_px: float | None
+    centre_px: tuple[float, float] = (0.0, 0.0)
 
 
-def board_homography(board: BoardSpec, detections: tuple[MarkerDetection, ...]) -> FloatArray | None:
+@dataclass(frozen=True)
+class BoardGeometry:
+    """A board's markers as arrays (built once): ids (K) and corners on the board plane
+    (Kx4x2, metres, OpenCV's corner order)."""
+
+    ids: npt.NDArray[np.int64]
+    corners_xy_m: FloatArray
+
+    def index(self, marker_id: int) -> int | None:
+        hits = np.flatnonzero(self.ids == marker_id)
+        return int(hits[0]) if len(hits) else None
+
+
+def board_geometry(board: BoardSpec) -> BoardGeometry:
+    ids = np.array([m.marker_id for m in board.markers], dtype=np.int64)
+    corners = np.stack([m.corners_board_m()[:, :2] for m in board.markers])
+    return BoardGeometry(ids, corners)
+
+
+def board_homography(geom: BoardGeometry, detections: tuple[MarkerDetection, ...]) -> FloatArray | None:
     """Board plane (x, y in metres) -> image homography from the detected board markers."""
     obj = []
     img = []
     for d in detections:
-        m = board.marker(d.marker_id)
-        if m is None:
+        k = geom.index(d.marker_id)
+        if k is None:
             continue
-        obj.append(m.corners_board_m()[:, :2])
+        obj.append(geom.corners_xy_m[k])
         img.append(d.corners_px)
     if not obj:
         return None
@@ -60,54 +81,62 @@ def board_homography(board: BoardSpec, detections: tuple[MarkerDetection, ...]) 
     return np.asarray(h, dtype=np.float64)
 
 
-def _project(h: FloatArray, xy: FloatArray) -> FloatArray:
-    p = np.column_stack([xy, np.ones(len(xy))]) @ h.T
-    z = p[:, 2:3]
-    if np.any(z <= 1e-9):  # behind the camera: the map is meaningless there
-        return np.full((len(xy), 2), np.nan)
-    return np.asarray(p[:, :2] / z, dtype=np.float64)
-
-
 def predict_board(
-    board: BoardSpec,
+    geom: BoardGeometry,
     detections: tuple[MarkerDetection, ...],
     width_px: int,
     height_px: int,
     min_side_px: float,
     margin: float,
+    previous: BoardPrediction | None = None,
 ) -> BoardPrediction | None:
     """The next search window around the board seen in ``detections`` (None if not seen).
 
     The window covers the whole board as projected (so markers not found this frame are still
-    searched for) plus ``margin`` times its size on each side, clipped to the image.
+    searched for), moved on by the board's image motion since ``previous`` (constant
+    velocity), plus ``margin`` times its size and that motion on each side, clipped to the
+    image.
     """
-    on_board = tuple(d for d in detections if board.marker(d.marker_id) is not None)
+    on_board = tuple(d for d in detections if geom.index(d.marker_id) is not None)
     if not on_board:
         return None
     found = np.concatenate([d.corners_px for d in on_board])
-    h = board_homography(board, on_board)
-    pts = [found]
+    h = board_homography(geom, on_board)
+    pts = found
     min_side: float | None = None
     if h is not None:
-        for m in board.markers:
-            q = _project(h, m.corners_board_m()[:, :2])
-            if not np.all(np.isfinite(q)):
-                continue
-            inside = (q[:, 0] >= 0).all() and (q[:, 1] >= 0).all() and (q[:, 0] < width_px).all() and (
-                q[:, 1] < height_px
-            ).all()
-            side = float(np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1).min())
-            if inside and side >= min_side_px:
-                min_side = side if min_side is None else min(min_side, side)
-            # Wildly extrapolated corners (a tiny marker predicting a far corner of a big board)
-            # are clipped to the image below; they only widen the window.
-            pts.append(q)
-    allp = np.concatenate(pts)
-    allp = allp[np.all(np.isfinite(allp), axis=1)]
-    lo = allp.min(axis=0)
-    hi = allp.max(axis=0)
+        k = len(geom.ids)
+        xy = geom.corners_xy_m.reshape(-1, 2)
+        p = np.column_stack([xy, np.ones(len(xy))]) @ h.T
+        in_front = p[:, 2] > 1e-9
+        q = (p[:, :2] / np.where(in_front, p[:, 2], 1.0)[:, None]).reshape(k, 4, 2)
+        front = in_front.reshape(k, 4).all(axis=1)
+        inside = front & (
+            (q[..., 0] >= 0) & (q[..., 1] >= 0) & (q[..., 0] < width_px) & (q[..., 1] < height_px)
+        ).all(axis=1)
+        sides = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+        wanted = inside & (sides >= min_side_px)
+        if wanted.any():
+            min_side = float(sides[wanted].min())
+        # Markers behind the camera say nothing; wildly extrapolated corners (a tiny marker
+        # predicting a far corner of a big board) only widen the window, clipped below.
+        pts = np.concatenate([found, q[front].reshape(-1, 2)])
+    lo = pts.min(axis=0)
+    hi = pts.max(axis=0)
+    # The board origin's image is the same point whichever markers were found; the mean of
+    # the corners found is the fallback when there is no homography.
+    centre = found.mean(axis=0)
+    if h is not None and abs(h[2, 2]) > 1e-12:
+        centre = h[:2, 2] / h[2, 2]
+    motion = np.zeros(2)
+    if previous is not None:
+        motion = centre - np.asarray(previous.centre_px)
+        if not np.all(np.isfinite(motion)) or float(np.abs(motion).max()) > max(width_px, height_px) / 4:
+            motion = np.zeros(2)
+    lo = lo + np.minimum(motion, 0.0) * 2.0
+    hi = hi + np.maximum(motion, 0.0) * 2.0
     size = float(max(hi - lo))
-    pad = margin * size + 16.0
+    pad = margin * size + 16.0 + float(np.abs(motion).max())
     region = Region(
         int(np.clip(np.floor(lo[0] - pad), 0, width_px)),
         int(np.clip(np.floor(lo[1] - pad), 0, height_px)),
@@ -117,7 +146,7 @@ def predict_board(
     if min_side is None:
         # Only markers found this frame to go by.
         min_side = min(d.side_px for d in on_board)
-    return BoardPrediction(region, min_side)
+    return BoardPrediction(region, min_side, (float(centre[0]), float(centre[1])))
 
 
 def choose_decimation(min_expected_side_px: float | None, min_side_after_px: float, max_factor: int) -> int:
