@@ -70,7 +70,7 @@ class NativeConfig:
     full_search_every: int = 15
     roi_margin: float = 0.2
     decimate: bool = True
-    max_decimation: int = 8
+    max_decimation: int = 4
     decimate_min_side_px: float = 20.0
 
 

@@ -109,8 +109,10 @@ class NativeDetector:
             found = self._candidates(image, pred.region, factor, window, times)
             dets = self._finish(image, [found], times)
             kind = "window" + (f"/{factor}" if factor > 1 else "")
-            if not self._has_board_marker(dets):
-                kind += "+full"  # lost in the window: search everything
+            if not pred.expected_ids.issubset(d.marker_id for d in dets):
+                # Lost in the window, or part of the board that should be seen is not: the
+                # board moved more than the window allowed for. Search everything.
+                kind += "+full"
                 full_due = True
         if full_due:
             dets = self._full_search(image, times)
@@ -175,7 +177,9 @@ class NativeDetector:
         t, times["blur"] = _lap(t, times["blur"])
         binary = adaptive_threshold(work, window)
         t, times["threshold"] = _lap(t, times["threshold"])
-        qf = QuadFilter(self._config.min_marker_side_px, float(max(crop.shape)), cfg.min_side_ratio)
+        # Decimated, a pixel of border is already several: keep quads one pixel off the edge.
+        border = 2.0 if factor == 1 else 1.0
+        qf = QuadFilter(self._config.min_marker_side_px, float(max(crop.shape)), cfg.min_side_ratio, 0.03, border)
         quads = find_quads(binary, qf)
         t, times["quads"] = _lap(t, times["quads"])
         means = warp_cells(crop, quads, cells)

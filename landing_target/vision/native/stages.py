@@ -207,7 +207,10 @@ def border_contrast(cell_means: F32) -> FloatArray:
         parts = [a[:, lo, lo + 1 : hi], a[:, hi, lo + 1 : hi], a[:, lo + 1 : hi, lo], a[:, lo + 1 : hi, hi]]
         return np.concatenate(parts, axis=1)
 
-    return np.asarray(np.median(ring(0), axis=1) - np.median(ring(1), axis=1), dtype=np.float64)
+    def median(a: F32) -> FloatArray:
+        return np.asarray(np.sort(a, axis=1)[:, a.shape[1] // 2], dtype=np.float64)
+
+    return median(ring(0)) - median(ring(1))
 
 
 def otsu_thresholds(values: F32) -> FloatArray:

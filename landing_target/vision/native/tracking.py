@@ -35,11 +35,15 @@ class Region:
 @dataclass(frozen=True)
 class BoardPrediction:
     """The window to search next and the shortest side (px) of the markers expected in it
-    (those fully in the image and at least the detectable size), None when none is."""
+    (those fully in the image and at least the detectable size), None when none is.
+    ``expected_ids`` are the markers that should certainly be found (well inside the image
+    and half as large again as the detectable size); the board's image centre gives the
+    motion to the next frame."""
 
     region: Region
     min_expected_side_px: float | None
     centre_px: tuple[float, float] = (0.0, 0.0)
+    expected_ids: frozenset[int] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -49,16 +53,16 @@ class BoardGeometry:
 
     ids: npt.NDArray[np.int64]
     corners_xy_m: FloatArray
+    id_list: tuple[int, ...] = ()
 
     def index(self, marker_id: int) -> int | None:
-        hits = np.flatnonzero(self.ids == marker_id)
-        return int(hits[0]) if len(hits) else None
+        return self.id_list.index(marker_id) if marker_id in self.id_list else None
 
 
 def board_geometry(board: BoardSpec) -> BoardGeometry:
     ids = np.array([m.marker_id for m in board.markers], dtype=np.int64)
     corners = np.stack([m.corners_board_m()[:, :2] for m in board.markers])
-    return BoardGeometry(ids, corners)
+    return BoardGeometry(ids, corners, tuple(int(i) for i in ids))
 
 
 def board_homography(geom: BoardGeometry, detections: tuple[MarkerDetection, ...]) -> FloatArray | None:
@@ -104,6 +108,7 @@ def predict_board(
     h = board_homography(geom, on_board)
     pts = found
     min_side: float | None = None
+    expected: frozenset[int] = frozenset()
     if h is not None:
         k = len(geom.ids)
         xy = geom.corners_xy_m.reshape(-1, 2)
@@ -118,6 +123,13 @@ def predict_board(
         wanted = inside & (sides >= min_side_px)
         if wanted.any():
             min_side = float(sides[wanted].min())
+        margin_px = 0.5 * sides[:, None]
+        well_inside = front & (
+            (q[..., 0] >= margin_px) & (q[..., 1] >= margin_px)
+            & (q[..., 0] < width_px - margin_px) & (q[..., 1] < height_px - margin_px)
+        ).all(axis=1)
+        sure = well_inside & (sides >= 1.5 * min_side_px)
+        expected = frozenset(int(i) for i in geom.ids[sure])
         # Markers behind the camera say nothing; wildly extrapolated corners (a tiny marker
         # predicting a far corner of a big board) only widen the window, clipped below.
         pts = np.concatenate([found, q[front].reshape(-1, 2)])
@@ -136,7 +148,8 @@ def predict_board(
     lo = lo + np.minimum(motion, 0.0) * 2.0
     hi = hi + np.maximum(motion, 0.0) * 2.0
     size = float(max(hi - lo))
-    pad = margin * size + 16.0 + float(np.abs(motion).max())
+    # Without a previous window the motion is unknown: twice the margin.
+    pad = (margin if previous is not None else 2.0 * margin) * size + 16.0 + float(np.abs(motion).max())
     region = Region(
         int(np.clip(np.floor(lo[0] - pad), 0, width_px)),
         int(np.clip(np.floor(lo[1] - pad), 0, height_px)),
@@ -146,7 +159,7 @@ def predict_board(
     if min_side is None:
         # Only markers found this frame to go by.
         min_side = min(d.side_px for d in on_board)
-    return BoardPrediction(region, min_side, (float(centre[0]), float(centre[1])))
+    return BoardPrediction(region, min_side, (float(centre[0]), float(centre[1])), expected)
 
 
 def choose_decimation(min_expected_side_px: float | None, min_side_after_px: float, max_factor: int) -> int:
