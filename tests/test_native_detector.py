@@ -70,7 +70,8 @@ def _score(cfg: Config, folder: Path, detector: object) -> tuple[int, int, int, 
             if m is None:
                 false += 1
                 continue
-            e = np.linalg.norm(d.corners_px - project_points(cam, m.corners_board_m() @ r.T + t.tvec_m), axis=1)
+            true_px = project_points(cam, m.corners_board_m() @ r.T + t.tvec_m)
+            e = np.linalg.norm(d.corners_px - true_px, axis=1)
             if e.max() > 3.0:
                 false += 1  # right id, wrong place: as bad as a wrong id for the pose
             else:
@@ -82,7 +83,8 @@ def test_descents_recall_false_ids_and_corner_error_against_cv2_aruco(
     descents: list[tuple[Config, Path]],
 ) -> None:
     for cfg, folder in descents:
-        vis, ocv_found, ocv_false, ocv_err = _score(cfg, folder, OpenCvDetector(cfg.detector, cfg.board, cfg.camera.model))
+        ocv = OpenCvDetector(cfg.detector, cfg.board, cfg.camera.model)
+        vis, ocv_found, ocv_false, ocv_err = _score(cfg, folder, ocv)
         for variant in ({"tracking": False, "decimate": False}, {}):
             v, found, false, err = _score(cfg, folder, _native(cfg, **variant))
             assert v == vis and vis > 20
@@ -134,7 +136,8 @@ def test_board_ids_only_rejects_other_markers(descents: list[tuple[Config, Path]
     only = NativeDetector(cfg.detector, others, cfg.camera.model)
     assert only.detect(frame.image) == ()
     assert len(only.codebook.ids) == 1
-    every = NativeDetector(replace(cfg.detector, native=NativeConfig(board_ids_only=False)), others, cfg.camera.model)
+    general = replace(cfg.detector, native=NativeConfig(board_ids_only=False))
+    every = NativeDetector(general, others, cfg.camera.model)
     assert {d.marker_id for d in every.detect(frame.image)} & cfg.board.ids
     assert len(every.codebook.ids) == 50
 
@@ -172,12 +175,13 @@ def test_prediction_window_and_decimation() -> None:
     assert pred is not None
     r = pred.region
     big = to_px(board.markers[1].corners_board_m()[:, :2])  # not seen, still in the window
-    assert r.x0 <= big[:, 0].min() and big[:, 0].max() < r.x1 and r.y0 <= big[:, 1].min() and big[:, 1].max() < r.y1
+    assert r.x0 <= big[:, 0].min() and big[:, 0].max() < r.x1
+    assert r.y0 <= big[:, 1].min() and big[:, 1].max() < r.y1
     assert pred.min_expected_side_px == pytest.approx(50.0, abs=0.01)
     assert pred.expected_ids == {0, 1}
     assert pred.centre_px == pytest.approx((600.0, 300.0))
     # The board moved 30 px right: the next window leads it.
-    moved = (MarkerDetection(0, seen[0].corners_px + [30.0, 0.0]),)
+    moved = (MarkerDetection(0, seen[0].corners_px + np.array([30.0, 0.0])),)
     nxt = predict_board(geom, moved, 1280, 720, 12.0, 0.2, pred)
     assert nxt is not None and nxt.region.x1 - r.x1 > 30
     assert predict_board(geom, (MarkerDetection(7, seen[0].corners_px),), 1280, 720, 12.0, 0.2) is None
@@ -218,7 +222,8 @@ def test_native_config_keys(tmp_path: Path, configs: Path) -> None:
     f.write_text(good)
     cfg = load_config(f)
     n = cfg.detector.native
-    assert cfg.detector.backend == "native" and not n.tracking and n.blur_sigma_px == 0.0 and n.refine == "subpix"
+    assert cfg.detector.backend == "native" and not n.tracking
+    assert n.blur_sigma_px == 0.0 and n.refine == "subpix"
     assert n.full_search_every == 5 and n.max_decimation == 2 and n.decimate
     assert load_config(configs / "nested_pad.toml").detector.native == NativeConfig()
     for bad, key in (
@@ -234,7 +239,7 @@ def test_native_config_keys(tmp_path: Path, configs: Path) -> None:
 def test_subpix_and_none_refinement_options(descents: list[tuple[Config, Path]]) -> None:
     cfg, folder = descents[0]
     _, _, false_l, err_l = _score(cfg, folder, _native(cfg, refine="lines"))
-    _, _, false_n, err_n = _score(cfg, folder, _native(cfg, refine="none"))
+    _, _, _, err_n = _score(cfg, folder, _native(cfg, refine="none"))
     _, _, false_s, err_s = _score(cfg, folder, _native(cfg, refine="subpix"))
     assert false_l == false_s == 0
     assert np.median(err_l) < np.median(err_s) and np.median(err_l) < np.median(err_n)
@@ -249,6 +254,9 @@ _KNOWN_IDS = {  # id sets of scenes whose markers OpenCV's reference does not li
     "dc_charuco_5x5": set(range(12)),
     "ocv_charuco_5x7": set(range(17)),
 }
+
+
+_PREFIXES = ("ocv_singlemarkers", "ocv_charuco", "aruco1", "ubiq", "swat", "jl", "duckie", "dc")
 
 
 def _family(name: str) -> str:
@@ -274,14 +282,15 @@ def _corpus_spec(corpus: Path, rel: str) -> BoardSpec:
             "jl": "DICT_APRILTAG_36h11",
             "duckie": "DICT_APRILTAG_36h11",
             "dc": "DICT_4X4_50",
-        }[next(k for k in ("ocv_singlemarkers", "ocv_charuco", "aruco1", "ubiq", "swat", "jl", "duckie", "dc") if n.startswith(k))]
+        }[next(k for k in _PREFIXES if n.startswith(k))]
     return BoardSpec(name, file, (MarkerSpec(0, (0.0, 0.0), 1.0),), "markers")
 
 
 def test_real_corpus_against_cv2_aruco(corpus: Path) -> None:
     ref = json.loads((corpus / "reference_detections.json").read_text())["files"]
     labels: dict[str, set[int]] = {}
-    for line in (corpus / "third_party_reference" / "swat_mapping_feb_2014_groundtruth_ids.txt").read_text().splitlines():
+    label_file = corpus / "third_party_reference" / "swat_mapping_feb_2014_groundtruth_ids.txt"
+    for line in label_file.read_text().splitlines():
         parts = line.split()
         if parts:
             labels[parts[0].split(".")[0]] = {int(x) for x in parts[1:]}

@@ -224,7 +224,7 @@ def test_remove_duplicates_keeps_outer_contours_and_embedded_markers() -> None:
     outer = QUAD
     inner = QUAD.mean(axis=0) + 0.85 * (QUAD - QUAD.mean(axis=0))  # inner contour of the ring
     embedded = QUAD.mean(axis=0) + 0.12 * (QUAD - QUAD.mean(axis=0))  # printed in a cell
-    other = QUAD + [150.0, 0.0]
+    other = QUAD + np.array([150.0, 0.0])
     quads = np.stack([inner, outer, embedded, other])
     keep = remove_duplicates(np.array([1, 1, 9, 2]), quads)
     assert keep.tolist() == [1, 2, 3]

@@ -179,7 +179,8 @@ class NativeDetector:
         t, times["threshold"] = _lap(t, times["threshold"])
         # Decimated, a pixel of border is already several: keep quads one pixel off the edge.
         border = 2.0 if factor == 1 else 1.0
-        qf = QuadFilter(self._config.min_marker_side_px, float(max(crop.shape)), cfg.min_side_ratio, 0.03, border)
+        min_side = self._config.min_marker_side_px
+        qf = QuadFilter(min_side, float(max(crop.shape)), cfg.min_side_ratio, 0.03, border)
         quads = find_quads(binary, qf)
         t, times["quads"] = _lap(t, times["quads"])
         means = warp_cells(crop, quads, cells)
