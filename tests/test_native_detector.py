@@ -332,3 +332,17 @@ def test_real_corpus_against_cv2_aruco(corpus: Path) -> None:
 
 def test_package_exports_only_the_detector() -> None:
     assert native_pkg.__all__ == ["NativeDetector"]
+
+
+def test_degenerate_images_give_no_markers(configs: Path) -> None:
+    cfg = load_config(configs / "nested_pad.toml")
+    det = NativeDetector(cfg.detector, cfg.board, cfg.camera.model)
+    rng = np.random.default_rng(8)
+    for img in (
+        np.zeros((5, 5), np.uint8),  # too small for any pass
+        np.full((720, 1280), 255, np.uint8),
+        rng.integers(0, 256, (720, 1280)).astype(np.uint8),  # noise: no false markers
+        np.zeros((240, 320, 3), np.uint8),  # colour input is converted, not rejected
+    ):
+        assert det.detect(img) == ()
+        assert det.last_search == "full"

@@ -203,6 +203,8 @@ class NativeDetector:
     ) -> tuple[MarkerDetection, ...]:
         """Merge the passes' candidates: duplicates out, corners refined, marker order."""
         t = time.perf_counter_ns()
+        if not passes:  # an image too small for any pass
+            return ()
         ids = np.concatenate([p.ids for p in passes])
         if len(ids) == 0:
             return ()
