@@ -346,3 +346,24 @@ def test_degenerate_images_give_no_markers(configs: Path) -> None:
     ):
         assert det.detect(img) == ()
         assert det.last_search == "full"
+
+
+def test_tracking_window_costs_less_than_a_full_search(descents: list[tuple[Config, Path]]) -> None:
+    """A hovering vehicle (the same view again and again): the window search must be cheaper
+    than the full-frame search, by CPU time of this process (robust to other load)."""
+    import time
+
+    cfg, folder = descents[0]
+    frame = list(RecordingSource(folder))[2].image
+    cost = {}
+    variants = (("full", {"tracking": False}), ("window", {"tracking": True, "full_search_every": 1000}))
+    for label, kw in variants:
+        det = _native(cfg, **kw)
+        det.detect(frame)  # warm up; for tracking this is the full search that finds the board
+        t = time.process_time_ns()
+        for _ in range(8):
+            assert det.detect(frame)
+        cost[label] = time.process_time_ns() - t
+        if label == "window":
+            assert det.last_search.startswith("window")
+    assert cost["window"] < 0.85 * cost["full"], cost
