@@ -55,8 +55,10 @@ class Pipeline:
         return cam
 
     def reset(self) -> None:
-        """Forget the previous pose (after a gap, or when the target was lost)."""
+        """Forget the previous pose and the detector's tracking (after a gap in the frames)."""
         self._prior = None
+        if self._detector is not None:
+            self._detector.reset()
 
     def process(self, frame: Frame, decode_ns: int = 0) -> FrameResult:
         camera = self.camera_for(frame.width_px, frame.height_px)

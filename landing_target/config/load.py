@@ -134,15 +134,19 @@ def _board(t: Table) -> BoardSpec:
 
 def _detector(t: Table) -> DetectorConfig:
     backend = t.str("backend", "opencv", choices=("opencv", "native"))
-    refine = t.str("corner_refinement", "subpix", choices=("none", "subpix", "contour", "apriltag", "lines"))
-    min_side = t.float("min_marker_side_px", 12.0, 4.0, 10000.0)
-    windows = t.ints("adaptive_window_px", (7, 23), 3, 301)
+    refine = t.str("corner_refinement", "lines", choices=("none", "subpix", "contour", "apriltag", "lines"))
+    min_side = t.float("min_marker_side_px", 6.0, 4.0, 10000.0)
+    windows = t.ints("adaptive_window_px", (3, 13, 23), 3, 301)
     if not windows or any(w % 2 == 0 for w in windows):
         raise t.error("adaptive_window_px", f"expected a non-empty list of odd window sizes, got {list(windows)}")
+    track = t.bool("track_roi", True)
+    interval = t.int("full_search_interval", 15, min_value=1, max_value=10000)
+    decimate = t.bool("decimate", True)
+    dec_side = t.float("decimated_min_side_px", 24.0, 12.0, 1000.0)
     p = t.table("opencv")
     params = []
     probe = cv2.aruco.DetectorParameters()
-    for name in p.keys():
+    for name in p.keys():  # noqa: SIM118 - Table.keys() lists the unread keys
         if not hasattr(probe, name) or name.startswith("_") or callable(getattr(probe, name)):
             raise p.error(name, "not a cv2.aruco.DetectorParameters field")
         current = getattr(probe, name)
@@ -154,7 +158,9 @@ def _detector(t: Table) -> DetectorConfig:
             params.append((name, p.float(name)))
     p.finish()
     t.finish()
-    return DetectorConfig(backend, refine, min_side, windows, tuple(params))
+    return DetectorConfig(
+        backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side
+    )
 
 
 def _pose(t: Table) -> PoseConfig:

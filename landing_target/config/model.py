@@ -45,13 +45,24 @@ class DetectorConfig:
 
     ``backend`` picks the detector ("opencv" is cv2.aruco). ``opencv_params`` are raw
     ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults.
+
+    Board-aware speed-ups (a general-purpose detector cannot make them):
+    ``track_roi`` searches only around where the board was in the previous frame, with a
+    full-frame search every ``full_search_interval`` frames and whenever the board is lost;
+    ``decimate`` searches a downscaled image when the markers seen last were large (the smallest
+    stays at least ``decimated_min_side_px`` after scaling). Corners are always refined at full
+    resolution.
     """
 
     backend: Literal["opencv", "native"] = "opencv"
-    corner_refinement: CornerRefinement = "subpix"
-    min_marker_side_px: float = 12.0
-    adaptive_window_px: tuple[int, ...] = (7, 23)
+    corner_refinement: CornerRefinement = "lines"
+    min_marker_side_px: float = 6.0
+    adaptive_window_px: tuple[int, ...] = (3, 13, 23)
     opencv_params: tuple[tuple[str, float | int | bool], ...] = ()
+    track_roi: bool = True
+    full_search_interval: int = 15
+    decimate: bool = True
+    decimated_min_side_px: float = 24.0
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ file, the dotted key, the bad value and what is allowed.
 
 from __future__ import annotations
 
+import builtins
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,22 +26,22 @@ def _show(value: object) -> str:
 class Table:
     """A view of one TOML table with the file it came from and its dotted name."""
 
-    def __init__(self, data: dict[str, Any], file: Path, prefix: str = "") -> None:
+    def __init__(self, data: dict[builtins.str, Any], file: Path, prefix: builtins.str = "") -> None:
         self._data = dict(data)
         self.file = file
         self.prefix = prefix
 
     # -- helpers ---------------------------------------------------------------------------
-    def key(self, name: str) -> str:
+    def key(self, name: builtins.str) -> builtins.str:
         return f"{self.prefix}.{name}" if self.prefix else name
 
-    def error(self, name: str, message: str) -> ConfigError:
+    def error(self, name: builtins.str, message: builtins.str) -> ConfigError:
         return ConfigError(str(self.file), self.key(name), message)
 
-    def has(self, name: str) -> bool:
+    def has(self, name: builtins.str) -> builtins.bool:
         return name in self._data
 
-    def _take(self, name: str, default: Any) -> Any:
+    def _take(self, name: builtins.str, default: Any) -> Any:
         if name in self._data:
             return self._data.pop(name)
         if default is _MISSING:
@@ -53,7 +54,7 @@ class Table:
             raise self.error(name, f"unknown key (value {_show(value)})")
 
     # -- scalars ---------------------------------------------------------------------------
-    def str(self, name: str, default: Any = _MISSING, choices: Sequence[str] | None = None) -> Any:
+    def str(self, name: builtins.str, default: Any = _MISSING, choices: Sequence[builtins.str] | None = None) -> Any:
         value = self._take(name, default)
         if value is default and default is not _MISSING:
             return value
@@ -63,7 +64,7 @@ class Table:
             raise self.error(name, f"{_show(value)} is not one of {', '.join(choices)}")
         return value
 
-    def bool(self, name: str, default: Any = _MISSING) -> Any:
+    def bool(self, name: builtins.str, default: Any = _MISSING) -> Any:
         value = self._take(name, default)
         if not isinstance(value, bool):
             raise self.error(name, f"expected true or false, got {_show(value)}")
@@ -71,10 +72,10 @@ class Table:
 
     def int(
         self,
-        name: str,
+        name: builtins.str,
         default: Any = _MISSING,
-        min_value: int | None = None,
-        max_value: int | None = None,
+        min_value: builtins.int | None = None,
+        max_value: builtins.int | None = None,
     ) -> Any:
         value = self._take(name, default)
         if value is None and default is None:
@@ -86,16 +87,16 @@ class Table:
 
     def float(
         self,
-        name: str,
+        name: builtins.str,
         default: Any = _MISSING,
-        min_value: float | None = None,
-        max_value: float | None = None,
-        min_exclusive: bool = False,
+        min_value: builtins.float | None = None,
+        max_value: builtins.float | None = None,
+        min_exclusive: builtins.bool = False,
     ) -> Any:
         value = self._take(name, default)
         if value is None and default is None:
             return None
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if isinstance(value, bool) or not isinstance(value, int | builtins.float):
             raise self.error(name, f"expected a number, got {_show(value)}")
         value = float(value)
         if not math.isfinite(value):
@@ -106,27 +107,29 @@ class Table:
         return value
 
     def _check_range(
-        self, name: str, value: float, lo: float | None, hi: float | None
+        self, name: builtins.str, value: builtins.float, lo: builtins.float | None, hi: builtins.float | None
     ) -> None:
         if (lo is not None and value < lo) or (hi is not None and value > hi):
             lo_s = "-inf" if lo is None else f"{lo:g}"
             hi_s = "inf" if hi is None else f"{hi:g}"
             raise self.error(name, f"{value:g} is out of range [{lo_s}, {hi_s}]")
 
-    def floats(self, name: str, length: int, default: Any = _MISSING) -> Any:
+    def floats(self, name: builtins.str, length: builtins.int, default: Any = _MISSING) -> Any:
         value = self._take(name, default)
         if value is default and default is not _MISSING:
             return value
         if (
             not isinstance(value, list)
             or len(value) != length
-            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            or not all(isinstance(v, int | builtins.float) and not isinstance(v, bool) for v in value)
             or not all(math.isfinite(float(v)) for v in value)
         ):
             raise self.error(name, f"expected a list of {length} finite numbers, got {_show(value)}")
         return tuple(float(v) for v in value)
 
-    def ints(self, name: str, default: Any = _MISSING, min_value: int = 0, max_value: int = 2**31) -> Any:
+    def ints(
+        self, name: builtins.str, default: Any = _MISSING, min_value: builtins.int = 0, max_value: builtins.int = 2**31
+    ) -> Any:
         value = self._take(name, default)
         if value is default and default is not _MISSING:
             return tuple(value)
@@ -136,11 +139,11 @@ class Table:
             raise self.error(name, f"expected a list of integers in [{min_value}, {max_value}], got {_show(value)}")
         return tuple(value)
 
-    def keys(self) -> list[str]:
+    def keys(self) -> list[builtins.str]:
         """The keys not read yet."""
         return list(self._data)
 
-    def strs(self, name: str, default: Any = _MISSING) -> Any:
+    def strs(self, name: builtins.str, default: Any = _MISSING) -> Any:
         value = self._take(name, default)
         if value is default and default is not _MISSING:
             return value
@@ -148,7 +151,7 @@ class Table:
             raise self.error(name, f"expected a list of strings, got {_show(value)}")
         return tuple(value)
 
-    def path(self, name: str, default: Any = _MISSING, must_exist: bool = True) -> Any:
+    def path(self, name: builtins.str, default: Any = _MISSING, must_exist: builtins.bool = True) -> Any:
         """A path, relative to the config file's folder when not absolute."""
         value = self.str(name, default)
         if value is None or (value is default and default is not _MISSING):
@@ -161,13 +164,13 @@ class Table:
         return path
 
     # -- nesting ---------------------------------------------------------------------------
-    def table(self, name: str, required: bool = False) -> Table:
+    def table(self, name: builtins.str, required: builtins.bool = False) -> Table:
         value = self._take(name, _MISSING if required else {})
         if not isinstance(value, dict):
             raise self.error(name, f"expected a table, got {_show(value)}")
         return Table(value, self.file, self.key(name))
 
-    def tables(self, name: str) -> list[Table]:
+    def tables(self, name: builtins.str) -> list[Table]:
         value = self._take(name, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.error(name, "expected an array of tables ([[...]] entries)")

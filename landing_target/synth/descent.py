@@ -31,7 +31,7 @@ def r_ned_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
     ry = np.array([[cp, 0, sp], [0, 1.0, 0], [-sp, 0, cp]])
     rx = np.array([[1.0, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return rz @ ry @ rx
+    return np.asarray(rz @ ry @ rx, dtype=np.float64)
 
 
 @dataclass(frozen=True)

@@ -133,7 +133,7 @@ class BoardRenderer:
 
     def render_linear(self, rvec: FloatArray, tvec_m: FloatArray, white: float = 1.0, black: float = 0.0) -> F32:
         """Reflectance image in [black, white] (float32, full resolution, before lighting)."""
-        r, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+        r = np.asarray(cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))[0], dtype=np.float64)
         t = np.asarray(tvec_m, dtype=np.float64).reshape(3)
         h = np.column_stack([r[:, 0], r[:, 1], t])
         hinv = np.linalg.inv(h)
@@ -166,7 +166,7 @@ class BoardRenderer:
                 patch = big[q0:q1, p0:p1]
                 patch[inside] = np.where(vals[inside] > 0, np.float32(white), np.float32(black))
         out = big.reshape(self.camera.height_px, s, self.camera.width_px, s).mean(axis=(1, 3))
-        return out.astype(np.float32)
+        return np.asarray(out, dtype=np.float32)
 
     def render(
         self, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator
@@ -178,22 +178,25 @@ class BoardRenderer:
             img = self._occlude(img, rvec, tvec_m, look, rng)
         if look.gradient:
             yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32)
-            d = (xx / ww - 0.5) * math.cos(look.gradient_angle_rad) + (yy / hh - 0.5) * math.sin(look.gradient_angle_rad)
+            ang = look.gradient_angle_rad
+            d = (xx / ww - 0.5) * math.cos(ang) + (yy / hh - 0.5) * math.sin(ang)
             img = img * (1.0 + look.gradient * d)
         img = img * look.brightness
         if look.blur_sigma_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), look.blur_sigma_px)
+            img = np.asarray(cv2.GaussianBlur(img, (0, 0), look.blur_sigma_px), dtype=np.float32)
         if look.motion_blur_px >= 1.0:
             n = int(math.ceil(look.motion_blur_px)) | 1
             kernel = np.zeros((n, n), dtype=np.float32)
             c = n // 2
             for i in range(n):
                 a = (i - c) * look.motion_blur_px / max(n - 1, 1)
-                kernel[int(round(c + a * math.sin(look.motion_angle_rad))), int(round(c + a * math.cos(look.motion_angle_rad)))] = 1
-            img = cv2.filter2D(img, -1, kernel / kernel.sum())
+                row = int(round(c + a * math.sin(look.motion_angle_rad)))
+                col = int(round(c + a * math.cos(look.motion_angle_rad)))
+                kernel[row, col] = 1
+            img = np.asarray(cv2.filter2D(img, -1, kernel / kernel.sum()), dtype=np.float32)
         if look.noise_sigma > 0:
             img = img + rng.normal(0.0, look.noise_sigma, img.shape).astype(np.float32)
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        return np.asarray(np.clip(np.rint(img), 0, 255), dtype=np.uint8)
 
     def _occlude(self, img: F32, rvec: FloatArray, tvec: FloatArray, look: Appearance, rng: np.random.Generator) -> F32:
         """Cover part of the board with a shadow (darker) or an object (flat grey)."""

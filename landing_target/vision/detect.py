@@ -23,6 +23,10 @@ class Detector(Protocol):
         """All markers of the dictionary found in ``image``, sorted by id."""
         ...
 
+    def reset(self) -> None:
+        """Forget any frame-to-frame state (the next frame is searched in full)."""
+        ...
+
 
 def make_detector(config: DetectorConfig, board: BoardSpec, camera: CameraModel | None = None) -> Detector:
     """Build the configured backend once (dictionaries and parameters are reused per frame)."""

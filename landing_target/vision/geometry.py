@@ -31,7 +31,7 @@ def r_body_cam(mount: MountConfig) -> FloatArray:
     Positive yaw turns the camera clockwise seen from above (about body +z, down), so the top
     of the image points ``yaw_deg`` to the right of the nose.
     """
-    return rot_z(math.radians(mount.yaw_deg)) @ R_BODY_CAM_DOWN
+    return np.asarray(rot_z(math.radians(mount.yaw_deg)) @ R_BODY_CAM_DOWN, dtype=np.float64)
 
 
 def los_angles(v_frd: FloatArray) -> tuple[float, float]:

@@ -72,7 +72,7 @@ def _single_marker(
 ) -> tuple[PoseSolution, PoseSolution | None, float]:
     h = size_m / 2.0
     obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+    n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
         obj, img.reshape(4, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
     offset = np.array([center_m[0], center_m[1], 0.0])
@@ -81,7 +81,8 @@ def _single_marker(
         rvec = np.asarray(rvecs[i], dtype=np.float64).reshape(3)
         r, _ = cv2.Rodrigues(rvec)
         tvec = np.asarray(tvecs[i], dtype=np.float64).reshape(3) - r @ offset
-        sols.append(PoseSolution(rvec, tvec, _rms(obj, img, rvecs[i], tvecs[i], k)))
+        rms = _rms(obj, img, np.asarray(rvecs[i], dtype=np.float64), np.asarray(tvecs[i], dtype=np.float64), k)
+        sols.append(PoseSolution(rvec, tvec, rms))
     sols.sort(key=lambda s: s.reproj_rms_px)
     best = sols[0]
     alt = sols[1] if len(sols) > 1 else None

@@ -1,14 +1,14 @@
-"""Sub-pixel corner refinement by fitting straight lines to a marker's four edges.
+"""Sub-pixel corner refinement by fitting straight lines to the markers' four edges.
 
 A corner found from a contour sits on the pixel grid, and ``cornerSubPix`` looks only at a small
 window around it, where the marker's inner bits disturb the gradient. The outer edges of the
-black border, on the other hand, are long straight lines between a white quiet zone and black:
+black border, on the other hand, are long straight lines between the white quiet zone and black:
 sampling many sub-pixel edge positions along each edge, fitting a line through them and
 intersecting neighbouring lines uses the whole edge (the approach of AprilTag's quad fitting).
 
 With a camera model the edge points are undistorted before the fit (a straight edge is straight
 only in the ideal image) and the intersections are distorted back, so the result stays in
-pixels of the image given.
+pixels of the image given. All markers of a frame are refined in one vectorised pass.
 """
 
 from __future__ import annotations
@@ -23,78 +23,134 @@ from landing_target.types import FloatArray, ImageU8
 
 PointMap = Callable[[FloatArray], FloatArray]
 
+SAMPLES_PER_EDGE = 16
+OFFSETS_PER_SAMPLE = 13
+MIN_CONTRAST = 8.0
+
 
 def _edge_points(
-    image: ImageU8, quad: FloatArray, edge: int, cell_px: float
-) -> FloatArray | None:
-    p0 = quad[edge]
-    p1 = quad[(edge + 1) % 4]
+    image: ImageU8, quads: FloatArray, bits_per_side: int, initial_error_px: float = 1.0
+) -> tuple[FloatArray, np.ndarray]:
+    """Sub-pixel edge positions: (M, 4, S, 2) points and an (M, 4, S) validity mask."""
+    p0 = quads
+    p1 = np.roll(quads, -1, axis=1)
     vec = p1 - p0
-    length = float(np.hypot(*vec))
-    if length < 6.0:
-        return None
-    d = vec / length
-    n = np.array([-d[1], d[0]])
-    centre = quad.mean(axis=0)
-    if np.dot(n, (p0 + p1) / 2 - centre) < 0:
-        n = -n  # point outward, toward the white quiet zone
+    length = np.linalg.norm(vec, axis=2)  # (M, 4)
+    d = vec / np.maximum(length, 1e-9)[..., None]
+    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    centre = quads.mean(axis=1, keepdims=True)
+    outward = np.sum(n * ((p0 + p1) / 2 - centre), axis=2) < 0
+    n = np.where(outward[..., None], -n, n)  # point toward the white quiet zone
+    side = length.min(axis=1)
     # The search must stay within the black border (one cell wide) on the inside.
-    reach = float(np.clip(0.45 * cell_px, 1.2, 6.0))
-    step = 0.25
-    offsets = np.arange(-reach, reach + 1e-9, step)
-    n_samples = int(np.clip(length / 2.0, 6, 48))
-    ts = np.linspace(0.12, 0.88, n_samples)
-    base = p0[None, :] + ts[:, None] * vec[None, :]
-    pts = base[:, None, :] + offsets[None, :, None] * n[None, None, :]
-    mapx = pts[..., 0].astype(np.float32)
-    mapy = pts[..., 1].astype(np.float32)
-    prof = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    # ... but must also cover the initial corners' error.
+    reach = np.clip(np.maximum(0.45 * side / bits_per_side, 1.5 * initial_error_px), 1.2, 8.0)  # (M,)
+    unit = np.linspace(-1.0, 1.0, OFFSETS_PER_SAMPLE)
+    offsets = reach[:, None] * unit[None, :]  # (M, K)
+    step = 2.0 * reach / (OFFSETS_PER_SAMPLE - 1)
+    ts = np.linspace(0.12, 0.88, SAMPLES_PER_EDGE)
+    base = p0[:, :, None, :] + ts[None, None, :, None] * vec[:, :, None, :]  # (M,4,S,2)
+    m = quads.shape[0]
+    rows = m * 4 * SAMPLES_PER_EDGE
+    off = np.repeat(offsets.astype(np.float32), 4 * SAMPLES_PER_EDGE, axis=0)  # (rows, K)
+    nx = np.repeat(n[..., 0].astype(np.float32).ravel(), SAMPLES_PER_EDGE)[:, None]
+    ny = np.repeat(n[..., 1].astype(np.float32).ravel(), SAMPLES_PER_EDGE)[:, None]
+    bx = base[..., 0].astype(np.float32).reshape(rows, 1)
+    by = base[..., 1].astype(np.float32).reshape(rows, 1)
+    mapx = bx + off * nx
+    mapy = by + off * ny
+    prof = cv2.remap(image, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
     # Intensity rises from the black border (inside, negative offset) to white (outside).
-    grad = np.diff(prof, axis=1)
+    grad = prof[:, 1:] - prof[:, :-1]
     k = np.argmax(grad, axis=1)
-    rows = np.arange(n_samples)
-    good = (k > 0) & (k < grad.shape[1] - 1)
-    contrast = prof[:, -1] - prof[:, 0]
-    good &= contrast > 8.0
-    if good.sum() < 4:
-        return None
-    g0 = grad[rows[good], k[good] - 1]
-    g1 = grad[rows[good], k[good]]
-    g2 = grad[rows[good], k[good] + 1]
+    kk = np.clip(k, 1, grad.shape[1] - 2)
+    r = np.arange(rows)
+    g0 = grad[r, kk - 1]
+    g1 = grad[r, kk]
+    g2 = grad[r, kk + 1]
     denom = g0 - 2 * g1 + g2
-    frac = np.where(np.abs(denom) > 1e-9, 0.5 * (g0 - g2) / np.where(denom == 0, 1, denom), 0.0)
-    frac = np.clip(frac, -0.5, 0.5)
-    # grad[j] lies between offsets[j] and offsets[j+1].
-    pos = offsets[k[good]] + step * (0.5 + frac)
-    return np.asarray(base[good] + pos[:, None] * n[None, :], dtype=np.float64)
+    big = np.abs(denom) > 1e-6
+    frac = np.clip(np.where(big, 0.5 * (g0 - g2) / np.where(big, denom, 1.0), 0.0), -0.5, 0.5)
+    valid = (k > 0) & (k < grad.shape[1] - 1) & ((prof[:, -1] - prof[:, 0]) > MIN_CONTRAST)
+    # grad[j] lies between offsets[j] and offsets[j + 1].
+    step_r = np.repeat(step, 4 * SAMPLES_PER_EDGE)
+    pos = off[:, 0] + step_r * (kk + 0.5 + frac)
+    edge = np.stack([bx[:, 0] + pos * nx[:, 0], by[:, 0] + pos * ny[:, 0]], axis=1).astype(np.float64)
+    edge = edge.reshape(m, 4, SAMPLES_PER_EDGE, 2)
+    valid = valid.reshape(m, 4, SAMPLES_PER_EDGE)
+    return edge, valid
 
 
-def _fit_line(points: FloatArray) -> tuple[FloatArray, FloatArray] | None:
-    """Total-least-squares line (point, unit direction) with one pass of outlier removal."""
-    pts = points
+def _fit_lines(points: FloatArray, valid: np.ndarray) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Weighted total-least-squares lines for (E, S, 2) points: centre, direction, ok mask.
+
+    Closed form for 2-D (the principal axis of the scatter). A second pass drops points more
+    than three mean absolute residuals (at least 0.1 px) from the first line: edge samples that
+    caught a neighbouring marker or a specular patch.
+    """
+    w = valid.astype(np.float64)
+    x = points[..., 0]
+    y = points[..., 1]
     for _ in range(2):
-        if len(pts) < 3:
-            return None
-        c = pts.mean(axis=0)
-        _, _, vt = np.linalg.svd(pts - c)
-        direction = vt[0]
-        normal = vt[1]
-        resid = np.abs((pts - c) @ normal)
-        scale = max(1e-6, 2.5 * float(np.median(resid)) * 1.4826)
-        keep = resid <= max(scale, 1e-9)
-        if keep.all():
-            break
-        pts = pts[keep]
-    return c, direction
+        sw = w.sum(axis=1)
+        ok = sw >= 4
+        inv = 1.0 / np.maximum(sw, 1.0)
+        cx = (w * x).sum(axis=1) * inv
+        cy = (w * y).sum(axis=1) * inv
+        dx = x - cx[:, None]
+        dy = y - cy[:, None]
+        sxx = (w * dx * dx).sum(axis=1)
+        syy = (w * dy * dy).sum(axis=1)
+        sxy = (w * dx * dy).sum(axis=1)
+        theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        ux, uy = np.cos(theta), np.sin(theta)
+        resid = np.abs(dx * uy[:, None] - dy * ux[:, None])
+        mean_abs = (w * resid).sum(axis=1) * inv
+        w = w * (resid <= np.maximum(3.0 * mean_abs, 0.1)[:, None])
+    return np.stack([cx, cy], axis=1), np.stack([ux, uy], axis=1), ok
 
 
-def _intersect(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray]) -> FloatArray | None:
-    (pa, da), (pb, db) = a, b
-    m = np.array([[da[0], -db[0]], [da[1], -db[1]]])
-    if abs(np.linalg.det(m)) < 1e-6:
-        return None
-    t = np.linalg.solve(m, pb - pa)
-    return np.asarray(pa + t[0] * da, dtype=np.float64)
+def refine_quads_lines(
+    image: ImageU8,
+    quads_px: FloatArray,
+    bits_per_side: int = 6,
+    to_ideal: PointMap | None = None,
+    to_pixels: PointMap | None = None,
+    max_shift_px: float = 4.0,
+    initial_error_px: float = 1.0,
+) -> FloatArray:
+    """Refine (M, 4, 2) quads (corners in OpenCV order); a quad whose fit fails is kept as given.
+
+    ``bits_per_side`` is the marker's cells across including the border (marker size + 2); it
+    bounds how far inward an edge search may look. ``to_ideal``/``to_pixels`` map Nx2 pixel
+    points to an undistorted plane and back. ``initial_error_px`` is how far off the given
+    corners may be (more than a pixel after a downscaled search).
+    """
+    quads = np.asarray(quads_px, dtype=np.float64).reshape(-1, 4, 2)
+    m = quads.shape[0]
+    if m == 0:
+        return quads
+    edge, valid = _edge_points(image, quads, bits_per_side, initial_error_px)
+    if to_ideal is not None:
+        edge = to_ideal(edge.reshape(-1, 2)).reshape(edge.shape)
+    c, direction, ok = _fit_lines(edge.reshape(m * 4, SAMPLES_PER_EDGE, 2), valid.reshape(m * 4, SAMPLES_PER_EDGE))
+    c = c.reshape(m, 4, 2)
+    direction = direction.reshape(m, 4, 2)
+    ok = np.asarray(ok.reshape(m, 4).all(axis=1))
+    # Corner k is where edge k-1 (corner k-1 -> k) meets edge k (corner k -> k+1).
+    ca, da = np.roll(c, 1, axis=1), np.roll(direction, 1, axis=1)
+    cb, db = c, direction
+    det = da[..., 0] * (-db[..., 1]) - (-db[..., 0]) * da[..., 1]
+    rhs = cb - ca
+    safe = np.abs(det) > 1e-6
+    t = (rhs[..., 0] * (-db[..., 1]) - (-db[..., 0]) * rhs[..., 1]) / np.where(safe, det, 1.0)
+    corners = ca + t[..., None] * da
+    ok &= safe.all(axis=1)
+    if to_pixels is not None:
+        corners = to_pixels(corners.reshape(-1, 2)).reshape(m, 4, 2)
+    shift = np.linalg.norm(corners - quads, axis=2).max(axis=1)
+    ok &= np.isfinite(corners).all(axis=(1, 2)) & (shift <= max_shift_px)
+    return np.where(ok[:, None, None], corners, quads)
 
 
 def refine_corners_lines(
@@ -103,40 +159,11 @@ def refine_corners_lines(
     bits_per_side: int = 6,
     to_ideal: PointMap | None = None,
     to_pixels: PointMap | None = None,
-    max_shift_px: float = 3.0,
+    max_shift_px: float = 4.0,
 ) -> FloatArray:
-    """Refined 4x2 corners in the same order; the input is returned where a fit fails.
-
-    ``bits_per_side`` is the marker's cells across including the border (marker size + 2); it
-    bounds how far inward an edge search may look. ``to_ideal``/``to_pixels`` map Nx2 pixel
-    points to an undistorted plane and back.
-    """
-    quad = np.asarray(quad_px, dtype=np.float64).reshape(4, 2)
-    side = float(np.min(np.linalg.norm(quad - np.roll(quad, -1, axis=0), axis=1)))
-    cell = side / max(3, bits_per_side)
-    lines = []
-    for edge in range(4):
-        pts = _edge_points(image, quad, edge, cell)
-        if pts is None:
-            return quad
-        if to_ideal is not None:
-            pts = to_ideal(pts)
-        line = _fit_line(pts)
-        if line is None:
-            return quad
-        lines.append(line)
-    out = np.empty((4, 2))
-    for corner in range(4):
-        # Corner k is where edge k-1 (from corner k-1 to k) meets edge k (from k to k+1).
-        p = _intersect(lines[(corner - 1) % 4], lines[corner])
-        if p is None:
-            return quad
-        out[corner] = p
-    if to_pixels is not None:
-        out = to_pixels(out)
-    if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - quad, axis=1)) > max_shift_px:
-        return quad
-    return out
+    """One quad's refined 4x2 corners (see :func:`refine_quads_lines`)."""
+    out = refine_quads_lines(image, quad_px, bits_per_side, to_ideal, to_pixels, max_shift_px)
+    return np.asarray(out[0], dtype=np.float64)
 
 
 def ideal_maps(camera: CameraModel) -> tuple[PointMap | None, PointMap | None]:

@@ -1,0 +1,67 @@
+"""``landing-target replay SOURCE --config FILE [--json-out FILE] [--fps N]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import TextIO
+
+from landing_target.camera.recording import read_truth
+from landing_target.camera.sources import RecordingSource, open_recorded_source
+from landing_target.config import load_config
+from landing_target.errors import InputError
+from landing_target.evaluate import summarize
+from landing_target.replay import replay, result_to_json
+from landing_target.types import FrameResult
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "replay",
+        help="run recorded frames through the pipeline; one JSON object per frame",
+        description="Replay a recording folder, image folder or video file; writes one JSON object per frame.",
+    )
+    p.add_argument("source", type=Path, help="recording folder, image folder, image or video file")
+    p.add_argument("--config", type=Path, required=True, help="config TOML")
+    p.add_argument("--json-out", type=Path, help="write the per-frame JSON lines here (default: stdout)")
+    p.add_argument("--fps", type=float, help="frame rate for sources without timestamps (default 30)")
+    p.add_argument("--summary", action="store_true", help="print an accuracy summary (needs truth.csv) to stderr")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.fps is not None and not args.fps > 0:
+        print("landing-target replay: --fps must be > 0", file=sys.stderr)
+        return 2
+    config = load_config(args.config)
+    source = open_recorded_source(args.source, args.fps)
+    out: TextIO
+    if args.json_out is not None:
+        try:
+            out = args.json_out.open("w", encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"{args.json_out}: cannot write ({exc.strerror})") from exc
+    else:
+        out = sys.stdout
+    results: list[FrameResult] = []
+    try:
+        for result in replay(config, source):
+            out.write(json.dumps(result_to_json(result)) + "\n")
+            out.flush()
+            results.append(result)
+    finally:
+        if out is not sys.stdout:
+            out.close()
+        source.close()
+    if args.summary:
+        if not isinstance(source, RecordingSource):
+            print("no ground truth for this source", file=sys.stderr)
+        else:
+            truth = read_truth(source.folder)
+            cam = config.camera.model
+            s = summarize(results, truth, cam, config.board)
+            for line in s.lines():
+                print(line, file=sys.stderr)
+    return 0
