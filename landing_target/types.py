@@ -54,7 +54,7 @@ class MarkerDetection:
 
     ``corners_px`` is 4x2 in OpenCV's order: the marker's own top-left, top-right, bottom-right,
     bottom-left (clockwise in the image when the marker faces the camera). ``quality`` is in
-    [0, 1]; for the OpenCV backend it is 1 - (corrected bits / max correctable bits + 1).
+    [0, 1]: how cleanly the bits read (OpenCV's detection confidence for that backend).
     """
 
     marker_id: int

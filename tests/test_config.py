@@ -121,3 +121,13 @@ def test_cli_unreadable_input_exits_3(tmp_path: Path) -> None:
     )
     assert proc.returncode == 3
     assert len(proc.stderr.strip().splitlines()) == 1 and "nope.avi" in proc.stderr
+
+
+def test_custom_dictionary_file_board(tmp_path: Path, corpus: Path) -> None:
+    custom = corpus / "dicts" / "ocv_tutorial_dict.yml"
+    text = GOOD.replace('dictionary = "DICT_4X4_50"', f'dictionary_file = "{custom}"')
+    cfg = load_config(write(tmp_path, text))
+    assert cfg.board.dictionary_file is not None and cfg.board.ids == {3}
+    bad = GOOD.replace('dictionary = "DICT_4X4_50"', 'dictionary_file = "cam.yaml"')
+    with pytest.raises(ConfigError, match="not a dictionary file"):
+        load_config(write(tmp_path, bad))

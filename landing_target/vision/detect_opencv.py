@@ -87,6 +87,7 @@ class OpenCvDetector:
         self._params_key: tuple[int, int, float, int | None] | None = None
         self._prev: FloatArray | None = None  # previous board markers' corners, (M, 4, 2)
         self._prev_ids: list[int] = []
+        self._confidence: dict[int, float] = {}
         self._since_full = 0
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
 
@@ -98,9 +99,11 @@ class OpenCvDetector:
         if key != self._params_key:
             self._detector.setDetectorParameters(tuned_parameters(self._config, key[0], key[1], scale, window_px))
             self._params_key = key
-        corners, ids, _ = self._detector.detectMarkers(image)
-        if ids is None:
+        corners, ids, confidence, _ = self._detector.detectMarkersWithConfidence(image)
+        if ids is None or len(ids) == 0:
             return [], []
+        for i, c in zip(ids.ravel(), np.asarray(confidence).ravel(), strict=True):
+            self._confidence[int(i)] = float(c)
         return [np.asarray(c, dtype=np.float64).reshape(4, 2) for c in corners], [int(i) for i in ids.ravel()]
 
     def _search_window(self, h: int, w: int) -> tuple[int, int, int, int, int, int]:
@@ -141,7 +144,7 @@ class OpenCvDetector:
         crop = image[y0:y1, x0:x1]
         if dec > 1:
             small = np.asarray(
-                cv2.resize(crop, ((x1 - x0) // dec, (y1 - y0) // dec), interpolation=cv2.INTER_AREA), dtype=np.uint8
+                cv2.resize(crop, ((x1 - x0) // dec, (y1 - y0) // dec), interpolation=cv2.INTER_LINEAR), dtype=np.uint8
             )
             quads, ids = self._raw(small, 1.0 / dec, win)
             quads = [(q + 0.5) * dec - 0.5 for q in quads]
@@ -176,6 +179,7 @@ class OpenCvDetector:
 
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
         h, w = image.shape[:2]
+        self._confidence = {}
         window = self._search_window(h, w)
         quads, ids = self._detect_in(image, window)
         full = window == (0, 0, w, h, 1, 0)
@@ -210,7 +214,8 @@ class OpenCvDetector:
                 refined = refine_quads_lines(image, refined, self._bits, to_ideal, to_pixels, MAX_REFINE_SHIFT_PX)
             quads = list(refined)
         out = sorted(
-            (MarkerDetection(i, q, 1.0) for i, q in zip(ids, quads, strict=True)), key=lambda d: d.marker_id
+            (MarkerDetection(i, q, self._confidence.get(i, 1.0)) for i, q in zip(ids, quads, strict=True)),
+            key=lambda d: d.marker_id,
         )
         board = [d for d in out if d.marker_id in self._board_ids]
         self._prev = np.stack([d.corners_px for d in board]) if board else None
