@@ -47,12 +47,19 @@ DESCENTS = (
     ("nested_pad.toml", 41, Appearance(brightness=0.45, noise_sigma=3.0, blur_sigma_px=0.8)),
 )
 
+# (label, detector-wide keys, [detector.native] keys); the first OpenCV row is the reference
+# the speed ratios are taken against: cv2.aruco with the project's settings on the full frame.
+OPENCV_VARIANTS = (
+    ("cv2.aruco full", dict(track_roi=False, decimate=False)),
+    ("cv2.aruco full subpix", dict(track_roi=False, decimate=False, corner_refinement="subpix")),
+    ("cv2.aruco tracking", dict()),
+)
 NATIVE_VARIANTS = (
-    ("native plain", dict(board_ids_only=False, tracking=False, decimate=False)),
-    ("+board ids", dict(board_ids_only=True, tracking=False, decimate=False)),
-    ("+decimated passes", dict(board_ids_only=True, tracking=False, decimate=True)),
-    ("+tracking (no dec.)", dict(board_ids_only=True, tracking=True, decimate=False)),
-    ("native all on", dict(board_ids_only=True, tracking=True, decimate=True)),
+    ("native plain", dict(track_roi=False, decimate=False), dict(board_ids_only=False)),
+    ("+board ids", dict(track_roi=False, decimate=False), dict()),
+    ("+decimated passes", dict(track_roi=False, decimate=True), dict()),
+    ("+tracking (no dec.)", dict(track_roi=True, decimate=False), dict()),
+    ("native all on", dict(track_roi=True, decimate=True), dict()),
 )
 
 
@@ -72,10 +79,12 @@ def render(frames: int) -> list[tuple[Config, Path]]:
 def bench_descent(cfg: Config, folder: Path) -> dict[str, float]:
     cam = cfg.camera.model
     truth = read_truth(folder)
-    dets: dict[str, object] = {"cv2.aruco (project)": OpenCvDetector(cfg.detector, cfg.board, cam)}
-    for label, kw in NATIVE_VARIANTS:
-        native = replace(cfg.detector.native, **kw)  # type: ignore[arg-type]
-        dets[label] = NativeDetector(replace(cfg.detector, native=native), cfg.board, cam)
+    dets: dict[str, object] = {}
+    for label, kw in OPENCV_VARIANTS:
+        dets[label] = OpenCvDetector(replace(cfg.detector, **kw), cfg.board, cam)  # type: ignore[arg-type]
+    for label, shared, own in NATIVE_VARIANTS:
+        native = replace(cfg.detector.native, **own)  # type: ignore[arg-type]
+        dets[label] = NativeDetector(replace(cfg.detector, native=native, **shared), cfg.board, cam)  # type: ignore[arg-type]
     names = list(dets)
     empty = {"found": 0, "false": 0, "err": [], "wall": [], "cpu": [], "kinds": {}, "stages": {}}
     stats = {n: {k: (v.copy() if isinstance(v, list | dict) else v) for k, v in empty.items()} for n in names}
@@ -132,7 +141,7 @@ def bench_descent(cfg: Config, folder: Path) -> dict[str, float]:
             f"{cpu / 1e6:10.2f} {base_cpu / cpu:8.2f}"
         )
         summary[n] = recall
-    for n in names[1:]:
+    for n in names[len(OPENCV_VARIANTS) :]:
         s = stats[n]
         stages = {k: round(float(np.median(v)) / 1e6, 2) for k, v in s["stages"].items()}
         print(f"  {n:20s} searches {dict(sorted(s['kinds'].items()))}")
@@ -190,7 +199,7 @@ def bench_corpus(corpus: Path) -> None:
         for prefix, ids in _KNOWN_IDS.items():
             if fam.startswith(prefix):
                 known[fam].update(ids)
-    general = DetectorConfig(native=NativeConfig(board_ids_only=False, tracking=False))
+    general = DetectorConfig(track_roi=False, native=NativeConfig(board_ids_only=False))
     totals = {"cv2.aruco project": [0, 0], "cv2.aruco default": [0, 0], "native": [0, 0]}
     false = {k: 0 for k in totals}
     times = {k: [] for k in totals}
@@ -202,7 +211,7 @@ def bench_corpus(corpus: Path) -> None:
         img = cv2.imread(str(corpus / rel), cv2.IMREAD_GRAYSCALE)
         got = {}
         t = time.perf_counter()
-        project = OpenCvDetector(DetectorConfig(), board)
+        project = OpenCvDetector(DetectorConfig(track_roi=False), board)
         got["cv2.aruco project"] = {d.marker_id for d in project.detect(img)}
         times["cv2.aruco project"].append(time.perf_counter() - t)
         t = time.perf_counter()

@@ -30,9 +30,19 @@ from landing_target.vision.native.detector import STAGES
 from landing_target.vision.native.tracking import board_geometry, choose_decimation, predict_board
 
 
+_SHARED = {"track_roi", "full_search_interval", "decimate", "decimated_min_side_px"}
+
+
 def _native(cfg: Config, **kw: object) -> NativeDetector:
-    det = replace(cfg.detector, native=replace(cfg.detector.native, **kw))  # type: ignore[arg-type]
+    """The native detector with detector-wide keys (tracking, decimation) or [detector.native] ones."""
+    shared = {k: v for k, v in kw.items() if k in _SHARED}
+    own = {k: v for k, v in kw.items() if k not in _SHARED}
+    det = replace(cfg.detector, native=replace(cfg.detector.native, **own), **shared)  # type: ignore[arg-type]
     return NativeDetector(det, cfg.board, cfg.camera.model)
+
+
+def _opencv(cfg: Config, **kw: object) -> OpenCvDetector:
+    return OpenCvDetector(replace(cfg.detector, **kw), cfg.board, cfg.camera.model)  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")
@@ -83,15 +93,19 @@ def test_descents_recall_false_ids_and_corner_error_against_cv2_aruco(
     descents: list[tuple[Config, Path]],
 ) -> None:
     for cfg, folder in descents:
-        ocv = OpenCvDetector(cfg.detector, cfg.board, cfg.camera.model)
-        vis, ocv_found, ocv_false, ocv_err = _score(cfg, folder, ocv)
-        for variant in ({"tracking": False, "decimate": False}, {}):
+        # Recall against cv2.aruco with the project's settings, full frame; corner error against
+        # OpenCV's own sub-pixel refinement (cornerSubPix).
+        vis, ocv_found, ocv_false, _ = _score(cfg, folder, _opencv(cfg, track_roi=False, decimate=False))
+        _, _, subpix_false, subpix_err = _score(
+            cfg, folder, _opencv(cfg, track_roi=False, decimate=False, corner_refinement="subpix")
+        )
+        for variant in ({"track_roi": False, "decimate": False}, {}):
             v, found, false, err = _score(cfg, folder, _native(cfg, **variant))
             assert v == vis and vis > 20
             assert found / vis >= ocv_found / vis - 0.005, (cfg.file.name, variant, found, ocv_found, vis)
-            assert false == 0 and ocv_false == 0
+            assert false == 0 and ocv_false == 0 and subpix_false == 0
             # Aim: half of OpenCV's sub-pixel refinement. Held with margin on these few frames.
-            assert np.median(err) <= 0.6 * np.median(ocv_err), (np.median(err), np.median(ocv_err))
+            assert np.median(err) <= 0.5 * np.median(subpix_err), (np.median(err), np.median(subpix_err))
 
 
 def test_every_frame_records_stage_times(descents: list[tuple[Config, Path]]) -> None:
@@ -112,13 +126,13 @@ def test_every_frame_records_stage_times(descents: list[tuple[Config, Path]]) ->
 def test_tracking_reports_full_search_on_schedule_and_when_lost(descents: list[tuple[Config, Path]]) -> None:
     cfg, folder = descents[0]
     frames = list(RecordingSource(folder))
-    det = _native(cfg, full_search_every=3)
+    det = _native(cfg, full_search_interval=2)
     kinds = []
     # A hovering vehicle: the same view four times (the test descent moves too far per frame).
     for f in [frames[2]] * 4:
         assert det.detect(f.image)
         kinds.append(det.last_search)
-    assert kinds[0] == "full" and kinds[3] == "full", kinds  # every third frame
+    assert kinds[0] == "full" and kinds[3] == "full", kinds  # two window frames between full ones
     assert kinds[1].startswith("window") and kinds[2].startswith("window"), kinds
     # The board vanishes: the window finds nothing and the same frame is searched in full.
     blank = np.full_like(frames[0].image, 128)
@@ -215,20 +229,20 @@ def test_native_config_keys(tmp_path: Path, configs: Path) -> None:
     base = base.replace('calibration = "camera_1280x720.yaml"', f'calibration = "{calib}"')
     good = base.replace(
         'backend = "opencv"',
-        'backend = "native"\n\n[detector.native]\ntracking = false\nblur_sigma_px = 0.0\nrefine = "subpix"\n'
-        "full_search_every = 5\nmax_decimation = 2",
+        'backend = "native"\ntrack_roi = false\n\n[detector.native]\nblur_sigma_px = 0.0\nrefine = "subpix"\n'
+        "roi_margin = 0.5\nmax_decimation = 2",
     )
     f = tmp_path / "good.toml"
     f.write_text(good)
     cfg = load_config(f)
     n = cfg.detector.native
-    assert cfg.detector.backend == "native" and not n.tracking
+    assert cfg.detector.backend == "native" and not cfg.detector.track_roi and cfg.detector.decimate
     assert n.blur_sigma_px == 0.0 and n.refine == "subpix"
-    assert n.full_search_every == 5 and n.max_decimation == 2 and n.decimate
+    assert n.roi_margin == 0.5 and n.max_decimation == 2 and n.board_ids_only
     assert load_config(configs / "nested_pad.toml").detector.native == NativeConfig()
     for bad, key in (
         ('backend = "native"\n\n[detector.native]\nspeed = 3', "speed"),
-        ('backend = "native"\n\n[detector.native]\nfull_search_every = 0', "full_search_every"),
+        ('backend = "native"\n\n[detector.native]\nmax_decimation = 0', "max_decimation"),
         ('backend = "native"\n\n[detector.native]\nrefine = "magic"', "refine"),
     ):
         f.write_text(base.replace('backend = "opencv"', bad))
@@ -301,7 +315,7 @@ def test_real_corpus_against_cv2_aruco(corpus: Path) -> None:
         for prefix, ids in _KNOWN_IDS.items():
             if fam.startswith(prefix):
                 known[fam].update(ids)
-    general = DetectorConfig(native=NativeConfig(board_ids_only=False, tracking=False))
+    general = DetectorConfig(track_roi=False, native=NativeConfig(board_ids_only=False))
     found_native = found_opencv = 0
     corner_diffs: list[float] = []
     for rel, entry in sorted(ref.items()):
@@ -310,7 +324,7 @@ def test_real_corpus_against_cv2_aruco(corpus: Path) -> None:
         board = _corpus_spec(corpus, rel)
         img = cv2.imread(str(corpus / rel), cv2.IMREAD_GRAYSCALE)
         nat = NativeDetector(general, board).detect(img)
-        ocv = OpenCvDetector(DetectorConfig(), board).detect(img)
+        ocv = OpenCvDetector(DetectorConfig(track_roi=False), board).detect(img)
         nat_ids = {d.marker_id for d in nat}
         ocv_ids = {d.marker_id for d in ocv}
         # No false ids: everything found belongs to the scene.
@@ -356,7 +370,7 @@ def test_tracking_window_costs_less_than_a_full_search(descents: list[tuple[Conf
     cfg, folder = descents[0]
     frame = list(RecordingSource(folder))[2].image
     cost = {}
-    variants = (("full", {"tracking": False}), ("window", {"tracking": True, "full_search_every": 1000}))
+    variants = (("full", {"track_roi": False}), ("window", {"track_roi": True, "full_search_interval": 1000}))
     for label, kw in variants:
         det = _native(cfg, **kw)
         det.detect(frame)  # warm up; for tracking this is the full search that finds the board

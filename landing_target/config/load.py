@@ -175,12 +175,8 @@ def _native(t: Table) -> NativeConfig:
         error_correction_rate=t.float("error_correction_rate", d.error_correction_rate, 0.0, 1.0),
         refine=t.str("refine", d.refine, choices=("lines", "subpix", "none")),
         board_ids_only=t.bool("board_ids_only", d.board_ids_only),
-        tracking=t.bool("tracking", d.tracking),
-        full_search_every=t.int("full_search_every", d.full_search_every, 1, 100000),
         roi_margin=t.float("roi_margin", d.roi_margin, 0.0, 10.0),
-        decimate=t.bool("decimate", d.decimate),
         max_decimation=t.int("max_decimation", d.max_decimation, 1, 16),
-        decimate_min_side_px=t.float("decimate_min_side_px", d.decimate_min_side_px, 8.0, 10000.0),
     )
     t.finish()
     return cfg

@@ -53,10 +53,16 @@ class NativeConfig:
     * ``error_correction_rate``: fraction of the dictionary's correction distance used.
     * ``refine``: corner refinement ("lines": edge line fit, "subpix": cornerSubPix, "none").
     * ``board_ids_only``: decode against the board's ids only.
-    * ``tracking``: search a window around the previous frame's board; a full-frame search
-      runs every ``full_search_every`` frames and whenever the board is lost.
-    * ``decimate``: search a decimated image (by up to ``max_decimation``) when every marker
-      expected in view is at least ``decimate_min_side_px`` after decimation.
+    * ``roi_margin``: the tracking window's margin around the predicted board, as a fraction
+      of its size (plus the board's image motion and 16 px).
+    * ``max_decimation``: the coarsest decimation of a search (a power of two).
+
+    Tracking and decimation are switched by the detector-wide keys (``track_roi``,
+    ``full_search_interval``, ``decimate``, ``decimated_min_side_px``), as for the OpenCV
+    backend: the native backend searches a window around the board predicted from the previous
+    frame, searches a decimated image when every marker expected is at least
+    ``decimated_min_side_px`` after decimation, and its full-frame search is a pyramid (one pass
+    per decimation level) when ``decimate`` is on.
     """
 
     blur_sigma_px: float = 0.7
@@ -66,12 +72,8 @@ class NativeConfig:
     error_correction_rate: float = 0.6
     refine: NativeRefinement = "lines"
     board_ids_only: bool = True
-    tracking: bool = True
-    full_search_every: int = 15
     roi_margin: float = 0.2
-    decimate: bool = True
     max_decimation: int = 4
-    decimate_min_side_px: float = 20.0
 
 
 @dataclass(frozen=True)

@@ -95,15 +95,16 @@ class NativeDetector:
             image = np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
         h, w = image.shape[:2]
         cfg = self._cfg
-        pred = self._prediction if cfg.tracking else None
-        full_due = pred is None or self._since_full + 1 >= cfg.full_search_every
+        det = self._config
+        pred = self._prediction if det.track_roi else None
+        full_due = pred is None or self._since_full >= det.full_search_interval
         dets: tuple[MarkerDetection, ...] = ()
         kind = "full"
         if pred is not None and not full_due:
             expected = pred.min_expected_side_px
             factor = 1
-            if cfg.decimate:
-                factor = choose_decimation(expected, cfg.decimate_min_side_px, cfg.max_decimation)
+            if det.decimate:
+                factor = choose_decimation(expected, det.decimated_min_side_px, cfg.max_decimation)
             side = (expected if expected is not None else self._config.min_marker_side_px) / factor
             window = threshold_window_px(side, self._book.cells, cfg.window_cells)
             found = self._candidates(image, pred.region, factor, window, times)
@@ -119,7 +120,7 @@ class NativeDetector:
         self.last_search = kind
         self._since_full = 0 if full_due else self._since_full + 1
         t1 = time.perf_counter_ns()
-        if cfg.tracking:
+        if det.track_roi:
             self._prediction = predict_board(
                 self._geometry, dets, w, h, self._config.min_marker_side_px, cfg.roi_margin, self._prediction
             )
@@ -141,7 +142,7 @@ class NativeDetector:
         min_side = self._config.min_marker_side_px
         cells = self._book.cells
         passes = []
-        if self._cfg.decimate:
+        if self._config.decimate:
             factor = 1
             while factor <= self._cfg.max_decimation and min(h, w) / factor >= 3.0 * min_side:
                 window = threshold_window_px(min_side, cells, self._cfg.window_cells)
