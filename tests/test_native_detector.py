@@ -29,7 +29,6 @@ from landing_target.vision.native import NativeDetector
 from landing_target.vision.native.detector import STAGES
 from landing_target.vision.native.tracking import board_geometry, choose_decimation, predict_board
 
-
 _SHARED = {"track_roi", "full_search_interval", "decimate", "decimated_min_side_px"}
 
 
