@@ -17,6 +17,10 @@ import numpy.typing as npt
 from landing_target.types import FloatArray, MarkerDetection
 from landing_target.vision.board import BoardSpec
 
+# A marker predicted at least this large (and well inside the image) is certain to be found;
+# missing it means the window was wrong. Smaller ones may be lost to blur without that meaning.
+SURE_SIDE_PX = 20.0
+
 
 @dataclass(frozen=True)
 class Region:
@@ -37,7 +41,7 @@ class BoardPrediction:
     """The window to search next and the shortest side (px) of the markers expected in it
     (those fully in the image and at least the detectable size), None when none is.
     ``expected_ids`` are the markers that should certainly be found (well inside the image
-    and half as large again as the detectable size); the board's image centre gives the
+    and at least SURE_SIDE_PX and half as large again as the detectable size); the board's image centre gives the
     motion to the next frame."""
 
     region: Region
@@ -128,7 +132,7 @@ def predict_board(
             (q[..., 0] >= margin_px) & (q[..., 1] >= margin_px)
             & (q[..., 0] < width_px - margin_px) & (q[..., 1] < height_px - margin_px)
         ).all(axis=1)
-        sure = well_inside & (sides >= 1.5 * min_side_px)
+        sure = well_inside & (sides >= max(1.5 * min_side_px, SURE_SIDE_PX))
         expected = frozenset(int(i) for i in geom.ids[sure])
         # Markers behind the camera say nothing; wildly extrapolated corners (a tiny marker
         # predicting a far corner of a big board) only widen the window, clipped below.
