@@ -5,6 +5,7 @@ from landing_target.config.model import (
     CameraConfig,
     Config,
     DetectorConfig,
+    MavlinkConfig,
     MountConfig,
     PoseConfig,
 )
@@ -13,6 +14,7 @@ __all__ = [
     "CameraConfig",
     "Config",
     "DetectorConfig",
+    "MavlinkConfig",
     "MountConfig",
     "PoseConfig",
     "load_config",

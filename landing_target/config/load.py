@@ -18,6 +18,7 @@ from landing_target.config.model import (
     CameraConfig,
     Config,
     DetectorConfig,
+    MavlinkConfig,
     MountConfig,
     PoseConfig,
 )
@@ -50,8 +51,9 @@ def parse_config(data: dict[str, Any], file: Path) -> Config:
     board = _board(root.table("board", required=True))
     detector = _detector(root.table("detector"))
     pose = _pose(root.table("pose"))
+    mavlink = _mavlink(root.table("mavlink"))
     root.finish()
-    return Config(file=file, camera=camera, board=board, detector=detector, pose=pose)
+    return Config(file=file, camera=camera, board=board, detector=detector, pose=pose, mavlink=mavlink)
 
 
 def _camera(t: Table) -> CameraConfig:
@@ -162,6 +164,30 @@ def _pose(t: Table) -> PoseConfig:
         max_reproj_rms_px=t.float("max_reproj_rms_px", 2.0, 0.0, 100.0, min_exclusive=True),
         ambiguity_ratio=t.float("ambiguity_ratio", 0.6, 0.0, 1.0),
         max_prior_age_s=t.float("max_prior_age_s", 1.0, 0.0, 60.0),
+    )
+    t.finish()
+    return cfg
+
+
+def _mavlink(t: Table) -> MavlinkConfig:
+    # Imported here: the URL grammar lives with the transport that uses it.
+    from landing_target.mavlink.url import UrlError, parse_url
+
+    url = t.str("url", None)
+    if url is not None:
+        try:
+            parse_url(url)
+        except UrlError as exc:
+            raise t.error("url", str(exc)) from exc
+    cfg = MavlinkConfig(
+        url=url,
+        autopilot=t.str("autopilot", "auto", choices=("auto", "ardupilot", "px4")),
+        system_id=t.int("system_id", None, 1, 255),
+        component_id=t.int("component_id", 191, 1, 255),
+        max_frame_age_ms=t.float("max_frame_age_ms", 250.0, 0.0, 5000.0, min_exclusive=True),
+        position_valid=t.bool("position_valid", False),
+        heartbeat_rate_hz=t.float("heartbeat_rate_hz", 1.0, 0.1, 10.0),
+        state_rate_hz=t.float("state_rate_hz", 50.0, 1.0, 200.0),
     )
     t.finish()
     return cfg

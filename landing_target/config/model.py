@@ -69,6 +69,40 @@ class PoseConfig:
     max_prior_age_s: float = 1.0
 
 
+AutopilotChoice = Literal["auto", "ardupilot", "px4"]
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """The MAVLink link and how LANDING_TARGET is sent (see :mod:`landing_target.mavlink`).
+
+    * ``url``: ``serial:/dev/ttyAMA0:921600[:rtscts]``, ``udpout:HOST:PORT``, ``udpin:HOST:PORT``
+      or ``tcp:HOST:PORT``; None means no link is configured (replay can still give one).
+    * ``autopilot``: "auto" picks the encoder from the autopilot's HEARTBEAT.
+    * ``system_id``: None takes the autopilot's system id from its HEARTBEAT.
+    * ``component_id``: 191 (MAV_COMP_ID_ONBOARD_COMPUTER, the conventional companion id).
+    * ``max_frame_age_ms``: frames older than this when they reach the sender are dropped.
+    * ``position_valid``: ArduPilot only. False (the default) sends the angle form
+      (angle_x, angle_y, distance), True adds x, y, z in body FRD with position_valid = 1.
+      ArduPilot lands equally well on both (AC_PrecLand_MAVLink.cpp turns either into the same
+      unit vector), but the angle form survives a MAVLink 1 hop (a router or radio that
+      downgrades): the position form as MAVLink 1 loses its extension fields and ArduPilot then
+      takes the target as straight below, which lands metres off. PX4 always gets the
+      position form (it needs it).
+    * ``heartbeat_rate_hz``: our HEARTBEAT rate (1 Hz is what the MAVLink spec asks for).
+    * ``state_rate_hz``: the rate asked for LOCAL_POSITION_NED and ATTITUDE_QUATERNION (PX4).
+    """
+
+    url: str | None = None
+    autopilot: AutopilotChoice = "auto"
+    system_id: int | None = None
+    component_id: int = 191
+    max_frame_age_ms: float = 250.0
+    position_valid: bool = False
+    heartbeat_rate_hz: float = 1.0
+    state_rate_hz: float = 50.0
+
+
 @dataclass(frozen=True)
 class Config:
     file: Path
@@ -76,3 +110,4 @@ class Config:
     board: BoardSpec
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)

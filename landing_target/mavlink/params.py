@@ -1,0 +1,158 @@
+"""The autopilot parameters precision landing depends on, and advice when they contradict us.
+
+ArduPilot (libraries/AC_PrecLand/AC_PrecLand.cpp ``var_info``): PLND_ENABLED (1), PLND_TYPE
+(1 = MAVLink), PLND_EST_TYPE (1 = Kalman filter), PLND_LAG (s, 0.02..0.25, reboot required: the
+inertial history the measurement is matched against), PLND_YAW_ALIGN (cdeg, applied to our
+vector: must be 0 because we rotate by the mount ourselves), PLND_ORIENT (25 = down: any other
+value re-rotates our body-frame vector), PLND_CAM_POS_X/Y/Z (m, the lever arm ArduPilot applies:
+must equal ``camera.mount.offset_frd_m`` because the ArduPilot encoder leaves it to them).
+
+PX4 (src/modules/navigator/precland_params.c; the landing_target_estimator's LTEST_* are not on
+the position-form path, see :mod:`.encode_px4`): PLD_BTOUT (s, the target counts as lost after
+this long without a message), PLD_HACC_RAD, PLD_FAPPR_ALT, PLD_SRCH_ALT, PLD_SRCH_TOUT,
+PLD_MAX_SRCH (read and reported).
+
+Values arrive in PARAM_VALUE's float field: ArduPilot casts integers to float, PX4 copies their
+bytes (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); :func:`decode_param_value` undoes both.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+ARDUPILOT_PARAMS = (
+    "PLND_ENABLED",
+    "PLND_TYPE",
+    "PLND_EST_TYPE",
+    "PLND_LAG",
+    "PLND_YAW_ALIGN",
+    "PLND_ORIENT",
+    "PLND_CAM_POS_X",
+    "PLND_CAM_POS_Y",
+    "PLND_CAM_POS_Z",
+)
+PX4_PARAMS = ("PLD_BTOUT", "PLD_HACC_RAD", "PLD_FAPPR_ALT", "PLD_SRCH_ALT", "PLD_SRCH_TOUT", "PLD_MAX_SRCH")
+
+# MAV_PARAM_TYPE values that hold integers.
+_INT_TYPES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+_PLND_LAG_RANGE_S = (0.02, 0.25)
+
+
+def param_names(kind: str) -> tuple[str, ...]:
+    return ARDUPILOT_PARAMS if kind == "ardupilot" else PX4_PARAMS if kind == "px4" else ()
+
+
+def decode_param_value(kind: str, value: float, param_type: int) -> float:
+    """The parameter's value from PARAM_VALUE.param_value as each autopilot encodes it."""
+    if kind == "px4" and param_type in _INT_TYPES:
+        raw = struct.pack("<f", value)
+        fmt = _INT_TYPES[param_type]
+        size = struct.calcsize(fmt)
+        return float(struct.unpack(fmt, raw[:size])[0])
+    return float(value)
+
+
+def encode_param_value(kind: str, value: float, param_type: int) -> float:
+    """The inverse of :func:`decode_param_value` (used by the simulated autopilot)."""
+    if kind == "px4" and param_type in _INT_TYPES:
+        fmt = _INT_TYPES[param_type]
+        raw = struct.pack(fmt, int(value)).ljust(4, b"\0")
+        return float(struct.unpack("<f", raw)[0])
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Expectations:
+    """What our side implies about the autopilot's settings."""
+
+    camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    latency_s: float | None = None  # measured capture-to-send latency (median), if known
+    max_frame_age_s: float = 0.25
+
+
+@dataclass(frozen=True)
+class ParamAdvice:
+    param: str
+    current: float | None  # None: the autopilot did not report it
+    wanted: float
+    reason: str
+
+    def line(self) -> str:
+        now = "missing" if self.current is None else f"{self.current:g}"
+        return f"set {self.param} = {self.wanted:g} (now {now}): {self.reason}"
+
+
+def _differs(a: float, b: float, tol: float) -> bool:
+    return not math.isfinite(a) or abs(a - b) > tol
+
+
+def check_ardupilot(params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:
+    out: list[ParamAdvice] = []
+
+    def want(name: str, wanted: float, reason: str, tol: float = 1e-6) -> None:
+        cur = params.get(name)
+        if cur is None or _differs(cur, wanted, tol):
+            out.append(ParamAdvice(name, cur, wanted, reason))
+
+    want("PLND_ENABLED", 1, "precision landing is off")
+    want("PLND_TYPE", 1, "1 = MAVLink (companion computer) is the backend that reads LANDING_TARGET")
+    want("PLND_EST_TYPE", 1, "1 = Kalman filter smooths the 30 Hz measurements (0 uses each raw)")
+    want("PLND_YAW_ALIGN", 0, "the camera mount's yaw is already applied in the vectors we send")
+    want("PLND_ORIENT", 25, "25 = down; our vectors are body frame, another value rotates them again")
+    for axis, off in zip("XYZ", expect.camera_offset_frd_m, strict=True):
+        want(
+            f"PLND_CAM_POS_{axis}",
+            round(off, 3),
+            "the lever arm is left to ArduPilot (camera.mount.offset_frd_m in the config)",
+            tol=0.005,
+        )
+    if expect.latency_s is not None:
+        lo, hi = _PLND_LAG_RANGE_S
+        wanted = round(min(max(expect.latency_s, lo), hi), 3)
+        cur = params.get("PLND_LAG")
+        # Half the latency (or 20 ms) of slack: the filter matches the measurement against the
+        # inertial history that far back; a coarse match costs little, a 2x error costs metres/s.
+        tol = max(0.02, 0.5 * wanted)
+        if cur is None or _differs(cur, wanted, tol):
+            out.append(
+                ParamAdvice(
+                    "PLND_LAG",
+                    cur,
+                    wanted,
+                    f"the measured capture-to-send latency is {expect.latency_s * 1e3:.0f} ms "
+                    "(reboot the autopilot after changing it)",
+                )
+            )
+    return out
+
+
+def check_px4(params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:
+    out: list[ParamAdvice] = []
+    btout = params.get("PLD_BTOUT")
+    # The target must outlive a few dropped frames plus our staleness limit, or PX4's
+    # precision land flips between "target visible" and "lost" on every hiccup.
+    floor = max(1.0, 4.0 * expect.max_frame_age_s)
+    if expect.latency_s is not None:
+        floor = max(floor, 4.0 * expect.latency_s)
+    if btout is None or not math.isfinite(btout) or btout < floor:
+        out.append(
+            ParamAdvice(
+                "PLD_BTOUT",
+                btout,
+                round(floor, 1),
+                "the target counts as lost after PLD_BTOUT s without LANDING_TARGET; "
+                "it must outlast a few dropped frames",
+            )
+        )
+    return out
+
+
+def check_params(kind: str, params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:
+    if kind == "ardupilot":
+        return check_ardupilot(params, expect)
+    if kind == "px4":
+        return check_px4(params, expect)
+    return []

@@ -1,0 +1,227 @@
+"""The public object the daemon and replay use: pose results in, LANDING_TARGET out.
+
+``TargetSender(config, clock)`` owns the link and the MAVLink component. Call
+:meth:`TargetSender.submit` once per frame result and :meth:`TargetSender.poll` often (at
+least 10 Hz, also when no frames come: it sends the heartbeats and answers TIMESYNC).
+
+Timing rules, applied in :meth:`~TargetSender.submit` (each drop counted by reason and its first
+occurrence logged):
+
+* ``rejected`` / ``no_target``: no pose, never a message (PX4 treats any LANDING_TARGET as "target
+  visible").
+* ``stale``: the frame is older than ``max_frame_age_ms`` (default 250 ms) when submitted.
+* ``non_increasing_time``: ``time_usec`` must strictly increase (ArduPilot takes a repeat for a
+  duplicate); a frame stamped at or before the last one sent is dropped.
+* ``no_autopilot``: the encoder is not known yet (autopilot = "auto" and no heartbeat heard).
+* ``no_time_sync`` / ``no_vehicle_state`` (PX4): the vehicle's state at the capture instant is
+  unknown - no message rather than a wrong one.
+* ``link_down`` / ``write_failed``: the bytes could not be written.
+
+``time_usec`` is the capture time on ``clock``'s time base (us). For PX4 that is the clock our
+TIMESYNC answers use, which PX4 maps into its own (see :mod:`.encode_px4`); ArduPilot only needs
+it monotonic. So frames must be stamped on the same clock the sender is given (a live camera's
+monotonic clock; replay must re-stamp recorded frames onto the replay's clock).
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+import time
+from collections import Counter, deque
+from dataclasses import dataclass
+from typing import cast
+
+from landing_target.clock import Clock, SystemClock
+from landing_target.config.model import AutopilotChoice, MavlinkConfig
+from landing_target.mavlink.component import ComponentStats, MavlinkComponent
+from landing_target.mavlink.encode_ardupilot import encode_ardupilot
+from landing_target.mavlink.encode_px4 import encode_px4
+from landing_target.mavlink.fields import LandingTargetFields, Skip
+from landing_target.mavlink.params import Expectations
+from landing_target.mavlink.transport import Link, Transport
+from landing_target.mavlink.url import UrlError
+from landing_target.types import FrameResult
+
+log = logging.getLogger(__name__)
+
+DROP_REASONS = (
+    "rejected",
+    "no_target",
+    "stale",
+    "non_increasing_time",
+    "no_autopilot",
+    "no_time_sync",
+    "no_vehicle_state",
+    "target_not_below",
+    "bad_range",
+    "bad_state",
+    "link_down",
+    "write_failed",
+)
+_LATENCY_SAMPLES_FOR_LAG_CHECK = 60
+
+
+@dataclass(frozen=True)
+class SenderStats:
+    submitted: int
+    sent: int
+    dropped: tuple[tuple[str, int], ...]  # (reason, count), reasons with count > 0
+    encoder: str | None
+    added_latency_median_ns: int | None  # submit() entry -> bytes written
+    capture_to_send_median_ns: int | None
+    component: ComponentStats
+
+    def dropped_count(self, reason: str) -> int:
+        return dict(self.dropped).get(reason, 0)
+
+
+class TargetSender:
+    def __init__(
+        self,
+        config: MavlinkConfig,
+        clock: Clock | None = None,
+        url: str | None = None,
+        transport: Transport | None = None,
+        camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        latency_window: int = 1000,
+    ) -> None:
+        the_url = url or config.url
+        if the_url is None:
+            raise UrlError("no MAVLink url: set [mavlink] url in the config or pass one")
+        self.config = config
+        self.clock: Clock = clock if clock is not None else SystemClock()
+        self.max_age_ns = int(config.max_frame_age_ms * 1e6)
+        self._expect = Expectations(camera_offset_frd_m, None, config.max_frame_age_ms / 1e3)
+        self.link = Link(the_url, transport)
+        self.component = MavlinkComponent(config, self.link, self.clock, self._expect)
+        self._last_time_usec = -1
+        self._dropped: Counter[str] = Counter()
+        self.submitted = 0
+        self.sent = 0
+        self._added_ns: deque[int] = deque(maxlen=latency_window)
+        self._age_ns: deque[int] = deque(maxlen=latency_window)
+        self._lag_checked = False
+        self.last_fields: LandingTargetFields | None = None
+
+    # -- the two calls of the main loop ----------------------------------------------------------
+    def poll(self, now_ns: int | None = None) -> None:
+        """Service the link: read, answer, heartbeat, retry. Never raises for link trouble."""
+        self.component.poll(self.clock.monotonic_ns() if now_ns is None else now_ns)
+        if (
+            not self._lag_checked
+            and len(self._age_ns) >= _LATENCY_SAMPLES_FOR_LAG_CHECK
+            and self.component.params_done
+        ):
+            self._lag_checked = True
+            latency_s = statistics.median(self._age_ns) / 1e9
+            e = self._expect
+            self._expect = Expectations(e.camera_offset_frd_m, latency_s, e.max_frame_age_s)
+            self.component.recheck_params(self._expect)
+
+    def submit(self, result: FrameResult, now_ns: int | None = None) -> bool:
+        """Send the LANDING_TARGET for this frame result if the timing rules allow; True if sent."""
+        t0 = time.perf_counter_ns()
+        now = self.clock.monotonic_ns() if now_ns is None else now_ns
+        self.submitted += 1
+        target = result.target
+        if target is None:
+            return self._drop("rejected" if result.rejected_reason else "no_target")
+        age = now - result.t_capture_ns
+        if age > self.max_age_ns:
+            return self._drop("stale", f"{age / 1e6:.0f} ms old > {self.config.max_frame_age_ms:g} ms")
+        time_usec = result.t_capture_ns // 1000
+        if time_usec <= self._last_time_usec:
+            return self._drop("non_increasing_time", f"time_usec {time_usec} <= {self._last_time_usec}")
+        kind = self.component.encoder_kind
+        if kind is None:
+            return self._drop("no_autopilot")
+        fields: LandingTargetFields | Skip
+        if kind == "ardupilot":
+            fields = encode_ardupilot(target, time_usec, self.config.position_valid)
+        else:
+            t_remote = self.component.timesync.to_remote_ns(result.t_capture_ns)
+            if t_remote is None:
+                return self._drop("no_time_sync")
+            state = self.component.history.at(t_remote)
+            if state is None:
+                return self._drop("no_vehicle_state")
+            fields = encode_px4(target, state, time_usec)
+        if isinstance(fields, Skip):
+            return self._drop(fields.reason)
+        if not self.link.is_up and not self.link.ensure_open(now):
+            return self._drop("link_down")
+        data = self.component.pack(self.component.landing_target_message(fields))
+        if not self.link.write(data, now):
+            return self._drop("write_failed")
+        self._last_time_usec = time_usec
+        self.sent += 1
+        self.last_fields = fields
+        self._added_ns.append(time.perf_counter_ns() - t0)
+        self._age_ns.append(age)
+        return True
+
+    def _drop(self, reason: str, detail: str = "") -> bool:
+        self._dropped[reason] += 1
+        if self._dropped[reason] == 1:
+            tail = f": {detail}" if detail else ""
+            log.warning("LANDING_TARGET not sent (%s)%s; counted from now on", reason, tail)
+        return False
+
+    # -- reporting ------------------------------------------------------------------------------
+    def stats(self) -> SenderStats:
+        return SenderStats(
+            submitted=self.submitted,
+            sent=self.sent,
+            dropped=tuple((r, self._dropped[r]) for r in DROP_REASONS if self._dropped[r]),
+            encoder=self.component.encoder_kind,
+            added_latency_median_ns=int(statistics.median(self._added_ns)) if self._added_ns else None,
+            capture_to_send_median_ns=int(statistics.median(self._age_ns)) if self._age_ns else None,
+            component=self.component.stats(),
+        )
+
+    def close(self) -> None:
+        s = self.stats()
+        log.info(
+            "MAVLink sender closing: %d of %d frames sent, dropped %s",
+            s.sent, s.submitted, ", ".join(f"{r}={n}" for r, n in s.dropped) or "none",
+        )
+        self.component.close()
+
+    def __enter__(self) -> TargetSender:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_sender(
+    config: MavlinkConfig,
+    url: str | None = None,
+    autopilot: str | None = None,
+    clock: Clock | None = None,
+    camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> TargetSender:
+    """A sender for ``url`` (else ``config.url``), the encoder forced by ``autopilot`` unless None.
+
+    This is the call ``landing-target replay --mavlink URL --autopilot ...`` makes. Bad ``url`` or
+    ``autopilot`` raise :class:`~landing_target.errors.ConfigError` naming the argument.
+    """
+    from dataclasses import replace
+
+    from landing_target.errors import ConfigError
+    from landing_target.mavlink.url import parse_url
+
+    if autopilot is not None and autopilot not in ("auto", "ardupilot", "px4"):
+        raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of auto, ardupilot, px4")
+    the_url = url or config.url
+    if the_url is None:
+        raise ConfigError("--mavlink", "", "no MAVLink url given and [mavlink] url is not set")
+    try:
+        parse_url(the_url)
+    except UrlError as exc:
+        raise ConfigError("--mavlink", "", str(exc)) from exc
+    cfg = replace(config, url=the_url)
+    if autopilot is not None:
+        cfg = replace(cfg, autopilot=cast(AutopilotChoice, autopilot))
+    return TargetSender(cfg, clock, camera_offset_frd_m=camera_offset_frd_m)

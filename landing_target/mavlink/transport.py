@@ -1,0 +1,286 @@
+"""Byte links for MAVLink: serial (pyserial), UDP out/in and TCP, plus reconnection.
+
+Every low-level failure (OSError, serial.SerialException, socket errors) is turned into
+:class:`~landing_target.errors.LinkError` here, once; :class:`Link` catches that, marks the link
+down, logs the change once and reopens it with exponential back-off (capped at 1 s, so sending
+resumes well within 2 s of the port or peer coming back).
+
+All reads and writes are non-blocking (a serial write may wait at most ``write_timeout_s``, for
+hardware flow control), so the pipeline thread never stalls on the link.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+from typing import Any, Protocol
+
+from landing_target.errors import LinkError
+from landing_target.mavlink.url import LinkUrl, parse_url
+
+log = logging.getLogger(__name__)
+
+_READ_CHUNK = 4096
+
+
+class Transport(Protocol):
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def read(self) -> bytes: ...
+    def write(self, data: bytes) -> bool: ...
+
+
+class SerialTransport:
+    """A serial port through pyserial (a UART, a USB CDC device, a pseudo-terminal)."""
+
+    def __init__(self, device: str, baud: int, rtscts: bool = False, write_timeout_s: float = 0.05) -> None:
+        self.device, self.baud, self.rtscts = device, baud, rtscts
+        self.write_timeout_s = write_timeout_s
+        self._port: Any = None
+
+    def open(self) -> None:
+        import serial  # lazily: only serial links need pyserial
+
+        try:
+            self._port = serial.Serial(
+                self.device, self.baud, rtscts=self.rtscts, timeout=0, write_timeout=self.write_timeout_s,
+                exclusive=True,
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {self.device}: {exc}") from exc
+
+    def close(self) -> None:
+        port, self._port = self._port, None
+        if port is not None:
+            try:
+                port.close()
+            except Exception:  # closing a vanished device may fail; it is gone either way
+                log.debug("closing %s failed", self.device, exc_info=True)
+
+    def read(self) -> bytes:
+        import serial
+
+        if self._port is None:
+            raise LinkError(f"{self.device} is not open")
+        try:
+            waiting = self._port.in_waiting
+            data: bytes = self._port.read(max(waiting, 1))
+            return data
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.device}: read failed: {exc}") from exc
+
+    def write(self, data: bytes) -> bool:
+        import serial
+
+        if self._port is None:
+            raise LinkError(f"{self.device} is not open")
+        try:
+            self._port.write(data)
+            return True
+        except serial.SerialTimeoutException as exc:
+            raise LinkError(f"{self.device}: write timed out (flow control holding?)") from exc
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.device}: write failed: {exc}") from exc
+
+
+class UdpTransport:
+    """UDP: ``udpout`` sends to a fixed peer, ``udpin`` binds and answers the last sender."""
+
+    def __init__(self, host: str, port: int, listen: bool) -> None:
+        self.host, self.port, self.listen = host, port, listen
+        self._sock: socket.socket | None = None
+        self._peer: tuple[str, int] | None = None if listen else (host, port)
+
+    def open(self) -> None:
+        try:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.setblocking(False)
+            if self.listen:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((self.host, self.port))
+            self._sock = sock
+        except OSError as exc:
+            raise LinkError(f"udp {self.host}:{self.port}: {exc}") from exc
+
+    def close(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            sock.close()
+
+    def read(self) -> bytes:
+        if self._sock is None:
+            raise LinkError("udp socket is not open")
+        chunks = []
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                # ICMP port unreachable from an earlier send: the peer is not there (yet). UDP has
+                # no connection to lose, so this is "silent peer", not a broken link.
+                continue
+            except OSError as exc:
+                raise LinkError(f"udp {self.host}:{self.port}: read failed: {exc}") from exc
+            if self.listen:
+                self._peer = (addr[0], addr[1])
+            elif (addr[0], addr[1]) != self._peer:
+                continue  # only our peer's datagrams
+            chunks.append(data)
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> bool:
+        if self._sock is None:
+            raise LinkError("udp socket is not open")
+        if self._peer is None:
+            return False  # udpin: nobody has spoken to us yet
+        try:
+            self._sock.sendto(data, self._peer)
+            return True
+        except (BlockingIOError, ConnectionRefusedError):
+            return False  # a full buffer or an absent peer: this datagram is lost, the link is not
+        except OSError as exc:
+            raise LinkError(f"udp {self._peer[0]}:{self._peer[1]}: send failed: {exc}") from exc
+
+
+class TcpTransport:
+    def __init__(self, host: str, port: int, connect_timeout_s: float = 1.0) -> None:
+        self.host, self.port, self.connect_timeout_s = host, port, connect_timeout_s
+        self._sock: socket.socket | None = None
+
+    def open(self) -> None:
+        try:
+            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock.setblocking(False)
+            self._sock = sock
+        except OSError as exc:
+            raise LinkError(f"tcp {self.host}:{self.port}: {exc}") from exc
+
+    def close(self) -> None:
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            sock.close()
+
+    def read(self) -> bytes:
+        if self._sock is None:
+            raise LinkError("tcp socket is not open")
+        chunks = []
+        while True:
+            try:
+                data = self._sock.recv(_READ_CHUNK)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                raise LinkError(f"tcp {self.host}:{self.port}: read failed: {exc}") from exc
+            if not data:
+                raise LinkError(f"tcp {self.host}:{self.port}: closed by the peer")
+            chunks.append(data)
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> bool:
+        if self._sock is None:
+            raise LinkError("tcp socket is not open")
+        try:
+            self._sock.sendall(data)
+            return True
+        except BlockingIOError:
+            return False
+        except OSError as exc:
+            raise LinkError(f"tcp {self.host}:{self.port}: send failed: {exc}") from exc
+
+
+def make_transport(url: LinkUrl) -> Transport:
+    if url.kind == "serial":
+        return SerialTransport(url.target, url.number, url.rtscts)
+    if url.kind in ("udpout", "udpin"):
+        return UdpTransport(url.target, url.number, listen=url.kind == "udpin")
+    return TcpTransport(url.target, url.number)
+
+
+class Link:
+    """A transport that survives its port or peer going away.
+
+    :meth:`poll` reads what has arrived (and reopens a closed link when its back-off has
+    passed); :meth:`write` sends. Neither raises: failures mark the link down, are logged once
+    per change and counted in ``failures``.
+    """
+
+    def __init__(
+        self,
+        url: str | LinkUrl,
+        transport: Transport | None = None,
+        min_backoff_s: float = 0.1,
+        max_backoff_s: float = 1.0,
+    ) -> None:
+        self.url = parse_url(url) if isinstance(url, str) else url
+        self._transport = transport if transport is not None else make_transport(self.url)
+        self.min_backoff_ns = int(min_backoff_s * 1e9)
+        self.max_backoff_ns = int(max_backoff_s * 1e9)
+        self._backoff_ns = self.min_backoff_ns
+        self._retry_at_ns = 0
+        self.is_up = False
+        self.ups = 0
+        self.failures = 0
+        self.bytes_in = 0
+        self.bytes_out = 0
+        self._last_error: str | None = None
+        self._closed = False
+
+    def _down(self, exc: LinkError, now_ns: int) -> None:
+        self._transport.close()
+        self.failures += 1
+        if self.is_up or self._last_error != str(exc):
+            log.warning("MAVLink link %s down: %s", self.url, exc)
+        self.is_up = False
+        self._last_error = str(exc)
+        self._retry_at_ns = now_ns + self._backoff_ns
+        self._backoff_ns = min(self._backoff_ns * 2, self.max_backoff_ns)
+
+    def ensure_open(self, now_ns: int) -> bool:
+        if self.is_up:
+            return True
+        if self._closed or now_ns < self._retry_at_ns:
+            return False
+        try:
+            self._transport.open()
+        except LinkError as exc:
+            self._down(exc, now_ns)
+            return False
+        self.is_up = True
+        self.ups += 1
+        self._backoff_ns = self.min_backoff_ns
+        self._last_error = None
+        if self.ups > 1:
+            log.warning("MAVLink link %s up again", self.url)
+        else:
+            log.info("MAVLink link %s up", self.url)
+        return True
+
+    def poll(self, now_ns: int) -> bytes:
+        if not self.ensure_open(now_ns):
+            return b""
+        try:
+            data = self._transport.read()
+        except LinkError as exc:
+            self._down(exc, now_ns)
+            return b""
+        self.bytes_in += len(data)
+        return data
+
+    def write(self, data: bytes, now_ns: int) -> bool:
+        if not self.ensure_open(now_ns):
+            return False
+        try:
+            ok = self._transport.write(data)
+        except LinkError as exc:
+            self._down(exc, now_ns)
+            return False
+        if ok:
+            self.bytes_out += len(data)
+        return ok
+
+    def close(self) -> None:
+        self._closed = True
+        self.is_up = False
+        self._transport.close()
