@@ -1,0 +1,154 @@
+"""Pure parts of the MAVLink package: URLs, vehicle-state history, time sync, parameter advice, config."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from landing_target.config import load_config
+from landing_target.errors import ConfigError
+from landing_target.mavlink.params import (
+    Expectations,
+    check_ardupilot,
+    check_px4,
+    decode_param_value,
+    encode_param_value,
+)
+from landing_target.mavlink.sim_autopilot import ARDUPILOT_DEFAULT_PARAMS, hover_trajectory
+from landing_target.mavlink.timesync import TimeSyncEstimator
+from landing_target.mavlink.url import LinkUrl, UrlError, parse_url
+from landing_target.mavlink.vehicle_state import VehicleStateHistory, slerp
+from landing_target.vision.geometry import quaternion_to_rotation
+
+MS = 1_000_000
+
+
+def test_parse_url() -> None:
+    assert parse_url("serial:/dev/ttyAMA0:921600") == LinkUrl("serial", "/dev/ttyAMA0", 921600, False)
+    assert parse_url("serial:/dev/ttyAMA0:921600:rtscts").rtscts
+    assert parse_url("udpout:127.0.0.1:14550") == LinkUrl("udpout", "127.0.0.1", 14550)
+    assert parse_url("udpin:127.0.0.1:14540").kind == "udpin"
+    assert parse_url("tcp:127.0.0.1:5760").number == 5760
+    for bad in ("serial:/dev/ttyS0", "serial:/dev/ttyS0:12345", "udp:1.2.3.4:5", "tcp:host:99999", "tcp::5"):
+        with pytest.raises(UrlError):
+            parse_url(bad)
+
+
+def test_history_interpolates_position_and_attitude() -> None:
+    h = VehicleStateHistory()
+    for i in range(0, 101):
+        t_s = i * 0.02
+        p, v, q = hover_trajectory(t_s)
+        h.add_position(i * 20 * MS, p, v)
+        h.add_attitude(i * 20 * MS, q)
+    for t_s in (0.013, 0.5071, 1.2345, 1.999):
+        s = h.at(int(t_s * 1e9))
+        assert s is not None
+        p, _, q = hover_trajectory(t_s)
+        assert np.linalg.norm(s.position_ned_m - p) < 2e-4
+        r_err = quaternion_to_rotation(s.q_ned_body_wxyz).T @ quaternion_to_rotation(q)
+        assert math.acos(min(1.0, (np.trace(r_err) - 1) / 2)) < 1e-4
+    assert h.at(-1) is None  # before the history
+    assert h.at(2_000 * MS + 51 * MS) is None  # too far past the newest sample
+    p_last, v_last, _ = hover_trajectory(2.0)
+    s = h.at(2_000 * MS + 30 * MS)  # a short extrapolation by the velocity
+    assert s is not None and np.allclose(s.position_ned_m, p_last + 0.03 * v_last)
+
+
+def test_history_refuses_gaps_and_stale_samples() -> None:
+    h = VehicleStateHistory(max_gap_ns=200 * MS)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    z = np.zeros(3)
+    assert h.add_position(0, z, z) and h.add_attitude(0, q)
+    assert h.add_position(500 * MS, np.ones(3), z) and h.add_attitude(500 * MS, q)
+    assert h.at(250 * MS) is None  # a 500 ms hole is not interpolated across
+    assert not h.add_position(400 * MS, z, z)  # older than the newest: ignored
+    assert not h.add_attitude(600 * MS, np.array([2.0, 0.0, 0.0, 0.0]))  # not a unit quaternion
+    assert h.at(500 * MS) is not None
+
+
+def test_slerp_shortest_path() -> None:
+    a = np.array([1.0, 0.0, 0.0, 0.0])
+    b = -np.array([math.cos(0.5), 0.0, 0.0, math.sin(0.5)])  # same rotation as +q, other sign
+    mid = slerp(a, b, 0.5)
+    assert abs(abs(mid[0]) - math.cos(0.25)) < 1e-9
+
+
+def test_timesync_round_trips_prefer_the_shortest() -> None:
+    ts = TimeSyncEstimator()
+    true_offset = 7_000_000_000
+    assert ts.offset_ns is None
+    ts.add_one_way(1_000 * MS + true_offset - 3 * MS, 1_000 * MS)  # arrived 3 ms after stamping
+    assert ts.offset_ns == true_offset - 3 * MS
+    # Asymmetric delays: a long round trip biases the midpoint; the short one wins.
+    ts.add_round_trip(2_000 * MS, 2_001 * MS + true_offset, 2_020 * MS)  # out 1 ms, back 19 ms
+    ts.add_round_trip(3_000 * MS, 3_001 * MS + true_offset, 3_002 * MS)  # 1 ms each way
+    assert ts.offset_ns == true_offset
+    assert ts.uncertainty_ns == 1 * MS
+    assert ts.to_remote_ns(10) == 10 + true_offset
+    # An answer that took too long is ignored.
+    assert not ts.add_round_trip(4_000 * MS, 0, 4_500 * MS)
+    assert ts.rejected_round_trips == 1
+    # A clock that restarted (reboot) is a jump: reported, and the estimate starts over.
+    assert ts.add_round_trip(5_000 * MS, 5 * MS, 5_002 * MS)
+    assert ts.offset_ns is not None and abs(ts.offset_ns - (5 * MS - 5_001 * MS)) <= MS
+
+
+def test_param_values_bytewise_for_px4() -> None:
+    for kind in ("ardupilot", "px4"):
+        for value, ptype in ((3, 6), (-2, 6), (25, 2), (0.02, 9)):
+            wire = encode_param_value(kind, value, ptype)
+            assert decode_param_value(kind, wire, ptype) == pytest.approx(value, rel=1e-6)
+    assert encode_param_value("px4", 3, 6) != 3.0  # PX4 copies the int's bytes into the float
+    assert encode_param_value("ardupilot", 3, 6) == 3.0
+
+
+def test_ardupilot_advice_names_param_and_value() -> None:
+    good = {n: float(v) for n, v, _ in ARDUPILOT_DEFAULT_PARAMS}
+    assert check_ardupilot(good, Expectations()) == []
+    bad = dict(good, PLND_TYPE=2.0, PLND_YAW_ALIGN=9000.0, PLND_CAM_POS_X=0.0)
+    advice = check_ardupilot(bad, Expectations(camera_offset_frd_m=(0.12, 0.0, 0.0)))
+    lines = [a.line() for a in advice]
+    assert any(line.startswith("set PLND_TYPE = 1 (now 2)") for line in lines)
+    assert any(line.startswith("set PLND_YAW_ALIGN = 0 (now 9000)") for line in lines)
+    assert any(line.startswith("set PLND_CAM_POS_X = 0.12 (now 0)") for line in lines)
+    # PLND_LAG against the measured latency (clamped to ArduPilot's 0.02..0.25 s range).
+    lag = check_ardupilot(good, Expectations(latency_s=0.09))
+    assert [a.param for a in lag] == ["PLND_LAG"] and lag[0].wanted == pytest.approx(0.09)
+    assert check_ardupilot(dict(good, PLND_LAG=0.08), Expectations(latency_s=0.09)) == []
+    missing = check_ardupilot({}, Expectations())
+    assert "missing" in missing[0].line()
+
+
+def test_px4_advice() -> None:
+    assert check_px4({"PLD_BTOUT": 5.0}, Expectations()) == []
+    advice = check_px4({"PLD_BTOUT": 0.3}, Expectations())
+    assert advice and advice[0].line().startswith("set PLD_BTOUT = 1 (now 0.3)")
+
+
+def _write_config(tmp_path: Path, configs: Path, mavlink: str) -> Path:
+    text = (configs / "nested_pad.toml").read_text()
+    text = text.replace('calibration = "camera_1280x720.yaml"', f'calibration = "{configs / "camera_1280x720.yaml"}"')
+    path = tmp_path / "c.toml"
+    path.write_text(text + "\n[mavlink]\n" + mavlink)
+    return path
+
+
+def test_config_section(tmp_path: Path, configs: Path) -> None:
+    cfg = load_config(_write_config(tmp_path, configs, 'url = "udpout:127.0.0.1:14550"\nautopilot = "px4"\n'))
+    m = cfg.mavlink
+    assert (m.url, m.autopilot, m.component_id, m.max_frame_age_ms, m.position_valid) == (
+        "udpout:127.0.0.1:14550", "px4", 191, 250.0, False,
+    )
+    assert load_config(configs / "nested_pad.toml").mavlink.url is None  # old configs still load
+    with pytest.raises(ConfigError, match=r"mavlink.url: 'serial:/dev/x'"):
+        load_config(_write_config(tmp_path, configs, 'url = "serial:/dev/x"\n'))
+    with pytest.raises(ConfigError, match=r"mavlink.autopilot"):
+        load_config(_write_config(tmp_path, configs, 'autopilot = "inav"\n'))
+    with pytest.raises(ConfigError, match=r"mavlink.max_frame_age"):
+        load_config(_write_config(tmp_path, configs, "max_frame_age_ms = 0\n"))
+    with pytest.raises(ConfigError, match=r"mavlink.rate_hz: unknown key"):
+        load_config(_write_config(tmp_path, configs, "rate_hz = 3\n"))
