@@ -19,7 +19,8 @@ answering, heartbeats, retries - happens there.
 * Reboot: a heartbeat gap > ``heartbeat_timeout_s`` or a jump back of the autopilot's clock
   (time_boot_ms, TIMESYNC) forgets the autopilot: on its next heartbeat it is detected again,
   the streams re-requested, the time sync and the vehicle history reset.
-* Garbage and truncated packets are skipped by pymavlink's robust parser and counted.
+* Garbage and truncated packets are skipped and counted (:mod:`.framing` resynchronises at
+  once, where a plain MAVLink parser can lose seconds of a quiet link to one noise byte).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import numpy as np
 from landing_target.clock import Clock
 from landing_target.config.model import MavlinkConfig
 from landing_target.mavlink import fields as F
+from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.params import (
     Expectations,
     ParamAdvice,
@@ -76,6 +78,7 @@ class ComponentStats:
     heartbeats_received: int
     messages_received: int
     bad_packets: int
+    bad_bytes: int
     lost_packets: int
     timesync_answered: int
     timesync_round_trips: int
@@ -116,7 +119,7 @@ class MavlinkComponent:
         dialect = load_dialect()
         self._dialect = dialect
         self._mav = dialect.MAVLink(None, srcSystem=config.system_id or 1, srcComponent=config.component_id)
-        self._mav.robust_parsing = True
+        self._framer = Framer(dialect.MAVLink(None))
         self.timesync = TimeSyncEstimator()
         self.history = VehicleStateHistory()
         self.autopilot: AutopilotInfo | None = None
@@ -137,6 +140,7 @@ class MavlinkComponent:
         self.received: Counter[str] = Counter()
         self.heartbeats_sent = 0
         self.bad_packets = 0
+        self.bad_bytes = 0
         self.lost_packets = 0
         self.timesync_answered = 0
         self.reboots_detected = 0
@@ -193,18 +197,9 @@ class MavlinkComponent:
         return msgs
 
     def _parse(self, data: bytes) -> list[Any]:
-        out: list[Any] = []
-        try:
-            parsed = self._mav.parse_buffer(data) or []
-        except Exception:  # pymavlink raises a bare MAVError on some malformed input even when robust
-            log.debug("unparseable bytes skipped", exc_info=True)
-            self.bad_packets += 1
-            return out
-        for msg in parsed:
-            if msg.get_type() == "BAD_DATA":
-                self.bad_packets += 1
-                continue
-            out.append(msg)
+        out = self._framer.feed(data)
+        self.bad_packets = self._framer.bad_frames
+        self.bad_bytes = self._framer.bad_bytes
         return out
 
     def _periodic(self, now: int) -> None:
@@ -430,6 +425,7 @@ class MavlinkComponent:
             heartbeats_received=self.received["HEARTBEAT"],
             messages_received=sum(self.received.values()),
             bad_packets=self.bad_packets,
+            bad_bytes=self.bad_bytes,
             lost_packets=self.lost_packets,
             timesync_answered=self.timesync_answered,
             timesync_round_trips=self.timesync.round_trips,

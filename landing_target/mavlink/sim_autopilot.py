@@ -45,6 +45,7 @@ import numpy as np
 
 from landing_target.clock import Clock, SystemClock
 from landing_target.mavlink import fields as F
+from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.params import encode_param_value
 from landing_target.types import FloatArray
 from landing_target.vision.geometry import rotation_to_quaternion_wxyz
@@ -159,8 +160,7 @@ class SimAutopilot:
         self.baud = baud
         self._mav = ardupilotmega.MAVLink(None, srcSystem=system_id, srcComponent=F.MAV_COMP_ID_AUTOPILOT1)
         self._mav.robust_parsing = True
-        self._parser = ardupilotmega.MAVLink(None)
-        self._parser.robust_parsing = True
+        self._framer = Framer(ardupilotmega.MAVLink(None))
         defaults = ARDUPILOT_DEFAULT_PARAMS if kind == "ardupilot" else PX4_DEFAULT_PARAMS
         self.params: dict[str, tuple[float, int]] = {n: (v, t) for n, v, t in (params or defaults)}
         if timesync_request_hz is None:
@@ -442,12 +442,8 @@ class SimAutopilot:
             return []
         if not data:
             return []
-        out = []
-        for msg in self._parser.parse_buffer(data) or []:
-            if msg.get_type() == "BAD_DATA":
-                self.stats.bad_packets += 1
-                continue
-            out.append((msg, bytes(msg.get_msgbuf())))
+        out = [(msg, bytes(msg.get_msgbuf())) for msg in self._framer.feed(data)]
+        self.stats.bad_packets = self._framer.bad_frames
         return out
 
     # -- queries for tests ----------------------------------------------------------------------

@@ -1,0 +1,188 @@
+"""The sender against the simulated autopilot over a real pseudo-terminal (pyserial) and UDP.
+
+Real time, one thread: each loop turn steps the simulator, polls the sender and submits a frame
+every 1/30 s. Frames are stamped on the monotonic clock both sides share, so the simulator's
+receive times tell how old each message's frame was.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from landing_target.config.model import MavlinkConfig
+from landing_target.mavlink.sender import TargetSender, open_sender
+from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
+from landing_target.types import FrameResult, TargetObservation
+from landing_target.vision.geometry import quaternion_to_rotation
+
+S = 1_000_000_000
+FPS = 30.0
+TARGET_NED = np.array([4.0, -2.0, 0.0])
+
+
+def _result(seq: int, t_capture_ns: int, body_frd: np.ndarray | None) -> FrameResult:
+    if body_frd is None:
+        return FrameResult(seq, t_capture_ns, (), (), (), None, None, "reprojection error 3.1 px > 2")
+    v = np.asarray(body_frd, dtype=np.float64)
+    obs = TargetObservation(
+        t_capture_ns=t_capture_ns, camera_xyz_m=v, camera_los_frd_m=v, body_frd_m=v,
+        angle_x_rad=float(np.arctan2(v[1], v[2])), angle_y_rad=float(-np.arctan2(v[0], v[2])),
+        distance_m=float(np.linalg.norm(v)), size_x_rad=0.1, size_y_rad=0.1,
+        q_body_board_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), reproj_rms_px=0.3, marker_ids=(0,),
+    )
+    return FrameResult(seq, t_capture_ns, (), (0,), (), None, obs, None)
+
+
+def _truth_body(sim: SimAutopilot, t_capture_ns: int) -> np.ndarray:
+    """The pad as the vehicle saw it at that instant (from the simulator's own trajectory)."""
+    p, _, q = hover_trajectory(sim.boot_time_ns(t_capture_ns) / S)
+    return np.asarray(quaternion_to_rotation(q).T @ (TARGET_NED - p))
+
+
+def run(
+    sim: SimAutopilot,
+    sender: TargetSender,
+    seconds: float,
+    frame: Callable[[int, int], FrameResult],
+    events: dict[float, Callable[[], None]] | None = None,
+) -> tuple[int, list[tuple[int, FrameResult]]]:
+    """Run the loop for ``seconds``; returns (start ns, [(submit time, result)])."""
+    events = dict(events or {})
+    t0 = time.monotonic_ns()
+    submitted: list[tuple[int, FrameResult]] = []
+    n = 0
+    while True:
+        now = time.monotonic_ns()
+        el = (now - t0) / S
+        if el >= seconds:
+            break
+        for at in sorted(k for k in events if k <= el):
+            events.pop(at)()
+        sim.step(now)
+        sender.poll(now)
+        if now >= t0 + int(n * S / FPS):
+            r = frame(n, now)
+            sender.submit(r, time.monotonic_ns())
+            submitted.append((now, r))
+            n += 1
+        time.sleep(0.004)
+    sim.step()
+    return t0, submitted
+
+
+def test_pty_30hz_in_30hz_out_heartbeat_and_no_stale_frames() -> None:
+    with SimAutopilot("ardupilot", "pty") as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url)
+        stale_every = 10
+
+        def frame(n: int, now: int) -> FrameResult:
+            if n % stale_every == 5:  # a frame that reached us 300 ms late
+                return _result(n, now - 300_000_000, np.array([0.3, 0.2, 6.0]))
+            if n % stale_every == 7:
+                return _result(n, now - 15_000_000, None)  # a rejected pose
+            return _result(n, now - 15_000_000, np.array([0.3, 0.2, 6.0]))
+
+        t0, submitted = run(sim, sender, 5.0, frame)
+        stats = sender.stats()
+        sender.close()
+
+    got = sim.messages("LANDING_TARGET")
+    hbs = [r for r in sim.messages("HEARTBEAT")]
+    assert stats.encoder == "ardupilot"
+    # Every message came from a fresh frame, and went out within 250 ms of capture.
+    fresh = {r.t_capture_ns // 1000 for _, r in submitted if r.target is not None and r.frame_seq % 10 != 5}
+    assert got and all(m.msg.time_usec in fresh for m in got)
+    assert all(m.t_ns - m.msg.time_usec * 1000 < 250_000_000 for m in got)
+    assert stats.dropped_count("stale") == sum(1 for _, r in submitted if r.frame_seq % 10 == 5)
+    assert stats.dropped_count("rejected") == sum(1 for _, r in submitted if r.frame_seq % 10 == 7)
+    # Rates once the autopilot is known (detection waits for its 1 Hz heartbeat): 30 Hz of frames
+    # in, 24 Hz of them fresh and with a pose -> 24 Hz out; time_usec strictly increasing.
+    window = [m for m in got if t0 + 2 * S <= m.t_ns < t0 + 5 * S]
+    assert len(window) / 3.0 == pytest.approx(FPS * 0.8, rel=0.07)
+    stamps = [m.msg.time_usec for m in got]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert len(hbs) == pytest.approx(5, abs=1)
+    hb = hbs[-1].msg
+    assert (hb.type, hb.autopilot, hb.get_srcComponent(), hb.get_srcSystem()) == (18, 8, 191, 1)
+    assert stats.added_latency_median_ns is not None and stats.added_latency_median_ns < 1_000_000
+
+
+def test_pty_all_fresh_frames_out_at_30hz() -> None:
+    with SimAutopilot("ardupilot", "pty") as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot")  # forced: no wait
+        t0, submitted = run(sim, sender, 3.0, lambda n, now: _result(n, now - 10_000_000, np.array([0.1, 0.0, 3.0])))
+        stats = sender.stats()
+        sender.close()
+    got = sim.messages("LANDING_TARGET")
+    assert stats.sent == len(submitted) == len(got)
+    span_s = (got[-1].t_ns - got[0].t_ns) / S
+    assert (len(got) - 1) / span_s == pytest.approx(FPS, rel=0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["ardupilot", "px4"])
+def test_pty_faults_resume_within_2s(kind: str) -> None:
+    with SimAutopilot(kind, "pty", seed=7) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url)
+        back: dict[str, float] = {}
+
+        def mark(name: str, at: float, action: Callable[[], None]) -> tuple[float, Callable[[], None]]:
+            back[name] = at
+            return at, action
+
+        events = dict(
+            [
+                (2.5, lambda: sim.inject_garbage(600)),
+                (3.5, lambda: sim.drop_bytes(1.0, 0.05)),
+                (5.0, lambda: sim.go_away(1.5)),
+                (8.0, lambda: sim.reboot(1.0)),
+            ]
+        )
+        returns = {"garbage": 2.5, "dropped bytes": 4.5, "unplugged": 6.5, "reboot": 9.0}
+        t0, _ = run(sim, sender, 11.0, lambda n, now: _result(n, now - 15_000_000, _truth_body(sim, now - 15_000_000)), events)
+        stats = sender.stats()
+        sender.close()
+
+    got = sim.messages("LANDING_TARGET")
+    c = stats.component
+    assert c.bad_packets > 0, "garbage and truncated packets were seen and counted"
+    assert c.link_failures >= 1 and c.link_ups >= 2, "the unplugged port was noticed and reopened"
+    assert c.reboots_detected + c.detections >= 2, "the reboot made the autopilot be detected again"
+    assert sim.stats.boots == 2 and sim.stats.comebacks == 1
+    for name, at in returns.items():
+        t_back = t0 + int(at * S)
+        after = [m.t_ns for m in got if m.t_ns >= t_back]
+        assert after, f"nothing sent after {name}"
+        assert (after[0] - t_back) / S < 2.0, f"{name}: resumed after {(after[0] - t_back) / S:.2f} s"
+    assert all(m.t_ns - m.msg.time_usec * 1000 < 250_000_000 for m in got)
+    # No message while the port was gone (there was nowhere to write it).
+    assert not [m for m in got if t0 + int(5.05 * S) <= m.t_ns < t0 + int(6.5 * S)]
+    if kind == "px4":
+        assert c.stream_requests >= 2  # asked again after the reboot
+
+
+def test_udp_px4_target_in_local_ned_at_capture_time() -> None:
+    with SimAutopilot("px4", "udp") as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url)
+        # Frames 40 ms old: the state must be interpolated at the capture instant, not "now".
+        t0, _ = run(sim, sender, 4.0, lambda n, now: _result(n, now - 40_000_000, _truth_body(sim, now - 40_000_000)))
+        stats = sender.stats()
+        sender.close()
+    got = sim.messages("LANDING_TARGET")
+    assert stats.encoder == "px4" and len(got) > 60
+    assert sim.px4_offset_ns is not None
+    for m in got:
+        msg = m.msg
+        assert (msg.frame, msg.position_valid) == (1, 1)
+        t_capture_ns = msg.time_usec * 1000
+        rng = float(np.linalg.norm(_truth_body(sim, t_capture_ns)))
+        assert np.linalg.norm(np.array([msg.x, msg.y, msg.z]) - TARGET_NED) <= 0.01 * rng
+        # time_usec is on our clock; PX4's TIMESYNC offset maps it onto the capture instant.
+        px4_stamp = t_capture_ns + sim.px4_offset_ns
+        assert abs(px4_stamp - sim.boot_time_ns(t_capture_ns)) < 5_000_000
+    assert dict(stats.component.params)["PLD_MAX_SRCH"] == 3.0  # PX4's bytewise int decoded
+    assert stats.component.timesync_answered > 20  # PX4 asks at 10 Hz

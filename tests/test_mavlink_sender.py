@@ -1,0 +1,119 @@
+"""The sender's timing rules, deterministic: a manual clock shared with the simulated autopilot
+over a real UDP socket on 127.0.0.1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from landing_target.clock import ManualClock
+from landing_target.config.model import MavlinkConfig
+from landing_target.errors import ConfigError
+from landing_target.mavlink.framing import Framer
+from landing_target.mavlink.sender import TargetSender, open_sender
+from landing_target.mavlink.sim_autopilot import SimAutopilot
+from landing_target.types import FrameResult, TargetObservation
+
+MS = 1_000_000
+
+
+def _result(t_ns: int, los: tuple[float, float, float] | None = (0.2, 0.1, 5.0), seq: int = 0) -> FrameResult:
+    if los is None:
+        return FrameResult(seq, t_ns, (), (0,), (), None, None, "ambiguous pose")
+    v = np.array(los)
+    obs = TargetObservation(
+        t_ns, v, v, v, float(np.arctan2(v[1], v[2])), float(-np.arctan2(v[0], v[2])), float(np.linalg.norm(v)),
+        0.1, 0.1, np.array([1.0, 0.0, 0.0, 0.0]), 0.2, (0,),
+    )
+    return FrameResult(seq, t_ns, (), (0,), (), None, obs, None)
+
+
+def _spin(clock: ManualClock, sim: SimAutopilot, sender: TargetSender, ms: int) -> None:
+    for _ in range(ms // 5):
+        clock.advance(5 * MS)
+        sim.step()
+        sender.poll()
+
+
+def test_timing_rules_drop_and_count() -> None:
+    clock = ManualClock(10_000 * MS)
+    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
+        t = clock.monotonic_ns()
+        assert not sender.submit(_result(t - 10 * MS))  # nobody heard yet
+        assert sender.stats().dropped_count("no_autopilot") == 1
+        _spin(clock, sim, sender, 1500)  # the 1 Hz heartbeat arrives; ArduPilot detected
+        assert sender.stats().encoder == "ardupilot"
+        now = clock.monotonic_ns()
+        assert sender.submit(_result(now - 249 * MS))  # just fresh enough
+        assert not sender.submit(_result(now - 251 * MS))  # stale (and older, but stale wins)
+        assert sender.submit(_result(now - 10 * MS))
+        assert not sender.submit(_result(now - 10 * MS))  # repeated timestamp
+        assert not sender.submit(_result(now - 20 * MS))  # going back
+        assert not sender.submit(_result(now - 5 * MS, None))  # rejected pose
+        assert not sender.submit(_result(now - 4 * MS, (1.0, 0.0, -2.0)))  # above the vehicle
+        assert sender.submit(_result(now - 3 * MS))
+        _spin(clock, sim, sender, 50)
+        s = sender.stats()
+        sender.close()
+    assert s.sent == 3
+    assert dict(s.dropped) == {
+        "no_autopilot": 1, "stale": 1, "non_increasing_time": 2, "rejected": 1, "target_not_below": 1,
+    }
+    got = sim.messages("LANDING_TARGET")
+    assert [m.msg.time_usec for m in got] == [(now - 249 * MS) // 1000, (now - 10 * MS) // 1000, (now - 3 * MS) // 1000]
+
+
+def test_px4_needs_vehicle_state_at_capture_time() -> None:
+    clock = ManualClock(50_000 * MS)
+    with SimAutopilot("px4", "udp", clock=clock) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
+        _spin(clock, sim, sender, 1100)  # heartbeat -> detection -> stream requests
+        now = clock.monotonic_ns()
+        # The streams started only now: a frame from before them has no vehicle state.
+        first_state = sender.component.history.newest_ns
+        assert first_state is not None
+        assert not sender.submit(_result(now - 200 * MS))
+        _spin(clock, sim, sender, 300)
+        now = clock.monotonic_ns()
+        assert sender.submit(_result(now - 30 * MS))
+        s = sender.stats()
+        sender.close()
+    assert s.dropped_count("no_vehicle_state") == 1
+    assert s.encoder == "px4" and s.sent == 1
+    assert s.component.stream_requests >= 1
+
+
+def test_forced_autopilot_and_bad_arguments() -> None:
+    clock = ManualClock(0)
+    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot", clock=clock)
+        assert sender.submit(_result(clock.monotonic_ns()))  # no heartbeat needed when forced
+        sender.close()
+    with pytest.raises(ConfigError, match="--autopilot"):
+        open_sender(MavlinkConfig(), url="udpout:127.0.0.1:9", autopilot="inav")
+    with pytest.raises(ConfigError, match="--mavlink"):
+        open_sender(MavlinkConfig(), url="serial:/dev/ttyS0")
+    with pytest.raises(ConfigError, match="--mavlink"):
+        open_sender(MavlinkConfig())
+
+
+def test_framer_resyncs_after_noise_and_truncation() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    tx = m.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def hb() -> bytes:
+        b: bytes = tx.heartbeat_encode(2, 3, 0, 0, 4).pack(tx)
+        tx.seq = (tx.seq + 1) % 256
+        return b
+
+    fr = Framer(m.MAVLink(None))
+    noise = bytes([0xFD, 0xF0, 0x00, 0x00, 0x01]) + bytes(range(40))  # a marker claiming 240 bytes
+    truncated = hb()[:-4]
+    stream = hb() + noise + hb() + truncated + hb() + hb()
+    got = []
+    for i in range(0, len(stream), 7):  # in pieces, as a UART delivers it
+        got += fr.feed(stream[i : i + 7])
+    assert [g.get_type() for g in got] == ["HEARTBEAT"] * 4
+    assert fr.bad_bytes >= len(noise) + len(truncated)
