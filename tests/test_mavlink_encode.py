@@ -35,9 +35,20 @@ TARGET_NED = np.array([3.0, -2.0, 0.4])  # where the pad's landing point is in t
 def _pack_and_decode(fields: LandingTargetFields) -> object:
     tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
     msg = tx.landing_target_encode(
-        fields.time_usec, fields.target_num, fields.frame, fields.angle_x_rad, fields.angle_y_rad,
-        fields.distance_m, fields.size_x_rad, fields.size_y_rad, fields.x_m, fields.y_m, fields.z_m,
-        list(fields.q_wxyz), fields.type, int(fields.position_valid),
+        fields.time_usec,
+        fields.target_num,
+        fields.frame,
+        fields.angle_x_rad,
+        fields.angle_y_rad,
+        fields.distance_m,
+        fields.size_x_rad,
+        fields.size_y_rad,
+        fields.x_m,
+        fields.y_m,
+        fields.z_m,
+        list(fields.q_wxyz),
+        fields.type,
+        int(fields.position_valid),
     )
     data = msg.pack(tx)
     assert data[0] == 0xFD  # MAVLink 2: the extension fields are on the wire
@@ -150,9 +161,18 @@ def test_px4_matches_truth(descent: list) -> None:
 def _obs(los: list[float], offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> TargetObservation:
     v = np.array(los, dtype=np.float64)
     return TargetObservation(
-        t_capture_ns=5_000_000, camera_xyz_m=v, camera_los_frd_m=v, body_frd_m=v + np.array(offset),
-        angle_x_rad=0.0, angle_y_rad=0.0, distance_m=float(np.linalg.norm(v)), size_x_rad=0.1,
-        size_y_rad=0.1, q_body_board_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), reproj_rms_px=0.2, marker_ids=(0,),
+        t_capture_ns=5_000_000,
+        camera_xyz_m=v,
+        camera_los_frd_m=v,
+        body_frd_m=v + np.array(offset),
+        angle_x_rad=0.0,
+        angle_y_rad=0.0,
+        distance_m=float(np.linalg.norm(v)),
+        size_x_rad=0.1,
+        size_y_rad=0.1,
+        q_body_board_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+        reproj_rms_px=0.2,
+        marker_ids=(0,),
     )
 
 

@@ -7,6 +7,7 @@ receive times tell how old each message's frame was.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 
@@ -29,10 +30,18 @@ def _result(seq: int, t_capture_ns: int, body_frd: np.ndarray | None) -> FrameRe
         return FrameResult(seq, t_capture_ns, (), (), (), None, None, "reprojection error 3.1 px > 2")
     v = np.asarray(body_frd, dtype=np.float64)
     obs = TargetObservation(
-        t_capture_ns=t_capture_ns, camera_xyz_m=v, camera_los_frd_m=v, body_frd_m=v,
-        angle_x_rad=float(np.arctan2(v[1], v[2])), angle_y_rad=float(-np.arctan2(v[0], v[2])),
-        distance_m=float(np.linalg.norm(v)), size_x_rad=0.1, size_y_rad=0.1,
-        q_body_board_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), reproj_rms_px=0.3, marker_ids=(0,),
+        t_capture_ns=t_capture_ns,
+        camera_xyz_m=v,
+        camera_los_frd_m=v,
+        body_frd_m=v,
+        angle_x_rad=float(np.arctan2(v[1], v[2])),
+        angle_y_rad=float(-np.arctan2(v[0], v[2])),
+        distance_m=float(np.linalg.norm(v)),
+        size_x_rad=0.1,
+        size_y_rad=0.1,
+        q_body_board_wxyz=np.array([1.0, 0.0, 0.0, 0.0]),
+        reproj_rms_px=0.3,
+        marker_ids=(0,),
     )
     return FrameResult(seq, t_capture_ns, (), (0,), (), None, obs, None)
 
@@ -104,7 +113,7 @@ def test_pty_30hz_in_30hz_out_heartbeat_and_no_stale_frames() -> None:
     window = [m for m in got if t0 + 2 * S <= m.t_ns < t0 + 5 * S]
     assert len(window) / 3.0 == pytest.approx(FPS * 0.8, rel=0.07)
     stamps = [m.msg.time_usec for m in got]
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(stamps))
     assert len(hbs) == pytest.approx(5, abs=1)
     hb = hbs[-1].msg
     assert (hb.type, hb.autopilot, hb.get_srcComponent(), hb.get_srcSystem()) == (18, 8, 191, 1)
@@ -114,7 +123,9 @@ def test_pty_30hz_in_30hz_out_heartbeat_and_no_stale_frames() -> None:
 def test_pty_all_fresh_frames_out_at_30hz() -> None:
     with SimAutopilot("ardupilot", "pty") as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot")  # forced: no wait
-        t0, submitted = run(sim, sender, 3.0, lambda n, now: _result(n, now - 10_000_000, np.array([0.1, 0.0, 3.0])))
+        _t0, submitted = run(
+            sim, sender, 3.0, lambda n, now: _result(n, now - 10_000_000, np.array([0.1, 0.0, 3.0]))
+        )
         stats = sender.stats()
         sender.close()
     got = sim.messages("LANDING_TARGET")
@@ -143,7 +154,13 @@ def test_pty_faults_resume_within_2s(kind: str) -> None:
             ]
         )
         returns = {"garbage": 2.5, "dropped bytes": 4.5, "unplugged": 6.5, "reboot": 9.0}
-        t0, _ = run(sim, sender, 11.0, lambda n, now: _result(n, now - 15_000_000, _truth_body(sim, now - 15_000_000)), events)
+        t0, _ = run(
+            sim,
+            sender,
+            11.0,
+            lambda n, now: _result(n, now - 15_000_000, _truth_body(sim, now - 15_000_000)),
+            events,
+        )
         stats = sender.stats()
         sender.close()
 
@@ -169,7 +186,9 @@ def test_udp_px4_target_in_local_ned_at_capture_time() -> None:
     with SimAutopilot("px4", "udp") as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url)
         # Frames 40 ms old: the state must be interpolated at the capture instant, not "now".
-        t0, _ = run(sim, sender, 4.0, lambda n, now: _result(n, now - 40_000_000, _truth_body(sim, now - 40_000_000)))
+        _t0, _ = run(
+            sim, sender, 4.0, lambda n, now: _result(n, now - 40_000_000, _truth_body(sim, now - 40_000_000))
+        )
         stats = sender.stats()
         sender.close()
     got = sim.messages("LANDING_TARGET")

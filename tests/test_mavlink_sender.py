@@ -10,7 +10,7 @@ from landing_target.clock import ManualClock
 from landing_target.config.model import MavlinkConfig
 from landing_target.errors import ConfigError
 from landing_target.mavlink.framing import Framer
-from landing_target.mavlink.sender import TargetSender, open_sender
+from landing_target.mavlink.sender import TargetSender, open_sender, restamped
 from landing_target.mavlink.sim_autopilot import SimAutopilot
 from landing_target.types import FrameResult, TargetObservation
 
@@ -22,8 +22,18 @@ def _result(t_ns: int, los: tuple[float, float, float] | None = (0.2, 0.1, 5.0),
         return FrameResult(seq, t_ns, (), (0,), (), None, None, "ambiguous pose")
     v = np.array(los)
     obs = TargetObservation(
-        t_ns, v, v, v, float(np.arctan2(v[1], v[2])), float(-np.arctan2(v[0], v[2])), float(np.linalg.norm(v)),
-        0.1, 0.1, np.array([1.0, 0.0, 0.0, 0.0]), 0.2, (0,),
+        t_ns,
+        v,
+        v,
+        v,
+        float(np.arctan2(v[1], v[2])),
+        float(-np.arctan2(v[0], v[2])),
+        float(np.linalg.norm(v)),
+        0.1,
+        0.1,
+        np.array([1.0, 0.0, 0.0, 0.0]),
+        0.2,
+        (0,),
     )
     return FrameResult(seq, t_ns, (), (0,), (), None, obs, None)
 
@@ -58,10 +68,18 @@ def test_timing_rules_drop_and_count() -> None:
         sender.close()
     assert s.sent == 3
     assert dict(s.dropped) == {
-        "no_autopilot": 1, "stale": 1, "non_increasing_time": 2, "rejected": 1, "target_not_below": 1,
+        "no_autopilot": 1,
+        "stale": 1,
+        "non_increasing_time": 2,
+        "rejected": 1,
+        "target_not_below": 1,
     }
     got = sim.messages("LANDING_TARGET")
-    assert [m.msg.time_usec for m in got] == [(now - 249 * MS) // 1000, (now - 10 * MS) // 1000, (now - 3 * MS) // 1000]
+    assert [m.msg.time_usec for m in got] == [
+        (now - 249 * MS) // 1000,
+        (now - 10 * MS) // 1000,
+        (now - 3 * MS) // 1000,
+    ]
 
 
 def test_px4_needs_vehicle_state_at_capture_time() -> None:
@@ -117,3 +135,9 @@ def test_framer_resyncs_after_noise_and_truncation() -> None:
         got += fr.feed(stream[i : i + 7])
     assert [g.get_type() for g in got] == ["HEARTBEAT"] * 4
     assert fr.bad_bytes >= len(noise) + len(truncated)
+
+
+def test_restamped_for_replay() -> None:
+    r = restamped(_result(5, seq=3), 123_456_789)
+    assert r.t_capture_ns == 123_456_789 and r.target is not None and r.target.t_capture_ns == 123_456_789
+    assert r.frame_seq == 3

@@ -131,7 +131,9 @@ def test_px4_advice() -> None:
 
 def _write_config(tmp_path: Path, configs: Path, mavlink: str) -> Path:
     text = (configs / "nested_pad.toml").read_text()
-    text = text.replace('calibration = "camera_1280x720.yaml"', f'calibration = "{configs / "camera_1280x720.yaml"}"')
+    text = text.replace(
+        'calibration = "camera_1280x720.yaml"', f'calibration = "{configs / "camera_1280x720.yaml"}"'
+    )
     path = tmp_path / "c.toml"
     path.write_text(text + "\n[mavlink]\n" + mavlink)
     return path
@@ -141,7 +143,11 @@ def test_config_section(tmp_path: Path, configs: Path) -> None:
     cfg = load_config(_write_config(tmp_path, configs, 'url = "udpout:127.0.0.1:14550"\nautopilot = "px4"\n'))
     m = cfg.mavlink
     assert (m.url, m.autopilot, m.component_id, m.max_frame_age_ms, m.position_valid) == (
-        "udpout:127.0.0.1:14550", "px4", 191, 250.0, False,
+        "udpout:127.0.0.1:14550",
+        "px4",
+        191,
+        250.0,
+        False,
     )
     assert load_config(configs / "nested_pad.toml").mavlink.url is None  # old configs still load
     with pytest.raises(ConfigError, match=r"mavlink.url: 'serial:/dev/x'"):
@@ -152,3 +158,35 @@ def test_config_section(tmp_path: Path, configs: Path) -> None:
         load_config(_write_config(tmp_path, configs, "max_frame_age_ms = 0\n"))
     with pytest.raises(ConfigError, match=r"mavlink.rate_hz: unknown key"):
         load_config(_write_config(tmp_path, configs, "rate_hz = 3\n"))
+
+
+def _cli(argv: list[str]) -> int:
+    import argparse
+
+    from landing_target.cli import check_autopilot
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    check_autopilot.add_parser(sub)
+    args = parser.parse_args(["check-autopilot", *argv])
+    code: int = args.run(args)
+    return code
+
+
+def test_check_autopilot_cli(tmp_path: Path, configs: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from landing_target.mavlink.sim_autopilot import SimAutopilot
+
+    cfg = _write_config(tmp_path, configs, "")
+    with SimAutopilot("ardupilot", "pty") as sim:
+        sim.start()
+        assert _cli(["--config", str(cfg), "--mavlink", sim.url, "--timeout", "5", "--latency-ms", "25"]) == 0
+        out = capsys.readouterr().out
+        assert "autopilot: ardupilot (system 1, component 1)" in out and "PLND_ORIENT = 25" in out
+        sim.params["PLND_CAM_POS_Y"] = (0.07, 9)
+        sim.params["PLND_TYPE"] = (0, 2)
+        assert _cli(["--config", str(cfg), "--mavlink", sim.url, "--timeout", "5"]) == 1
+        out = capsys.readouterr().out
+        assert "WARNING: set PLND_TYPE = 1 (now 0)" in out
+        assert "WARNING: set PLND_CAM_POS_Y = 0 (now 0.07)" in out
+    with pytest.raises(ConfigError):
+        _cli(["--config", str(tmp_path / "absent.toml")])

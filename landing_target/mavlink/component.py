@@ -152,7 +152,7 @@ class MavlinkComponent:
     # -- identity ----------------------------------------------------------------------------
     @property
     def encoder_kind(self) -> str | None:
-        """"ardupilot" or "px4": forced by the config, else detected; None until known."""
+        """ "ardupilot" or "px4": forced by the config, else detected; None until known."""
         if self.config.autopilot != "auto":
             return self.config.autopilot
         if self.autopilot is not None and self.autopilot.kind in ("ardupilot", "px4"):
@@ -174,8 +174,19 @@ class MavlinkComponent:
 
     def landing_target_message(self, f: F.LandingTargetFields) -> Any:
         return self._mav.landing_target_encode(
-            f.time_usec, f.target_num, f.frame, f.angle_x_rad, f.angle_y_rad, f.distance_m,
-            f.size_x_rad, f.size_y_rad, f.x_m, f.y_m, f.z_m, list(f.q_wxyz), f.type,
+            f.time_usec,
+            f.target_num,
+            f.frame,
+            f.angle_x_rad,
+            f.angle_y_rad,
+            f.distance_m,
+            f.size_x_rad,
+            f.size_y_rad,
+            f.x_m,
+            f.y_m,
+            f.z_m,
+            list(f.q_wxyz),
+            f.type,
             1 if f.position_valid else 0,
         )
 
@@ -218,7 +229,8 @@ class MavlinkComponent:
         if now - self._last_hb_ns > self.heartbeat_timeout_ns:
             log.warning(
                 "autopilot (system %d) silent for %.1f s: forgetting it until its next heartbeat",
-                ap.system_id, (now - self._last_hb_ns) / _S,
+                ap.system_id,
+                (now - self._last_hb_ns) / _S,
             )
             self._forget()
             return

@@ -184,7 +184,9 @@ class TargetSender:
         s = self.stats()
         log.info(
             "MAVLink sender closing: %d of %d frames sent, dropped %s",
-            s.sent, s.submitted, ", ".join(f"{r}={n}" for r, n in s.dropped) or "none",
+            s.sent,
+            s.submitted,
+            ", ".join(f"{r}={n}" for r, n in s.dropped) or "none",
         )
         self.component.close()
 
@@ -193,6 +195,21 @@ class TargetSender:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def restamped(result: FrameResult, t_capture_ns: int) -> FrameResult:
+    """The same result as if its frame had been captured at ``t_capture_ns``.
+
+    For replay: recorded frames carry the recording machine's clock, but LANDING_TARGET's
+    ``time_usec`` must be on the clock the sender answers TIMESYNC with (and the staleness
+    rule compares against it). Shift each frame by (replay start - first recorded capture).
+    """
+    from dataclasses import replace
+
+    target = result.target
+    if target is not None:
+        target = replace(target, t_capture_ns=t_capture_ns)
+    return replace(result, t_capture_ns=t_capture_ns, target=target)
 
 
 def open_sender(

@@ -43,7 +43,11 @@ class SerialTransport:
 
         try:
             self._port = serial.Serial(
-                self.device, self.baud, rtscts=self.rtscts, timeout=0, write_timeout=self.write_timeout_s,
+                self.device,
+                self.baud,
+                rtscts=self.rtscts,
+                timeout=0,
+                write_timeout=self.write_timeout_s,
                 exclusive=True,
             )
         except (serial.SerialException, OSError, ValueError) as exc:
