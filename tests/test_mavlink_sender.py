@@ -141,3 +141,43 @@ def test_restamped_for_replay() -> None:
     r = restamped(_result(5, seq=3), 123_456_789)
     assert r.t_capture_ns == 123_456_789 and r.target is not None and r.target.t_capture_ns == 123_456_789
     assert r.frame_seq == 3
+
+
+def test_tcp_link_reconnects() -> None:
+    import socket
+    import time
+
+    from landing_target.mavlink.transport import Link
+
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    link = Link(f"tcp:127.0.0.1:{port}", min_backoff_s=0.05, max_backoff_s=0.2)
+
+    def until(cond: object, seconds: float = 2.0) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not cond():  # type: ignore[operator]
+            time.sleep(0.01)
+
+    got = bytearray()
+    link.poll(time.monotonic_ns())
+    conn, _ = server.accept()
+    conn.sendall(b"\xfd hello")
+    until(lambda: got.extend(link.poll(time.monotonic_ns())) or bytes(got) == b"\xfd hello")
+    assert bytes(got) == b"\xfd hello"
+    assert link.write(b"abc", time.monotonic_ns()) and conn.recv(16) == b"abc"
+    conn.close()  # the peer goes away
+    until(lambda: link.poll(time.monotonic_ns()) == b"" and not link.is_up)
+    assert not link.is_up and link.failures >= 1
+    server.settimeout(2.0)
+    until(lambda: link.poll(time.monotonic_ns()) is not None and link.is_up)
+    conn2, _ = server.accept()  # reconnected by the back-off loop
+    conn2.sendall(b"again")
+    got.clear()
+    until(lambda: got.extend(link.poll(time.monotonic_ns())) or bytes(got) == b"again")
+    assert bytes(got) == b"again" and link.ups == 2
+    conn2.close()
+    link.close()
+    server.close()

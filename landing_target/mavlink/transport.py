@@ -11,8 +11,12 @@ hardware flow control), so the pipeline thread never stalls on the link.
 
 from __future__ import annotations
 
+import errno
 import logging
+import os
+import select
 import socket
+import time
 from typing import Any, Protocol
 
 from landing_target.errors import LinkError
@@ -148,18 +152,43 @@ class UdpTransport:
 
 
 class TcpTransport:
-    def __init__(self, host: str, port: int, connect_timeout_s: float = 1.0) -> None:
+    """A TCP client. The connect is non-blocking (a far or dead host must not stall the
+    pipeline); reads and writes wait for it, and it fails after ``connect_timeout_s``."""
+
+    def __init__(self, host: str, port: int, connect_timeout_s: float = 2.0) -> None:
         self.host, self.port, self.connect_timeout_s = host, port, connect_timeout_s
         self._sock: socket.socket | None = None
+        self._connect_deadline: float | None = None
 
     def open(self) -> None:
         try:
-            sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             sock.setblocking(False)
-            self._sock = sock
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            err = sock.connect_ex((self.host, self.port))
         except OSError as exc:
             raise LinkError(f"tcp {self.host}:{self.port}: {exc}") from exc
+        if err not in (0, errno.EINPROGRESS, errno.EWOULDBLOCK):
+            sock.close()
+            raise LinkError(f"tcp {self.host}:{self.port}: {os.strerror(err)}")
+        self._sock = sock
+        self._connect_deadline = None if err == 0 else time.monotonic() + self.connect_timeout_s
+
+    def _connected(self) -> bool:
+        if self._sock is None:
+            raise LinkError("tcp socket is not open")
+        if self._connect_deadline is None:
+            return True
+        _, writable, _ = select.select([], [self._sock], [], 0)
+        if not writable:
+            if time.monotonic() > self._connect_deadline:
+                raise LinkError(f"tcp {self.host}:{self.port}: connect timed out")
+            return False
+        err = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+        if err:
+            raise LinkError(f"tcp {self.host}:{self.port}: {os.strerror(err)}")
+        self._connect_deadline = None
+        return True
 
     def close(self) -> None:
         sock, self._sock = self._sock, None
@@ -167,8 +196,9 @@ class TcpTransport:
             sock.close()
 
     def read(self) -> bytes:
-        if self._sock is None:
-            raise LinkError("tcp socket is not open")
+        if not self._connected():
+            return b""
+        assert self._sock is not None
         chunks = []
         while True:
             try:
@@ -183,8 +213,9 @@ class TcpTransport:
         return b"".join(chunks)
 
     def write(self, data: bytes) -> bool:
-        if self._sock is None:
-            raise LinkError("tcp socket is not open")
+        if not self._connected():
+            return False
+        assert self._sock is not None
         try:
             self._sock.sendall(data)
             return True
