@@ -181,3 +181,24 @@ def test_tcp_link_reconnects() -> None:
     conn2.close()
     link.close()
     server.close()
+
+
+def test_udpin_like_px4_sitl() -> None:
+    """PX4 SITL sends to a fixed port; the companion listens there (udpin) and answers the sender."""
+    import socket
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    clock = ManualClock(1_000 * MS)
+    with SimAutopilot("px4", "udp", clock=clock, udp_send_port=port) as sim:
+        assert sim.url == f"udpin:127.0.0.1:{port}"
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
+        _spin(clock, sim, sender, 1500)
+        now = clock.monotonic_ns()
+        assert sender.submit(_result(now - 20 * MS))
+        _spin(clock, sim, sender, 20)
+        sender.close()
+    assert len(sim.messages("LANDING_TARGET")) == 1
+    assert sim.messages("HEARTBEAT")  # our heartbeats reached it through the learnt peer address

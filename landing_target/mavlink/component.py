@@ -16,9 +16,10 @@ answering, heartbeats, retries - happens there.
 * PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION are requested with MAV_CMD_SET_MESSAGE_INTERVAL
   (repeated until they arrive) and kept in a :class:`~.vehicle_state.VehicleStateHistory`.
 * Parameters in :mod:`.params` are read by name once per connection; the advice is logged once.
-* Reboot: a heartbeat gap > ``heartbeat_timeout_s`` or a jump back of the autopilot's clock
-  (time_boot_ms, TIMESYNC) forgets the autopilot: on its next heartbeat it is detected again,
-  the streams re-requested, the time sync and the vehicle history reset.
+* Reboot: a heartbeat gap > ``heartbeat_timeout_s`` forgets the autopilot: on its next heartbeat
+  it is detected again. A jump back of its clock (time_boot_ms, TIMESYNC) starts the connection
+  over at once. Either way the time sync and vehicle history are reset, the streams requested
+  again and the parameters read again.
 * Garbage and truncated packets are skipped and counted (:mod:`.framing` resynchronises at
   once, where a plain MAVLink parser can lose seconds of a quiet link to one noise byte).
 """
@@ -357,7 +358,7 @@ class MavlinkComponent:
             return
         if mtype == "LOCAL_POSITION_NED":
             t = int(msg.time_boot_ms) * 1_000_000
-            if self._boot_clock_jumped(t):
+            if self._boot_clock_jumped(t, now):
                 return
             self.timesync.add_one_way(t, now)
             p = np.array([msg.x, msg.y, msg.z])
@@ -365,7 +366,7 @@ class MavlinkComponent:
                 self.state_samples += 1
         elif mtype == "ATTITUDE_QUATERNION":
             t = int(msg.time_boot_ms) * 1_000_000
-            if self._boot_clock_jumped(t):
+            if self._boot_clock_jumped(t, now):
                 return
             self.timesync.add_one_way(t, now)
             if self.history.add_attitude(t, np.array([msg.q1, msg.q2, msg.q3, msg.q4])):
@@ -411,20 +412,25 @@ class MavlinkComponent:
         if sent is None or self.autopilot is None or msg.get_srcSystem() != self.autopilot.system_id:
             return
         if self.timesync.add_round_trip(sent, tc1, now):
-            self._reboot("its clock jumped (TIMESYNC)")
+            self._reboot("its clock jumped (TIMESYNC)", now)
 
-    def _boot_clock_jumped(self, t_ns: int) -> bool:
+    def _boot_clock_jumped(self, t_ns: int, now: int) -> bool:
         last = self._last_boot_ns
         if last is not None and t_ns < last - _S:
-            self._reboot(f"time_boot_ms went back {(last - t_ns) / _S:.1f} s")
+            self._reboot(f"time_boot_ms went back {(last - t_ns) / _S:.1f} s", now)
             return True
         self._last_boot_ns = t_ns if last is None else max(last, t_ns)
         return False
 
-    def _reboot(self, why: str) -> None:
+    def _reboot(self, why: str, now: int) -> None:
+        """The same autopilot, restarted: start its connection over at once (no wait for a
+        heartbeat, which may be a second away): time sync, history, streams, parameters."""
         self.reboots_detected += 1
-        log.warning("autopilot reboot detected: %s; detecting it again", why)
+        info = self.autopilot
+        log.warning("autopilot reboot detected: %s; starting its connection over", why)
         self._forget()
+        if info is not None:
+            self._found(info, now)
 
     # -- reporting -----------------------------------------------------------------------------
     def stats(self) -> ComponentStats:

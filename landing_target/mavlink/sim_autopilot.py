@@ -3,8 +3,9 @@
 It speaks MAVLink 2 over a real pseudo-terminal (``os.openpty``; the companion opens the slave
 through pyserial, exactly as it would a UART - the path is a symlink that survives the pty being
 replaced, like a udev name for a USB autopilot) or over UDP on 127.0.0.1 (it binds a port, as
-SITL does, and answers whoever sent last). It behaves like ArduPilot or PX4 where the companion
-can tell:
+SITL does, and answers whoever sent last; with ``udp_send_port`` it also sends to that port from
+the start, as PX4 SITL does to 14540, for a companion on ``udpin``). It behaves like ArduPilot or
+PX4 where the companion can tell:
 
 * HEARTBEAT at 1 Hz from component 1 (MAV_AUTOPILOT_ARDUPILOTMEGA or MAV_AUTOPILOT_PX4, a quadrotor).
 * ATTITUDE_QUATERNION and LOCAL_POSITION_NED at the rates asked for with
@@ -143,6 +144,7 @@ class SimAutopilot:
         *,
         system_id: int = 1,
         udp_port: int = 0,
+        udp_send_port: int | None = None,
         baud: int = 921600,
         clock: Clock | None = None,
         trajectory: Trajectory = hover_trajectory,
@@ -171,6 +173,7 @@ class SimAutopilot:
         self._dir = Path(tempfile.mkdtemp(prefix="simap-")) if device_dir is None else Path(device_dir)
         self.device_path = self._dir / "ttyAutopilot"
         self._udp_port = udp_port
+        self._udp_send_port = udp_send_port
         self._master: int | None = None
         self._slave: int | None = None
         self._sock: socket.socket | None = None
@@ -193,6 +196,8 @@ class SimAutopilot:
     def url(self) -> str:
         if self.transport == "pty":
             return f"serial:{self.device_path}:{self.baud}"
+        if self._udp_send_port is not None:
+            return f"udpin:127.0.0.1:{self._udp_send_port}"
         return f"udpout:127.0.0.1:{self._udp_port}"
 
     @property
@@ -226,6 +231,8 @@ class SimAutopilot:
             sock.setblocking(False)
             self._udp_port = sock.getsockname()[1]
             self._sock = sock
+            if self._udp_send_port is not None:  # like SITL: it sends to a fixed port from the start
+                self._peer = ("127.0.0.1", self._udp_send_port)
 
     def _close_port(self) -> None:
         if self._master is not None:
@@ -237,7 +244,7 @@ class SimAutopilot:
         if self._sock is not None:
             self._sock.close()
             self._sock = None
-            self._peer = None
+            self._peer = None if self._udp_send_port is None else ("127.0.0.1", self._udp_send_port)
 
     def close(self) -> None:
         self.stop()
