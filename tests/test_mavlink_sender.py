@@ -202,3 +202,21 @@ def test_udpin_like_px4_sitl() -> None:
         sender.close()
     assert len(sim.messages("LANDING_TARGET")) == 1
     assert sim.messages("HEARTBEAT")  # our heartbeats reached it through the learnt peer address
+
+
+def test_drops_logged_once_then_summarised(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    clock = ManualClock(100_000 * MS)
+    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot", clock=clock)
+        with caplog.at_level(logging.INFO, logger="landing_target.mavlink.sender"):
+            sender.poll()
+            for _ in range(5):
+                clock.advance(100 * MS)
+                sender.submit(_result(clock.monotonic_ns() - 400 * MS))  # stale every time
+            _spin(clock, sim, sender, 10_100)
+        sender.close()
+    lines = [r.getMessage() for r in caplog.records]
+    assert sum("not sent (stale)" in m for m in lines) == 1  # the first, then counted
+    assert any("dropped stale=5" in m for m in lines)  # the periodic summary

@@ -267,6 +267,12 @@ class MavlinkComponent:
             "autopilot found: %s (system %d, component %d)", info.kind, info.system_id, info.component_id
         )
         forced = self.config.autopilot
+        if forced == "auto" and info.kind == "other":
+            log.warning(
+                "the autopilot (MAV_AUTOPILOT %d) is neither ArduPilot nor PX4: nothing will be sent "
+                "until [mavlink] autopilot names the encoder to use",
+                info.autopilot_enum,
+            )
         if forced != "auto" and forced != info.kind and not self._warned_forced:
             self._warned_forced = True
             log.warning("config forces autopilot = %r but the heartbeat says %s", forced, info.kind)

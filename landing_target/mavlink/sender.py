@@ -60,6 +60,7 @@ DROP_REASONS = (
     "write_failed",
 )
 _LATENCY_SAMPLES_FOR_LAG_CHECK = 60
+_SUMMARY_PERIOD_NS = 10_000_000_000
 
 
 @dataclass(frozen=True)
@@ -103,11 +104,16 @@ class TargetSender:
         self._age_ns: deque[int] = deque(maxlen=latency_window)
         self._lag_checked = False
         self.last_fields: LandingTargetFields | None = None
+        self._summary_at_ns: int | None = None
+        self._summarised: Counter[str] = Counter()
+        self._summarised_sent = 0
 
     # -- the two calls of the main loop ----------------------------------------------------------
     def poll(self, now_ns: int | None = None) -> None:
         """Service the link: read, answer, heartbeat, retry. Never raises for link trouble."""
-        self.component.poll(self.clock.monotonic_ns() if now_ns is None else now_ns)
+        now = self.clock.monotonic_ns() if now_ns is None else now_ns
+        self.component.poll(now)
+        self._maybe_summarise(now)
         if (
             not self._lag_checked
             and len(self._age_ns) >= _LATENCY_SAMPLES_FOR_LAG_CHECK
@@ -160,6 +166,24 @@ class TargetSender:
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
+
+    def _maybe_summarise(self, now: int) -> None:
+        """Every 10 s, one line with what was dropped since the last line (if anything was)."""
+        if self._summary_at_ns is None:
+            self._summary_at_ns = now + _SUMMARY_PERIOD_NS
+            return
+        if now < self._summary_at_ns:
+            return
+        self._summary_at_ns = now + _SUMMARY_PERIOD_NS
+        new = self._dropped - self._summarised
+        if new:
+            self._summarised = Counter(self._dropped)
+            log.info(
+                "LANDING_TARGET in the last 10 s: %d sent, dropped %s",
+                self.sent - self._summarised_sent,
+                ", ".join(f"{r}={n}" for r, n in sorted(new.items())),
+            )
+        self._summarised_sent = self.sent
 
     def _drop(self, reason: str, detail: str = "") -> bool:
         self._dropped[reason] += 1
