@@ -1,9 +1,10 @@
 """LANDING_TARGET for ArduPilot (pure).
 
-What ArduPilot does with the message (ArduPilot/ardupilot master,
-libraries/AC_PrecLand/AC_PrecLand_MAVLink.cpp ``AC_PrecLand_MAVLink::handle_msg`` and
+What ArduPilot does with the message (ArduPilot/ardupilot, read at commits 2b30683d193f and
+01c6d5dad30b: libraries/AC_PrecLand/AC_PrecLand_MAVLink.cpp ``AC_PrecLand_MAVLink::handle_msg``,
 libraries/AC_PrecLand/AC_PrecLand.cpp ``retrieve_los_meas``, ``construct_pos_meas_using_rangefinder``,
-``run_output_prediction``):
+``run_output_prediction``; the behaviour checked in SITL is in the project's notes,
+landing-target-on-the-wire.md):
 
 * ``position_valid == 0``: the unit vector ``(-tan(angle_y), tan(angle_x), 1)`` normalised, in the
   *sensor* frame; then rotated by PLND_YAW_ALIGN, then (unless PLND_ORIENT = 25, down) by
@@ -18,10 +19,12 @@ libraries/AC_PrecLand/AC_PrecLand.cpp ``retrieve_los_meas``, ``construct_pos_mea
 
 **Lever arm: left to PLND_CAM_POS_X/Y/Z, never applied here.** ArduPilot adds
 ``Tbn * PLND_CAM_POS`` to ``unit vector * distance`` (construct_pos_meas_using_rangefinder) and
-corrects the horizontal camera offset again in run_output_prediction. So this encoder sends the
-line of sight *from the camera's optical centre* (``TargetObservation.camera_los_frd_m``, body
-axes, no offset); :mod:`landing_target.mavlink.params` warns when PLND_CAM_POS_* differs from
-``camera.mount.offset_frd_m``. Applying the offset here as well would count it twice.
+subtracts the horizontal camera offset again in run_output_prediction ("so that vehicle lands
+lens-to-target": with PLND_CAM_POS set, ArduPilot puts the *camera* over the pad). So this
+encoder sends the line of sight *from the camera's optical centre*
+(``TargetObservation.camera_los_frd_m``, body axes, no offset); :mod:`landing_target.mavlink.params`
+warns when PLND_CAM_POS_* differs from ``camera.mount.offset_frd_m``. Applying the offset here
+as well would count it twice.
 
 The camera mount's rotation *is* applied here (the vectors are already in body axes), so
 PLND_YAW_ALIGN must be 0 and PLND_ORIENT 25; the parameter check says so when they are not.

@@ -1,10 +1,14 @@
 """LANDING_TARGET for PX4 (pure).
 
 What PX4 does with the message (PX4/PX4-Autopilot, src/modules/mavlink/mavlink_receiver.cpp
-``MavlinkReceiver::handle_message_landing_target``): only ``position_valid`` with
-``frame == MAV_FRAME_LOCAL_NED`` is published as ``landing_target_pose`` (abs_pos_valid,
-``x_abs, y_abs, z_abs = x, y, z``), stamped ``_mavlink_timesync.sync_stamp(time_usec)``. Other
-frames are dropped. So x, y, z are the target's *absolute* position in PX4's local NED frame
+``MavlinkReceiver::handle_message_landing_target``, read at commit 00113a325d09 and in a newer
+copy): only ``position_valid`` with ``frame == MAV_FRAME_LOCAL_NED`` is published as
+``landing_target_pose`` (abs_pos_valid, ``x_abs, y_abs, z_abs = x, y, z``), stamped
+``_mavlink_timesync.sync_stamp(time_usec)``. Other frames with position_valid are dropped
+("coordinate frame N unsupported"); position_valid = 0 becomes an IR-lock report (angles as
+tangents) that needs the landing-target estimator and a distance sensor.
+
+So x, y, z are the target's *absolute* position in PX4's local NED frame
 (the frame of LOCAL_POSITION_NED), not an offset from the vehicle, and the precision-land
 navigator compares that against the vehicle's own local position.
 
