@@ -134,27 +134,36 @@ def test_pty_all_fresh_frames_out_at_30hz() -> None:
     assert (len(got) - 1) / span_s == pytest.approx(FPS, rel=0.05)
 
 
+def _truth_then(sim: SimAutopilot, t_capture_ns: int) -> np.ndarray:
+    """As :func:`_truth_body`, with the boot the simulator was in at that instant."""
+    boot = max(b for b in sim.boot_history_ns if b <= t_capture_ns)
+    p, _, q = hover_trajectory((t_capture_ns - boot) / S)
+    return np.asarray(quaternion_to_rotation(q).T @ (TARGET_NED - p))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["ardupilot", "px4"])
 def test_pty_faults_resume_within_2s(kind: str) -> None:
     with SimAutopilot(kind, "pty", seed=7) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url)
-        back: dict[str, float] = {}
+        fired: dict[str, int] = {}
 
-        def mark(name: str, at: float, action: Callable[[], None]) -> tuple[float, Callable[[], None]]:
-            back[name] = at
-            return at, action
+        def at_once(name: str, action: Callable[[], None]) -> Callable[[], None]:
+            def go() -> None:
+                fired[name] = time.monotonic_ns()
+                action()
 
-        events = dict(
-            [
-                (2.5, lambda: sim.inject_garbage(600)),
-                (3.5, lambda: sim.drop_bytes(1.0, 0.05)),
-                (5.0, lambda: sim.go_away(1.5)),
-                (8.0, lambda: sim.reboot(1.0)),
-            ]
-        )
-        returns = {"garbage": 2.5, "dropped bytes": 4.5, "unplugged": 6.5, "reboot": 9.0}
-        t0, _ = run(
+            return go
+
+        # (when, name, fault, seconds until the link is back)
+        schedule = [
+            (2.5, "garbage", lambda: sim.inject_garbage(600), 0.0),
+            (3.5, "dropped bytes", lambda: sim.drop_bytes(1.0, 0.05), 1.0),
+            (5.0, "unplugged", lambda: sim.go_away(1.5), 1.5),
+            (8.0, "reboot", lambda: sim.reboot(1.0), 1.0),
+        ]
+        events = {at: at_once(name, action) for at, name, action, _ in schedule}
+        run(
             sim,
             sender,
             11.0,
@@ -168,18 +177,25 @@ def test_pty_faults_resume_within_2s(kind: str) -> None:
     c = stats.component
     assert c.bad_packets > 0, "garbage and truncated packets were seen and counted"
     assert c.link_failures >= 1 and c.link_ups >= 2, "the unplugged port was noticed and reopened"
-    assert c.reboots_detected + c.detections >= 2, "the reboot made the autopilot be detected again"
+    assert c.reboots_detected >= 1 and c.detections >= 2, "the reboot restarted the connection"
     assert sim.stats.boots == 2 and sim.stats.comebacks == 1
-    for name, at in returns.items():
-        t_back = t0 + int(at * S)
+    for _, name, _, down_s in schedule:
+        t_back = fired[name] + int(down_s * S)
         after = [m.t_ns for m in got if m.t_ns >= t_back]
         assert after, f"nothing sent after {name}"
         assert (after[0] - t_back) / S < 2.0, f"{name}: resumed after {(after[0] - t_back) / S:.2f} s"
     assert all(m.t_ns - m.msg.time_usec * 1000 < 250_000_000 for m in got)
     # No message while the port was gone (there was nowhere to write it).
-    assert not [m for m in got if t0 + int(5.05 * S) <= m.t_ns < t0 + int(6.5 * S)]
+    gone = fired["unplugged"]
+    assert not [m for m in got if gone + 10_000_000 <= m.t_ns < gone + int(1.5 * S)]
     if kind == "px4":
         assert c.stream_requests >= 2  # asked again after the reboot
+        # Every message, also around the reboot, used the state of its own capture instant.
+        for m in got:
+            t_capture = m.msg.time_usec * 1000
+            rng = float(np.linalg.norm(_truth_then(sim, t_capture)))
+            err = float(np.linalg.norm(np.array([m.msg.x, m.msg.y, m.msg.z]) - TARGET_NED))
+            assert err <= 0.01 * rng, (t_capture, err)
 
 
 def test_udp_px4_target_in_local_ned_at_capture_time() -> None:

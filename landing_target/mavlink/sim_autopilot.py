@@ -182,6 +182,7 @@ class SimAutopilot:
         self.stats = SimStats()
         self._faults = _Faults()
         self._boot_ns = self.clock.monotonic_ns()
+        self.boot_history_ns: list[int] = [self._boot_ns]
         self._intervals_ns: dict[int, int] = {}
         self._next_due: dict[str, int] = {}
         self._pending_ts: dict[int, int] = {}
@@ -321,6 +322,7 @@ class SimAutopilot:
                 return
             f.reboot_until_ns = None
             self._boot_ns = now
+            self.boot_history_ns.append(now)
             self._intervals_ns.clear()
             self._next_due.clear()
             self._pending_ts.clear()
