@@ -220,3 +220,28 @@ def test_drops_logged_once_then_summarised(caplog: pytest.LogCaptureFixture) -> 
     lines = [r.getMessage() for r in caplog.records]
     assert sum("not sent (stale)" in m for m in lines) == 1  # the first, then counted
     assert any("dropped stale=5" in m for m in lines)  # the periodic summary
+
+
+def test_param_advice_once_and_plnd_lag_from_measured_latency(caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    clock = ManualClock(200_000 * MS)
+    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+        sim.params["PLND_YAW_ALIGN"] = (9000, 4)
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
+        with caplog.at_level(logging.WARNING, logger="landing_target.mavlink.component"):
+            _spin(clock, sim, sender, 1500)
+            assert sender.component.params_done
+            sim.reboot(0.5)  # the parameters are read again after it
+            _spin(clock, sim, sender, 2500)
+            assert sender.component.reboots_detected == 1 and sender.component.params_done
+            for _ in range(61):  # frames reaching the sender 90 ms after capture
+                clock.advance(33 * MS)
+                sim.step()
+                sender.poll()
+                sender.submit(_result(clock.monotonic_ns() - 90 * MS))
+            _spin(clock, sim, sender, 20)
+        sender.close()
+    lines = [r.getMessage() for r in caplog.records if "autopilot parameter" in r.getMessage()]
+    assert sum("PLND_YAW_ALIGN = 0 (now 9000)" in m for m in lines) == 1  # not repeated after the reboot
+    assert any("set PLND_LAG = 0.09 (now 0.02)" in m and "90 ms" in m for m in lines)

@@ -127,6 +127,7 @@ class MavlinkComponent:
         self.params: dict[str, float] = {}
         self.advice: list[ParamAdvice] = []
         self._advice_done = False
+        self._logged_advice: set[str] = set()
         self._param_requests = 0
         self._next_param_ns = 0
         self._next_heartbeat_ns = 0
@@ -319,19 +320,23 @@ class MavlinkComponent:
         self._advice_done = True
         kind = self.encoder_kind or ""
         self.advice = check_params(kind, self.params, self.expectations)
+        self._log_advice()
+
+    def _log_advice(self) -> None:
+        # Once per advice for the component's life: a reconnect or reboot reads the parameters
+        # again but repeats only what changed.
         for a in self.advice:
-            log.warning("autopilot parameter: %s", a.line())
+            if a.line() not in self._logged_advice:
+                self._logged_advice.add(a.line())
+                log.warning("autopilot parameter: %s", a.line())
 
     def recheck_params(self, expectations: Expectations) -> list[ParamAdvice]:
         """Check again with new expectations (e.g. a measured latency); log only new advice."""
         self.expectations = expectations
         if not self._advice_done:
             return []
-        old = {a.line() for a in self.advice}
         self.advice = check_params(self.encoder_kind or "", self.params, expectations)
-        for a in self.advice:
-            if a.line() not in old:
-                log.warning("autopilot parameter: %s", a.line())
+        self._log_advice()
         return self.advice
 
     @property
