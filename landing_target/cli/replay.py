@@ -1,4 +1,8 @@
-"""``landing-target replay SOURCE --config FILE [--json-out FILE] [--fps N]``."""
+"""``landing-target replay SOURCE --config FILE [--json-out FILE] [--fps N]
+[--mavlink URL [--autopilot auto|ardupilot|px4] [--realtime]]``.
+
+With ``--mavlink`` every frame's LANDING_TARGET also goes to that link (SITL, a bench autopilot),
+through the same sender the daemon uses (:mod:`landing_target.mavlink.cli_replay`)."""
 
 from __future__ import annotations
 
@@ -28,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--json-out", type=Path, help="write the per-frame JSON lines here (default: stdout)")
     p.add_argument("--fps", type=float, help="frame rate for sources without timestamps (default 30)")
     p.add_argument("--summary", action="store_true", help="print an accuracy summary (needs truth.csv) to stderr")
+    p.add_argument("--mavlink", metavar="URL", help="also send LANDING_TARGET there (serial:/udpout:/udpin:/tcp:)")
+    p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), help="encoder (default: [mavlink] autopilot)")
+    p.add_argument("--realtime", action="store_true", help="with --mavlink: pace frames at their recorded times")
     p.set_defaults(run=run)
 
 
@@ -35,7 +42,15 @@ def run(args: argparse.Namespace) -> int:
     if args.fps is not None and not args.fps > 0:
         print("landing-target replay: --fps must be > 0", file=sys.stderr)
         return 2
+    if args.mavlink is None and (args.autopilot is not None or args.realtime):
+        print("landing-target replay: --autopilot and --realtime need --mavlink URL", file=sys.stderr)
+        return 2
     config = load_config(args.config)
+    link = None
+    if args.mavlink is not None:
+        from landing_target.mavlink.cli_replay import ReplayLink
+
+        link = ReplayLink.open(config, args.mavlink, args.autopilot, args.realtime)
     source = open_recorded_source(args.source, args.fps)
     out: TextIO
     if args.json_out is not None:
@@ -51,10 +66,15 @@ def run(args: argparse.Namespace) -> int:
             out.write(json.dumps(result_to_json(result)) + "\n")
             out.flush()
             results.append(result)
+            if link is not None:
+                link.send(result)
     finally:
         if out is not sys.stdout:
             out.close()
         source.close()
+        if link is not None:
+            for line in link.close():
+                print(line, file=sys.stderr)
     if args.summary:
         if not isinstance(source, RecordingSource):
             print("no ground truth for this source", file=sys.stderr)
