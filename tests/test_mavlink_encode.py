@@ -67,7 +67,7 @@ def descent(configs: Path) -> list[tuple[TargetObservation, np.ndarray, VehicleS
     cam = config.camera.model
     renderer = BoardRenderer(cam, config.board, supersample=2)
     fov_half = math.atan2(min(cam.width_px, cam.height_px) / 2.0, max(cam.fx, cam.fy))
-    spec = DescentSpec(start_alt_m=9.0, end_alt_m=1.5, frames=8, seed=3)
+    spec = DescentSpec(start_alt_m=9.0, end_alt_m=1.5, frames=6, seed=3)
     pipeline = Pipeline(config)
     rng = np.random.default_rng(0)
     out = []

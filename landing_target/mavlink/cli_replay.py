@@ -4,9 +4,10 @@ Recorded frames carry the recording's clock, which means nothing to the autopilo
 make every frame "stale"). Each result is re-stamped onto the live monotonic clock before it is
 submitted:
 
-* ``--realtime``: frame i is "captured" at ``start + (t_i - t_0)`` and submitted once its recorded
+* ``--realtime``: frame i is "captured" at ``start + (t_i - t_0)`` and submitted once its
   pipeline time (decode + detect + pose) has passed after that, so rate and latency are the
-  flight's;
+  flight's; when this machine's pipeline cannot keep up, the schedule slips (logged once) rather
+  than sending a backlog of stale frames;
 * otherwise as fast as the pipeline runs, each frame "captured" its pipeline time before now.
 
 Before the first frame it waits (up to ``wait_s``) for the autopilot to be detected (and, for
@@ -35,6 +36,7 @@ class ReplayLink:
         self._t0_rec: int | None = None
         self._t0_live = 0
         self._last_ns = 0
+        self._behind_logged = False
 
     @classmethod
     def open(
@@ -74,6 +76,17 @@ class ReplayLink:
             self._t0_rec, self._t0_live = result.t_capture_ns, now
         if self.realtime:
             t_capture = self._t0_live + (result.t_capture_ns - self._t0_rec)
+            if t_capture < now - proc_ns:
+                # Behind the recording: this machine's pipeline is slower than the flight's. A live
+                # camera would hand over a fresh frame, not a backlog: carry on from here.
+                if not self._behind_logged:
+                    self._behind_logged = True
+                    log.warning(
+                        "replay is slower than real time (%.0f ms behind); frames go out as they come",
+                        (now - proc_ns - t_capture) / 1e6,
+                    )
+                self._t0_live += now - proc_ns - t_capture
+                t_capture = now - proc_ns
             self._wait_until(t_capture + proc_ns)
         else:
             t_capture = now - proc_ns
