@@ -34,13 +34,14 @@ from typing import cast
 
 from landing_target.clock import Clock, SystemClock
 from landing_target.config.model import AutopilotChoice, MavlinkConfig
+from landing_target.errors import ConfigError
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
 from landing_target.mavlink.encode_ardupilot import encode_ardupilot
 from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
-from landing_target.mavlink.url import UrlError
+from landing_target.mavlink.url import UrlError, parse_url
 from landing_target.types import FrameResult
 
 log = logging.getLogger(__name__)
@@ -89,7 +90,11 @@ class TargetSender:
     ) -> None:
         the_url = url or config.url
         if the_url is None:
-            raise UrlError("no MAVLink url: set [mavlink] url in the config or pass one")
+            raise ConfigError("[mavlink]", "url", "no MAVLink url: set [mavlink] url in the config or pass one")
+        try:
+            parse_url(the_url)
+        except UrlError as exc:
+            raise ConfigError("[mavlink]", "url", str(exc)) from exc
         self.config = config
         self.clock: Clock = clock if clock is not None else SystemClock()
         self.max_age_ns = int(config.max_frame_age_ms * 1e6)
@@ -249,9 +254,6 @@ def open_sender(
     ``autopilot`` raise :class:`~landing_target.errors.ConfigError` naming the argument.
     """
     from dataclasses import replace
-
-    from landing_target.errors import ConfigError
-    from landing_target.mavlink.url import parse_url
 
     if autopilot is not None and autopilot not in ("auto", "ardupilot", "px4"):
         raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of auto, ardupilot, px4")
