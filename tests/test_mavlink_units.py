@@ -190,3 +190,10 @@ def test_check_autopilot_cli(tmp_path: Path, configs: Path, capsys: pytest.Captu
         assert "WARNING: set PLND_CAM_POS_Y = 0 (now 0.07)" in out
     with pytest.raises(ConfigError):
         _cli(["--config", str(tmp_path / "absent.toml")])
+    from landing_target.cli.main import main
+
+    # Through the real entry point: one line and exit 2 for a bad URL, 1 when nobody answers.
+    assert main(["check-autopilot", "--config", str(cfg), "--mavlink", "udp:x:1"]) == 2
+    assert main(["check-autopilot", "--config", str(cfg), "--mavlink", "udpout:127.0.0.1:9", "--timeout", "0.3"]) == 1
+    err = capsys.readouterr().err
+    assert "config error" in err and "no autopilot heartbeat" in err and "Traceback" not in err
