@@ -20,6 +20,7 @@ from landing_target.config.model import (
     DetectorConfig,
     MavlinkConfig,
     MountConfig,
+    NativeConfig,
     PoseConfig,
 )
 from landing_target.config.reader import Table
@@ -159,10 +160,28 @@ def _detector(t: Table) -> DetectorConfig:
         else:
             params.append((name, p.float(name)))
     p.finish()
+    native = _native(t.table("native"))
     t.finish()
     return DetectorConfig(
-        backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side
+        backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side, native
     )
+
+
+def _native(t: Table) -> NativeConfig:
+    d = NativeConfig()
+    cfg = NativeConfig(
+        blur_sigma_px=t.float("blur_sigma_px", d.blur_sigma_px, 0.0, 10.0),
+        window_cells=t.float("window_cells", d.window_cells, 0.5, 20.0),
+        min_border_contrast=t.float("min_border_contrast", d.min_border_contrast, 0.0, 255.0),
+        min_side_ratio=t.float("min_side_ratio", d.min_side_ratio, 0.0, 1.0),
+        error_correction_rate=t.float("error_correction_rate", d.error_correction_rate, 0.0, 1.0),
+        refine=t.str("refine", d.refine, choices=("lines", "subpix", "none")),
+        board_ids_only=t.bool("board_ids_only", d.board_ids_only),
+        roi_margin=t.float("roi_margin", d.roi_margin, 0.0, 10.0),
+        max_decimation=t.int("max_decimation", d.max_decimation, 1, 16),
+    )
+    t.finish()
+    return cfg
 
 
 def _pose(t: Table) -> PoseConfig:
