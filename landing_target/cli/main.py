@@ -26,6 +26,10 @@ SUBCOMMANDS = (
     "synth",
     "bench",
     "demo",
+    "board",
+    "calibrate",
+    "study",
+    "design",
 )
 
 
