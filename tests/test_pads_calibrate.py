@@ -82,8 +82,6 @@ def test_rejects_blurred_duplicate_and_sparse_views(frames: tuple[CharucoRendere
 
 def test_coverage_names_what_is_missing(frames: tuple[CharucoRenderer, list[ImageU8]]) -> None:
     renderer, _ = frames
-    board = renderer.board
-    k = TRUE.camera_matrix
     rng = np.random.default_rng(2)
     session = CalibrationSession(parse_charuco(SPEC))
     # Frontal views near the centre only: the corners and every tilt are missing.
@@ -95,7 +93,6 @@ def test_coverage_names_what_is_missing(frames: tuple[CharucoRenderer, list[Imag
     assert "centre" not in cov.missing_regions
     assert set(cov.missing_tilts) == {"tilted left", "tilted right", "tilted up", "tilted down"}
     assert not cov.complete and "regions needing views" in cov.summary()
-    assert k[0, 0] > 0
 
 
 def test_calibrate_cli_from_an_image_folder(
