@@ -171,7 +171,16 @@ class BoardRenderer:
     def render(
         self, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator
     ) -> ImageU8:
-        refl = self.render_linear(rvec, tvec_m)
+        return self.shade(self.render_linear(rvec, tvec_m), rvec, tvec_m, look, rng)
+
+    def shade(
+        self, refl: F32, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator
+    ) -> ImageU8:
+        """Light, blur and add noise to a reflectance image from :meth:`render_linear`.
+
+        Split from :meth:`render` so repeated frames of one pose (differing only in noise) reuse
+        the expensive geometric rendering.
+        """
         img = look.black + (look.white - look.black) * refl
         hh, ww = img.shape
         if look.occlusion > 0:
