@@ -25,8 +25,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import cv2
 import numpy as np
+import numpy.typing as npt
 
 from landing_target.camera.model import CameraModel, project_points
 from landing_target.config.model import Config, MountConfig
@@ -37,11 +37,12 @@ from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.dictionaries import dictionary_size, load_dictionary, marker_bits
 from landing_target.vision.geometry import r_body_cam
 
-# Accuracy and precision of the distance against the side of the marker in use (px), fitted as
-# a * side_px ** b to the study's size experiment (benchmarks/bench_pads.py; landing-target
-# study writes the same numbers to study.json, which --study reads instead).
-DEFAULT_ACCURACY_MODEL = (0.25, -0.95)
-DEFAULT_PRECISION_MODEL = (0.02, -1.0)
+# Relative accuracy and precision of the distance against the side of the marker in use (px),
+# a * side_px ** b fitted to the size experiment of a full `landing-target study` run (single
+# markers of 300-1400 px at 3 m; study.json from that command gives the same fit via --study).
+# Below 300 px this extrapolates, which is why the designer also renders spot checks.
+DEFAULT_ACCURACY_MODEL = (0.0352, -0.719)
+DEFAULT_PRECISION_MODEL = (0.1445, -1.401)
 
 
 EDGE_PX = 4.0
@@ -112,91 +113,93 @@ def offset_m(spec: DesignSpec, camera: CameraModel, altitude_m: float) -> float:
     return min(spec.max_offset_m, spec.offset_frac * altitude_m * math.tan(fov_half))
 
 
-def envelope_poses(
-    spec: DesignSpec, camera: CameraModel, altitude_m: float
-) -> list[tuple[FloatArray, FloatArray]]:
-    """Board -> camera poses at one altitude over the envelope's worst cases: the full offset in
-    8 directions, roll and pitch both at +-tilt (or level), yaw 0 and 45 degrees."""
+def _envelope_rotations(spec: DesignSpec) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The envelope's attitudes and offset directions: (R_cam_world P x 3 x 3, R_world_body
+    P x 3 x 3, unit offset directions P x 2). Worst cases: the full offset in 8 directions, roll
+    and pitch both at +-tilt (or level), yaw 0 and 45 degrees."""
     t = math.radians(spec.max_tilt_deg)
-    off = offset_m(spec, camera, altitude_m)
     r_bc = r_body_cam(spec.mount)
-    poses = []
-    dirs = [(math.cos(a), math.sin(a)) for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
-    tilts = [(0.0, 0.0), (-t, -t), (-t, t), (t, -t), (t, t)]
-    for dx, dy in dirs:
-        for roll, pitch in tilts:
-            if True:
-                for yaw in (0.0, math.radians(45)):
-                    v = VehiclePose(np.array([off * dx, off * dy, altitude_m]), roll, pitch, yaw)
-                    r_wb = R_ENU_NED @ r_ned_body(v.roll_rad, v.pitch_rad, v.yaw_rad)
-                    r_wc = r_wb @ r_bc
-                    p_cam = v.position_m + r_wb @ np.asarray(spec.mount.offset_frd_m)
-                    r_cw = r_wc.T
-                    rvec, _ = cv2.Rodrigues(r_cw)
-                    poses.append((np.asarray(rvec, dtype=np.float64).reshape(3), -r_cw @ p_cam))
-    return poses
+    r_cw, r_wb, dirs = [], [], []
+    for a in np.linspace(0, 2 * math.pi, 8, endpoint=False):
+        for roll, pitch in ((0.0, 0.0), (-t, -t), (-t, t), (t, -t), (t, t)):
+            for yaw in (0.0, math.radians(45)):
+                wb = R_ENU_NED @ r_ned_body(roll, pitch, yaw)
+                r_wb.append(wb)
+                r_cw.append((wb @ r_bc).T)
+                dirs.append((math.cos(a), math.sin(a)))
+    return np.array(r_cw), np.array(r_wb), np.array(dirs)
+
+
+def envelope_poses(spec: DesignSpec, camera: CameraModel, altitude_m: float) -> tuple[FloatArray, FloatArray]:
+    """Board -> camera rotations (P x 3 x 3) and translations (P x 3) over the envelope."""
+    r_cw, r_wb, dirs = _envelope_rotations(spec)
+    off = offset_m(spec, camera, altitude_m)
+    pos = np.column_stack([off * dirs, np.full(len(dirs), altitude_m)])
+    p_cam = pos + r_wb @ np.asarray(spec.mount.offset_frd_m)
+    t = -np.einsum("pij,pj->pi", r_cw, p_cam)
+    return r_cw, t
 
 
 def _usable(
-    camera: CameraModel, m: MarkerSpec, cells: int, rvec: FloatArray, tvec: FloatArray, min_px: float
-) -> tuple[bool, bool]:
-    """(wholly in view with a one-cell quiet zone, big enough) for one marker in one pose."""
-    r, _ = cv2.Rodrigues(rvec)
-    quiet = MarkerSpec(m.marker_id, m.center_m, m.size_m * (cells + 2) / cells)
-    pts = np.concatenate([m.corners_board_m(), quiet.corners_board_m()]) @ r.T + tvec
-    if np.any(pts[:, 2] <= 0):
-        return False, True  # partly behind the camera: far too close, certainly not too small
-    px = project_points(camera, pts)
-    q = px[4:]
-    inside = bool(
-        (q[:, 0] >= 0).all()
-        and (q[:, 1] >= 0).all()
-        and (q[:, 0] <= camera.width_px - 1).all()
-        and (q[:, 1] <= camera.height_px - 1).all()
+    camera: CameraModel, m: MarkerSpec, r_cw: FloatArray, t: FloatArray, min_px: float
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """(wholly in view, big enough) for one marker in each of P poses.
+
+    In view: the black square, densified along its edges (distortion bows them), at least
+    ``EDGE_PX`` from the image border (OpenCV's minDistanceToBorder is 3 px). Big enough: the
+    shortest side at least ``min_px``; a marker partly behind the camera counts as big.
+    """
+    c4 = m.corners_board_m()
+    dense = np.concatenate([np.linspace(c4[i], c4[(i + 1) % 4], 5, endpoint=False) for i in range(4)])
+    pts = np.einsum("pij,nj->pni", r_cw, dense) + t[:, None, :]
+    behind = (pts[..., 2] <= 1e-6).any(axis=1)
+    pts[..., 2] = np.maximum(pts[..., 2], 1e-6)
+    px = project_points(camera, pts.reshape(-1, 3)).reshape(len(t), -1, 2)
+    e = EDGE_PX
+    inside = (
+        (px[..., 0] >= e).all(axis=1)
+        & (px[..., 1] >= e).all(axis=1)
+        & (px[..., 0] <= camera.width_px - 1 - e).all(axis=1)
+        & (px[..., 1] <= camera.height_px - 1 - e).all(axis=1)
+        & ~behind
     )
-    c = px[:4]
-    side = float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).min())
-    return inside, side >= min_px
+    c = px[:, ::5]
+    side = np.linalg.norm(c - np.roll(c, -1, axis=1), axis=2).min(axis=1)
+    return inside, behind | (side >= min_px)
 
 
 def usable_fraction(
     spec: DesignSpec, camera: CameraModel, markers: Sequence[MarkerSpec], altitude_m: float, min_px: float
 ) -> float:
     """Fraction of the envelope's poses at this altitude in which some marker is usable."""
-    cells = int(load_dictionary(spec.dictionary, None).markerSize) + 2
-    poses = envelope_poses(spec, camera, altitude_m)
-    ok = 0
-    for rvec, tvec in poses:
-        for m in markers:
-            inside, big = _usable(camera, m, cells, rvec, tvec, min_px)
-            if inside and big:
-                ok += 1
-                break
-    return ok / len(poses)
+    r_cw, t = envelope_poses(spec, camera, altitude_m)
+    ok = np.zeros(len(t), dtype=bool)
+    for m in markers:
+        inside, big = _usable(camera, m, r_cw, t, min_px)
+        ok |= inside & big
+    return float(ok.mean())
 
 
-def _band(
-    spec: DesignSpec, camera: CameraModel, m: MarkerSpec, min_px: float, cells: int
-) -> tuple[float, float]:
+def _band(spec: DesignSpec, camera: CameraModel, m: MarkerSpec, min_px: float) -> tuple[float, float]:
     """Altitudes over which one marker is usable in every envelope pose (bisection)."""
 
     def all_inside(a: float) -> bool:
-        return all(_usable(camera, m, cells, r, t, 0.0)[0] for r, t in envelope_poses(spec, camera, a))
+        return bool(_usable(camera, m, *envelope_poses(spec, camera, a), min_px)[0].all())
 
     def all_big(a: float) -> bool:
-        return all(_usable(camera, m, cells, r, t, min_px)[1] for r, t in envelope_poses(spec, camera, a))
+        return bool(_usable(camera, m, *envelope_poses(spec, camera, a), min_px)[1].all())
 
     lo, hi = 0.01, 1000.0
     if not all_inside(hi):
         return math.inf, 0.0
-    for _ in range(18):
+    for _ in range(24):
         mid = math.sqrt(lo * hi)
         lo, hi = (lo, mid) if all_inside(mid) else (mid, hi)
     a_lo = hi
     lo, hi = 0.01, 1000.0
     if not all_big(lo):
         return a_lo, 0.0
-    for _ in range(18):
+    for _ in range(24):
         mid = math.sqrt(lo * hi)
         lo, hi = (mid, hi) if all_big(mid) else (lo, mid)
     return a_lo, lo
@@ -216,7 +219,7 @@ def design_pad(spec: DesignSpec, camera: CameraModel) -> PadDesign:
     leaf = next(i for i in range(dictionary_size(dictionary)) if i not in chain)
     # The top marker: the smallest that keeps min_px at the top of the range.
     unit = MarkerSpec(0, (0.0, 0.0), 1.0)
-    _, unit_hi = _band(spec, camera, unit, min_px, cells)
+    _, unit_hi = _band(spec, camera, unit, min_px)
     if unit_hi <= 0:
         raise DesignError("no marker size is usable in this envelope (the offset and tilt leave no view)")
     # Altitude limits scale with the marker's size (same envelope shape at every altitude up to
@@ -229,7 +232,7 @@ def design_pad(spec: DesignSpec, camera: CameraModel) -> PadDesign:
         if n_levels - 1 > len(chain):
             break
         markers = tuple(MarkerSpec(i, (0.0, 0.0), s) for i, s in zip(ids, sizes, strict=True))
-        bands = tuple(Band(m.marker_id, m.size_m, *_band(spec, camera, m, min_px, cells)) for m in markers)
+        bands = tuple(Band(m.marker_id, m.size_m, *_band(spec, camera, m, min_px)) for m in markers)
         lowest = min(b.altitude_lo_m for b in bands)
         if lowest > spec.altitude_min_m:
             failures.append(f"{n_levels} markers reach down to {lowest:.2f} m only")
@@ -271,13 +274,11 @@ def expected_accuracy(
     The marker in use is the largest one wholly in view with enough pixels (OpenCV reports one
     of a nested pair); the model is the study's fit for a single marker of that side.
     """
-    cells = int(load_dictionary(design.spec.dictionary, None).markerSize) + 2
-    rvec, _ = cv2.Rodrigues(np.diag([1.0, -1.0, -1.0]))
-    tvec = np.array([0.0, 0.0, altitude_m])
-    r = np.asarray(rvec, dtype=np.float64).reshape(3)
+    r = np.diag([1.0, -1.0, -1.0])[None]
+    tvec = np.array([[0.0, 0.0, altitude_m]])
     for m in design.markers:
-        inside, big = _usable(camera, m, cells, r, tvec, design.min_side_px)
-        if inside and big:
+        inside, big = _usable(camera, m, r, tvec, design.min_side_px)
+        if inside[0] and big[0]:
             side = camera.fx * m.size_m / altitude_m
             a, b = accuracy_model
             c, d = precision_model

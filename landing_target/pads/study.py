@@ -6,7 +6,8 @@ rendered frames with exact ground truth and through this project's own pipeline:
 * **accuracy**: mean relative error of the estimated distance, ``|d_est - d_true| / d_true``;
 * **precision**: standard deviation of the estimated distance over repeated frames of one pose
   that differ only in sensor noise (relative to the distance), averaged over poses;
-* **time**: detection + pose time per frame (the pipeline's own stage times).
+* **time**: detection + pose time per frame (the pipeline's own stage times); the fastest frame
+  of a case is reported, because on a shared machine the median mostly measures the neighbours.
 
 Three experiments: (a) the number of markers, 1 to 9, of one size in a compact grid; (b) the
 side of a single marker in pixels at a fixed distance; (c) layout: the same markers (number and
@@ -99,7 +100,8 @@ class CaseResult:
     accuracy_rel: float  # mean |d_est - d_true| / d_true
     precision_rel: float  # mean over poses of std(d_est) / d_true
     precision_mm: float
-    time_ms: float  # median detect + pose time per frame (median: the machine is shared)
+    time_ms: float  # fastest detect + pose time of the case's frames (the cost without contention)
+    time_median_ms: float  # median of the same
     markers_used: float  # mean number of markers in the pose
     side_px: float  # mean shortest side of the detected markers
     over_default_gate: int = 0  # poses the default 2 px reprojection gate would reject
@@ -251,6 +253,7 @@ def run_case(case: StudyCase, settings: StudySettings, detector: DetectorConfig 
         float(np.mean(rel_errors)) if rel_errors else nan,
         float(np.mean(stds_rel)) if stds_rel else nan,
         float(np.mean(stds_mm)) if stds_mm else nan,
+        float(np.min(times)),
         float(np.median(times)),
         float(np.mean(used)) if used else 0.0,
         float(np.mean(sides)) if sides else 0.0,
@@ -322,32 +325,31 @@ def compare_with_published(result: StudyResult) -> list[Trend]:
     if len(number) >= 5:
         one = number[0]
         mid = [r for r in number if 3 <= r.x <= 5]
-        best_mid = min(mid, key=lambda r: r.precision_rel)
         tail = [r for r in number if r.x > 5]
-        out.append(
-            Trend(
-                "accuracy improves with the number of markers up to about 3-5",
-                min(r.accuracy_rel for r in mid) < one.accuracy_rel,
-                f"1: {_pct(one.accuracy_rel)}, 3-5: "
-                + ", ".join(f"{r.x:g}: {_pct(r.accuracy_rel)}" for r in mid)
-                + (
-                    f"; beyond: {', '.join(f'{r.x:g}: {_pct(r.accuracy_rel)}' for r in tail)}" if tail else ""
-                ),
+        for attr, label in (("accuracy_rel", "accuracy"), ("precision_rel", "precision")):
+            v1 = getattr(one, attr)
+            v_mid = min(getattr(r, attr) for r in mid)
+            v_last = getattr(number[-1], attr)
+            # How much of the whole 1 -> max gain is already there at 3-5 markers.
+            share = (v1 - v_mid) / (v1 - v_last) if v1 != v_last else math.nan
+            out.append(
+                Trend(
+                    f"{label} improves with the number of markers up to about 3-5",
+                    v_mid < v1,
+                    f"1: {_pct(v1)}, 3-5: "
+                    + ", ".join(f"{r.x:g}: {_pct(getattr(r, attr))}" for r in mid)
+                    + (
+                        f"; beyond: {', '.join(f'{r.x:g}: {_pct(getattr(r, attr))}' for r in tail)}"
+                        if tail
+                        else ""
+                    )
+                    + (
+                        f"; {100 * share:.0f}% of the 1->{number[-1].x:g} gain is reached by 3-5"
+                        if tail
+                        else ""
+                    ),
+                )
             )
-        )
-        out.append(
-            Trend(
-                "precision improves with the number of markers up to about 3-5",
-                best_mid.precision_rel < one.precision_rel,
-                f"1: {_pct(one.precision_rel)}, 3-5: "
-                + ", ".join(f"{r.x:g}: {_pct(r.precision_rel)}" for r in mid)
-                + (
-                    f"; beyond: {', '.join(f'{r.x:g}: {_pct(r.precision_rel)}' for r in tail)}"
-                    if tail
-                    else ""
-                ),
-            )
-        )
         last = number[-1]
         out.append(
             Trend(
