@@ -117,16 +117,10 @@ def test_calibrate_cli_from_an_image_folder(
     held = float(text.split("held-out views (5): reprojection RMS ")[1].split()[0])
     assert held < 0.3
     assert (
-        run_cli(
-            monkeypatch, "calibrate", ["--board", SPEC, "--source", str(tmp_path / "nope"), "--out", str(out)]
-        )
-        == 3
+        run_cli(monkeypatch, "calibrate", ["--board", SPEC, "--source", str(tmp_path / "nope"), "--out", str(out)]) == 3
     )
     assert (
-        run_cli(
-            monkeypatch, "calibrate", ["--board", "charuco:7x5", "--source", str(folder), "--out", str(out)]
-        )
-        == 2
+        run_cli(monkeypatch, "calibrate", ["--board", "charuco:7x5", "--source", str(folder), "--out", str(out)]) == 2
     )
 
 

@@ -65,8 +65,7 @@ def test_svg_is_true_size_and_markers_exact(tmp_path: Path, configs: Path, name:
         x = ox + (m.center_m[0] - m.size_m / 2) * 1000
         y = oy - (m.center_m[1] + m.size_m / 2) * 1000
         assert any(
-            abs(rx - x) < 0.1 and abs(ry - y) < 0.1 and abs(rw - m.size_m * 1000) < 0.1
-            for rx, ry, rw in rects
+            abs(rx - x) < 0.1 and abs(ry - y) < 0.1 and abs(rw - m.size_m * 1000) < 0.1 for rx, ry, rw in rects
         ), f"marker {m.marker_id} not at its true size and place"
 
 
@@ -89,9 +88,7 @@ def test_pdf_pages_true_size_and_tiled(tmp_path: Path, configs: Path) -> None:
     assert len(boxes) == len(pages_for(drawing, "a4")) > 1
     for pw, ph in boxes:
         assert sorted((round(pw, 1), round(ph, 1))) == [210.0, 297.0]
-    letter = mediabox_mm(
-        (lambda p: (write_drawing(drawing, p, paper="letter"), p.read_bytes())[1])(tmp_path / "l.pdf")
-    )
+    letter = mediabox_mm((lambda p: (write_drawing(drawing, p, paper="letter"), p.read_bytes())[1])(tmp_path / "l.pdf"))
     assert all(sorted((round(a, 1), round(b, 1))) == [215.9, 279.4] for a, b in letter)
 
 
@@ -180,9 +177,7 @@ def test_board_cli(
     assert len(mediabox_mm(out.read_bytes())) > 1
     assert "A4 page" in capsys.readouterr().out
     svg = tmp_path / "target.svg"
-    assert (
-        run_cli(monkeypatch, "board", ["--board", "charuco:7x5:40:30:DICT_5X5_100", "--out", str(svg)]) == 0
-    )
+    assert run_cli(monkeypatch, "board", ["--board", "charuco:7x5:40:30:DICT_5X5_100", "--out", str(svg)]) == 0
     assert svg.read_text().count("<rect") > 35
     assert (
         run_cli(
@@ -192,8 +187,6 @@ def test_board_cli(
         )
         == 2
     )
-    assert (
-        run_cli(monkeypatch, "board", ["--board", "charuco:7x5:30:40:DICT_5X5_100", "--out", str(svg)]) == 2
-    )
+    assert run_cli(monkeypatch, "board", ["--board", "charuco:7x5:30:40:DICT_5X5_100", "--out", str(svg)]) == 2
     err = capsys.readouterr().err
     assert "must be smaller than the square" in err and "Traceback" not in err

@@ -62,8 +62,7 @@ def test_layouts_never_overlap_and_nested_is_compact() -> None:
                     assert gap - (a.size_m + b.size_m) / 2 >= 0.2 * min(a.size_m, b.size_m) - 1e-9
         if len(sizes) > 1 and sizes[-1] > sizes[1]:
             extent = [
-                max(max(abs(c[0]), abs(c[1])) + s / 2 for c, s in zip(cs, sizes, strict=True))
-                for cs in (grid, nested)
+                max(max(abs(c[0]), abs(c[1])) + s / 2 for c, s in zip(cs, sizes, strict=True)) for cs in (grid, nested)
             ]
             assert extent[1] < extent[0]
 

@@ -18,14 +18,10 @@ from landing_target.pads.printing import board_target, layout, pages_for, write_
 
 
 def add_parser(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "board", help="write a print-ready board (SVG, PDF or PNG)", description=__doc__
-    )
+    p = subparsers.add_parser("board", help="write a print-ready board (SVG, PDF or PNG)", description=__doc__)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--config", type=Path, help="config file whose [board] to print")
-    src.add_argument(
-        "--board", help="a ChArUco calibration target instead, e.g. charuco:7x5:40:30:DICT_5X5_100"
-    )
+    src.add_argument("--board", help="a ChArUco calibration target instead, e.g. charuco:7x5:40:30:DICT_5X5_100")
     p.add_argument("--out", type=Path, required=True, help="output file: .svg, .pdf or .png")
     p.add_argument("--dpi", type=float, default=300.0, help="PNG resolution (default 300)")
     p.add_argument("--page", choices=("none", "a4", "letter"), default="none", help="paper to tile onto")

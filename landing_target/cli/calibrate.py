@@ -28,25 +28,17 @@ from landing_target.types import ImageU8
 
 
 def add_parser(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "calibrate", help="calibrate a camera with a ChArUco board", description=__doc__
-    )
+    p = subparsers.add_parser("calibrate", help="calibrate a camera with a ChArUco board", description=__doc__)
     p.add_argument("--board", required=True, help="the ChArUco target, e.g. charuco:7x5:40:30:DICT_5X5_100")
     p.add_argument("--source", required=True, help="camera index, video file or image folder")
     p.add_argument("--out", type=Path, required=True, help="calibration file to write (.yaml or .json)")
-    p.add_argument(
-        "--min-views", type=int, default=12, help="live: stop once coverage is complete and this many"
-    )
+    p.add_argument("--min-views", type=int, default=12, help="live: stop once coverage is complete and this many")
     p.add_argument("--max-views", type=int, default=60, help="stop collecting after this many views")
     p.add_argument("--duration-s", type=float, default=300.0, help="live: stop collecting after this long")
-    p.add_argument(
-        "--every", type=int, default=0, help="offer every Nth frame (default: 10 live, 1 recorded)"
-    )
+    p.add_argument("--every", type=int, default=0, help="offer every Nth frame (default: 10 live, 1 recorded)")
     p.add_argument("--holdout", type=float, default=0.2, help="fraction of views kept out to test (0 = none)")
     p.add_argument("--min-corners", type=int, default=8, help="ChArUco corners a view needs")
-    p.add_argument(
-        "--max-blur-px", type=float, default=1.2, help="reject views blurrier than this (estimated)"
-    )
+    p.add_argument("--max-blur-px", type=float, default=1.2, help="reject views blurrier than this (estimated)")
     p.set_defaults(run=run)
 
 

@@ -46,17 +46,13 @@ def _range(text: str) -> tuple[float, float]:
 
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("design", help="design a nested pad for an altitude range", description=__doc__)
-    p.add_argument(
-        "--camera", type=Path, required=True, help="calibration file (OpenCV YAML or ROS camera_info)"
-    )
+    p.add_argument("--camera", type=Path, required=True, help="calibration file (OpenCV YAML or ROS camera_info)")
     p.add_argument("--altitude", required=True, help="LOW:HIGH camera altitude range, metres (e.g. 0.3:30)")
     p.add_argument("--max-size", type=float, required=True, help="largest printed pad, metres")
     p.add_argument("--out", type=Path, required=True, help="config file to write (.toml)")
     p.add_argument("--dictionary", default="DICT_4X4_50", help="marker dictionary (default DICT_4X4_50)")
     p.add_argument("--tilt", type=float, default=8.0, help="vehicle roll/pitch to allow for, degrees")
-    p.add_argument(
-        "--offset-frac", type=float, default=0.35, help="horizontal offset, fraction of half-footprint"
-    )
+    p.add_argument("--offset-frac", type=float, default=0.35, help="horizontal offset, fraction of half-footprint")
     p.add_argument("--max-offset", type=float, default=0.8, help="horizontal offset cap, metres")
     p.add_argument("--px-per-cell", type=float, default=3.0, help="pixels per bit cell needed to decode")
     p.add_argument("--study", type=Path, help="study.json from landing-target study (accuracy model)")
@@ -77,9 +73,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--out", "", f"{args.out}: expected a .toml file name")
     camera = load_calibration(args.camera)
     if camera.width_px <= 0:
-        raise ConfigError(
-            str(args.camera), "image_width", "the designer needs the image size in the calibration"
-        )
+        raise ConfigError(str(args.camera), "image_width", "the designer needs the image size in the calibration")
     spec = DesignSpec(
         lo,
         hi,
@@ -128,11 +122,7 @@ def run(args: argparse.Namespace) -> int:
         rendered = "-"
         if checks:
             c = checks[i]
-            err = (
-                f"{100 * c.rel_error:.2f}% ({100 * c.rel_error * alt:.1f} cm)"
-                if math.isfinite(c.rel_error)
-                else "-"
-            )
+            err = f"{100 * c.rel_error:.2f}% ({100 * c.rel_error * alt:.1f} cm)" if math.isfinite(c.rel_error) else "-"
             rendered = f"{c.with_pose}/{c.frames}  {err}"
         print(
             f"  {alt:7.2f} m  {mid:6d}  {side:7.0f}  {100 * acc:8.2f}% ({100 * acc * alt:5.1f} cm)  "
@@ -143,11 +133,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"\n  rendered descent {hi:g} -> {lo:g} m, {chk.frames} frames: pose in {chk.with_pose} "
             f"({100 * chk.pose_fraction:.1f}%)"
-            + (
-                f"; none at {', '.join(f'{a:.2f}' for a in chk.worst_gap_alt_m[:8])} m"
-                if chk.worst_gap_alt_m
-                else ""
-            )
+            + (f"; none at {', '.join(f'{a:.2f}' for a in chk.worst_gap_alt_m[:8])} m" if chk.worst_gap_alt_m else "")
         )
     print(f"\nwrote {args.out}")
     return 0

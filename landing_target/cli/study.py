@@ -30,9 +30,7 @@ EXPERIMENTS = ("number", "size", "layout")
 
 
 def add_parser(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "study", help="measure marker number, size and layout effects", description=__doc__
-    )
+    p = subparsers.add_parser("study", help="measure marker number, size and layout effects", description=__doc__)
     p.add_argument("--out", type=Path, default=Path("study"), help="folder for plots and study.json")
     p.add_argument("--experiments", default="number,size,layout", help="comma-separated: number,size,layout")
     p.add_argument("--poses", type=int, default=None, help="poses per case (default 3; quick 2)")
@@ -74,9 +72,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
 
     def progress(r: CaseResult) -> None:
-        print(
-            f"  {r.experiment:>6} {r.series:>6} x={r.x:g}: done ({time.monotonic() - t0:.0f} s)", flush=True
-        )
+        print(f"  {r.experiment:>6} {r.series:>6} x={r.x:g}: done ({time.monotonic() - t0:.0f} s)", flush=True)
 
     result = run_study(settings, cases, progress)
     for name, x_name in (("number", "markers"), ("size", "side px"), ("layout", "markers")):

@@ -154,9 +154,7 @@ class CalibrationSession:
         if self.size is None:
             self.size = size
         elif size != self.size:
-            return self._reject(
-                f"frame is {size[0]}x{size[1]}, earlier ones {self.size[0]}x{self.size[1]}", 0
-            )
+            return self._reject(f"frame is {size[0]}x{size[1]}, earlier ones {self.size[0]}x{self.size[1]}", 0)
         found = self.detect(image)
         if found is None:
             return self._reject("no ChArUco corners", 0)
@@ -310,9 +308,7 @@ def reprojection_rms_px(board: object, model: CameraModel, views: Sequence[Charu
     n = 0
     obj, img = _points(board, views)
     for o, i in zip(obj, img, strict=True):
-        ok, rvec, tvec = cv2.solvePnP(
-            o, i, model.camera_matrix, model.dist_coeffs, flags=cv2.SOLVEPNP_ITERATIVE
-        )
+        ok, rvec, tvec = cv2.solvePnP(o, i, model.camera_matrix, model.dist_coeffs, flags=cv2.SOLVEPNP_ITERATIVE)
         if not ok:
             continue
         rvec, tvec = cv2.solvePnPRefineLM(o, i, model.camera_matrix, model.dist_coeffs, rvec, tvec)

@@ -52,16 +52,12 @@ def parse_charuco(text: str, where: str = "--board") -> CharucoSpec:
     if sx < 3 or sy < 3 or sx > 64 or sy > 64:
         raise ConfigError(where, "", f"{text!r}: needs 3 to 64 squares each way, got {sx}x{sy}")
     if not 0 < marker_mm < square_mm:
-        raise ConfigError(
-            where, "", f"{text!r}: the marker ({marker_mm:g} mm) must be smaller than the square"
-        )
+        raise ConfigError(where, "", f"{text!r}: the marker ({marker_mm:g} mm) must be smaller than the square")
     dictionary = load_dictionary(parts[4], None, where)
     spec = CharucoSpec(sx, sy, square_mm / 1000, marker_mm / 1000, parts[4].upper())
     needed = (sx * sy) // 2
     if needed > dictionary_size(dictionary):
-        raise ConfigError(
-            where, "", f"{text!r}: {needed} markers needed, {parts[4]} has {dictionary_size(dictionary)}"
-        )
+        raise ConfigError(where, "", f"{text!r}: {needed} markers needed, {parts[4]} has {dictionary_size(dictionary)}")
     return spec
 
 

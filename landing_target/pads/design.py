@@ -208,9 +208,7 @@ def _band(spec: DesignSpec, camera: CameraModel, m: MarkerSpec, min_px: float) -
 def design_pad(spec: DesignSpec, camera: CameraModel) -> PadDesign:
     """The smallest embedded chain covering the altitude range, or a DesignError saying why not."""
     if not 0 < spec.altitude_min_m < spec.altitude_max_m:
-        raise DesignError(
-            f"altitude range {spec.altitude_min_m:g}:{spec.altitude_max_m:g} m is not increasing"
-        )
+        raise DesignError(f"altitude range {spec.altitude_min_m:g}:{spec.altitude_max_m:g} m is not increasing")
     dictionary = load_dictionary(spec.dictionary, None)
     cells = int(dictionary.markerSize) + 2
     min_px = max(spec.min_marker_side_px, spec.px_per_cell * cells)
@@ -250,8 +248,7 @@ def design_pad(spec: DesignSpec, camera: CameraModel) -> PadDesign:
         worst = float(alts[int(np.argmin(fractions))])
         if min(fractions) < spec.min_coverage:
             failures.append(
-                f"{n_levels} markers serve only {100 * min(fractions):.0f}% of the envelope "
-                f"near {worst:.2f} m"
+                f"{n_levels} markers serve only {100 * min(fractions):.0f}% of the envelope near {worst:.2f} m"
             )
             continue
         return PadDesign(spec, markers, bands, min_px, ratio, sheet, coverage, min(fractions), worst)
@@ -310,8 +307,7 @@ def config_toml(design: PadDesign, calibration: Path, out: Path) -> str:
     s = design.spec
     lines = [
         f"# Nested pad designed for {s.altitude_min_m:g}-{s.altitude_max_m:g} m (landing-target design):",
-        f"# {len(design.markers)} embedded markers, printed {design.sheet_m:.3f} m across; envelope: "
-        "offset up to",
+        f"# {len(design.markers)} embedded markers, printed {design.sheet_m:.3f} m across; envelope: offset up to",
         f"# {s.offset_frac:g} of the half-footprint (max {s.max_offset_m:g} m), tilt {s.max_tilt_deg:g} deg,",
         f"# at least {design.min_side_px:g} px per marker side.",
         "[camera]",
@@ -436,7 +432,5 @@ def spot_check(
                 d_true = float(np.linalg.norm(tvec))
                 errs.append(abs(result.target.distance_m - d_true) / d_true)
                 ids.update(result.pose.marker_ids)
-        out.append(
-            SpotCheck(alt, frames, len(errs), float(np.mean(errs)) if errs else math.nan, tuple(sorted(ids)))
-        )
+        out.append(SpotCheck(alt, frames, len(errs), float(np.mean(errs)) if errs else math.nan, tuple(sorted(ids))))
     return out

@@ -29,10 +29,7 @@ def _item(it: Item) -> str:
     if isinstance(it, Rect):
         return f"{_n(it.gray)} g {_n(it.x_mm)} {_n(it.y_mm)} {_n(it.w_mm)} {_n(it.h_mm)} re f"
     if isinstance(it, Line):
-        return (
-            f"{_n(it.gray)} G {_n(it.width_mm)} w {_n(it.x0_mm)} {_n(it.y0_mm)} m "
-            f"{_n(it.x1_mm)} {_n(it.y1_mm)} l S"
-        )
+        return f"{_n(it.gray)} G {_n(it.width_mm)} w {_n(it.x0_mm)} {_n(it.y0_mm)} m {_n(it.x1_mm)} {_n(it.y1_mm)} l S"
     if isinstance(it, Circle):
         cx, cy, r = it.cx_mm, it.cy_mm, it.r_mm
         k = _K * r

@@ -96,9 +96,7 @@ def write_plot(path: Path, title: str, xlabel: str, xs: Sequence[float], panels:
         )
         for si, (name, ys) in enumerate(panel.series.items()):
             colour = COLOURS[si % len(COLOURS)]
-            pts = [
-                (px(x), py(y)) for x, y in zip(xs, ys, strict=True) if math.isfinite(y) and (y > 0 or not log)
-            ]
+            pts = [(px(x), py(y)) for x, y in zip(xs, ys, strict=True) if math.isfinite(y) and (y > 0 or not log)]
             for a, b in itertools.pairwise(pts):
                 cv2.line(img, a, b, colour, 2, cv2.LINE_AA)
             for p in pts:

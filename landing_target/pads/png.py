@@ -23,9 +23,7 @@ def _v(g: float) -> int:
     return round(255 * min(max(g, 0.0), 1.0))
 
 
-def _draw(
-    img: ImageU8, it: Item, ppmm: float, dx_mm: float, dy_mm: float, clip: tuple[int, int, int, int]
-) -> None:
+def _draw(img: ImageU8, it: Item, ppmm: float, dx_mm: float, dy_mm: float, clip: tuple[int, int, int, int]) -> None:
     cx0, cy0, cx1, cy1 = clip
     if isinstance(it, Rect):
         x0 = max(round((it.x_mm + dx_mm) * ppmm), cx0)
@@ -53,13 +51,9 @@ def _draw(
         scale = 0.7 * it.size_mm * ppmm / max(h1, 1)
         thick = max(1, round(scale * 1.6))
         width = w1 * scale
-        x = (it.x_mm + dx_mm) * ppmm - (
-            width / 2 if it.anchor == "middle" else width if it.anchor == "end" else 0
-        )
+        x = (it.x_mm + dx_mm) * ppmm - (width / 2 if it.anchor == "middle" else width if it.anchor == "end" else 0)
         y = (it.y_mm + dy_mm) * ppmm
-        cv2.putText(
-            view, it.text, (round(x) - ox, round(y) - oy), font, scale, _v(it.gray), thick, cv2.LINE_AA
-        )
+        cv2.putText(view, it.text, (round(x) - ox, round(y) - oy), font, scale, _v(it.gray), thick, cv2.LINE_AA)
 
 
 def rasterise(page: Page, dpi: float) -> ImageU8:

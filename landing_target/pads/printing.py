@@ -174,8 +174,7 @@ def board_target(board: BoardSpec) -> PrintTarget:
         f"{(x1 - x0) * 1000:.0f} x {(y1 - y0) * 1000:.0f} mm  print at 100 % (no fit-to-page)"
     )
     notes = tuple(
-        f"id {m.marker_id} ({m.size_m * 1000:g} mm) embedded at "
-        f"({m.center_m[0] * 1000:g}, {m.center_m[1] * 1000:g}) mm"
+        f"id {m.marker_id} ({m.size_m * 1000:g} mm) embedded at ({m.center_m[0] * 1000:g}, {m.center_m[1] * 1000:g}) mm"
         for m in markers
         if not m.labelled
     )
@@ -268,10 +267,7 @@ def layout(target: PrintTarget) -> Drawing:
         covered = any(
             abs(m.center_m[0]) <= m.size_m / 2 + 0.006 and abs(m.center_m[1]) <= m.size_m / 2 + 0.006
             for m in target.markers
-        ) or any(
-            sq[0] - 0.006 <= 0 <= sq[2] + 0.006 and sq[1] - 0.006 <= 0 <= sq[3] + 0.006
-            for sq in target.squares_m
-        )
+        ) or any(sq[0] - 0.006 <= 0 <= sq[2] + 0.006 and sq[1] - 0.006 <= 0 <= sq[3] + 0.006 for sq in target.squares_m)
         if not covered:
             items.append(Circle(ox, oy, 4.0, 0.3))
             items.append(Line(ox - 6, oy, ox + 6, oy, 0.25))
@@ -393,9 +389,7 @@ def tile_pages(drawing: Drawing, paper: str) -> list[Page]:
             wx, wy = c * tw, r * th
             ww, wh = min(tw, drawing.width_mm - wx), min(th, drawing.height_mm - wy)
             at = (PAGE_MARGIN_MM, PAGE_MARGIN_MM)
-            pages.append(
-                Page(w, h, drawing, (wx, wy, ww, wh), at, _marks(at, (wx, wy, ww, wh), r, c, rows, cols))
-            )
+            pages.append(Page(w, h, drawing, (wx, wy, ww, wh), at, _marks(at, (wx, wy, ww, wh), r, c, rows, cols)))
     return pages
 
 

@@ -165,9 +165,7 @@ def study_cases(
     layout_small_px: float = 90.0,
 ) -> list[StudyCase]:
     d = settings.dictionary
-    cases = [
-        StudyCase("number", "grid", n, grid_board(n, settings.size_m(number_side_px), d)) for n in numbers
-    ]
+    cases = [StudyCase("number", "grid", n, grid_board(n, settings.size_m(number_side_px), d)) for n in numbers]
     cases += [StudyCase("size", "single", px, grid_board(1, settings.size_m(px), d)) for px in sizes_px]
     s = settings.size_m(layout_small_px)
     for n, sizes in ((5, [s] + [2 * s] * 4), (9, [s] + [2 * s] * 4 + [4 * s] * 4)):
@@ -338,16 +336,8 @@ def compare_with_published(result: StudyResult) -> list[Trend]:
                     v_mid < v1,
                     f"1: {_pct(v1)}, 3-5: "
                     + ", ".join(f"{r.x:g}: {_pct(getattr(r, attr))}" for r in mid)
-                    + (
-                        f"; beyond: {', '.join(f'{r.x:g}: {_pct(getattr(r, attr))}' for r in tail)}"
-                        if tail
-                        else ""
-                    )
-                    + (
-                        f"; {100 * share:.0f}% of the 1->{number[-1].x:g} gain is reached by 3-5"
-                        if tail
-                        else ""
-                    ),
+                    + (f"; beyond: {', '.join(f'{r.x:g}: {_pct(getattr(r, attr))}' for r in tail)}" if tail else "")
+                    + (f"; {100 * share:.0f}% of the 1->{number[-1].x:g} gain is reached by 3-5" if tail else ""),
                 )
             )
         last = number[-1]
@@ -364,12 +354,8 @@ def compare_with_published(result: StudyResult) -> list[Trend]:
         if g and s:
             ga, sa = g[0], s[0]
             # "Little difference": within a factor 2 in accuracy and precision.
-            ratio_a = max(ga.accuracy_rel, sa.accuracy_rel) / max(
-                min(ga.accuracy_rel, sa.accuracy_rel), 1e-12
-            )
-            ratio_p = max(ga.precision_rel, sa.precision_rel) / max(
-                min(ga.precision_rel, sa.precision_rel), 1e-12
-            )
+            ratio_a = max(ga.accuracy_rel, sa.accuracy_rel) / max(min(ga.accuracy_rel, sa.accuracy_rel), 1e-12)
+            ratio_p = max(ga.precision_rel, sa.precision_rel) / max(min(ga.precision_rel, sa.precision_rel), 1e-12)
             out.append(
                 Trend(
                     f"layout matters little at equal number and size ({n:g} markers)",
@@ -384,11 +370,7 @@ def compare_with_published(result: StudyResult) -> list[Trend]:
 
 def fit_power_law(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float]:
     """(a, b) of ``y = a * x ** b`` by least squares in log-log (finite, positive points only)."""
-    pts = [
-        (math.log(x), math.log(y))
-        for x, y in zip(xs, ys, strict=True)
-        if x > 0 and y > 0 and math.isfinite(y)
-    ]
+    pts = [(math.log(x), math.log(y)) for x, y in zip(xs, ys, strict=True) if x > 0 and y > 0 and math.isfinite(y)]
     if len(pts) < 2:
         raise ValueError("need two or more positive points to fit")
     lx = np.array([p[0] for p in pts])

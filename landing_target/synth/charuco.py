@@ -73,13 +73,9 @@ class CharucoRenderer:
         u = (bx / self.m_per_texel + self.margin_px - 0.5).astype(np.float32)
         v = (by / self.m_per_texel + self.margin_px - 0.5).astype(np.float32)
         u[~front] = -1e6
-        refl = cv2.remap(
-            self.texture, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0
-        )
+        refl = cv2.remap(self.texture, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
         # Outside the board image (and behind the camera) the remap returns -1: background.
-        img = np.where(refl >= 0, black + (white - black) * (refl / 255.0), self.background).astype(
-            np.float32
-        )
+        img = np.where(refl >= 0, black + (white - black) * (refl / 255.0), self.background).astype(np.float32)
         hh, ww = self.camera.height_px, self.camera.width_px
         img = img.reshape(hh, self.s, ww, self.s).mean(axis=(1, 3))
         if blur_sigma_px > 0:
