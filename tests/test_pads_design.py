@@ -86,6 +86,11 @@ def test_design_cli_writes_a_config_board_reads(
     text = capsys.readouterr().out
     assert "expected accuracy" in text and f"wrote {out}" in text
     assert run_cli(monkeypatch, "board", ["--config", str(out), "--out", str(tmp_path / "pad.svg")]) == 0
+    # The other commands take the designed config as it is.
+    rec = tmp_path / "rec"
+    synth = ["--config", str(out), "--out", str(rec), "--frames", "3", "--start-alt", "3", "--end-alt", "1"]
+    assert run_cli(monkeypatch, "synth", synth) == 0
+    assert run_cli(monkeypatch, "replay", ["--config", str(out), "--summary", str(rec)]) == 0
     assert run_cli(monkeypatch, "design", [*args[:2], "--altitude", "30:3", *args[4:]]) == 2
     assert run_cli(monkeypatch, "design", [*args[:4], "--max-size", "0.1", "--out", str(out)]) == 1
     err = capsys.readouterr().err
