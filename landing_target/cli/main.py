@@ -27,6 +27,10 @@ SUBCOMMANDS = (
     "bench",
     "demo",
     "check-autopilot",
+    "board",
+    "calibrate",
+    "study",
+    "design",
 )
 
 
