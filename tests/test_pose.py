@@ -88,3 +88,14 @@ def test_bad_corners_are_rejected_with_a_reason() -> None:
     nan = MarkerDetection(0, np.full((4, 2), np.nan))
     assert estimate_pose([nan], BOARD, CAM, PoseConfig()).reason == "non-finite corners"
     assert estimate_pose([MarkerDetection(7, dets[0].corners_px)], BOARD, CAM, PoseConfig()).reason == "no board marker"
+
+
+def test_large_lone_marker_with_noisy_corners_passes_the_gate() -> None:
+    # About 600 px across with half-pixel corner noise: IPPE alone leaves px-level error here.
+    rvec = looking_down(tilt_deg=25.0)
+    tvec = np.array([0.01, 0.0, 0.17])
+    for seed in range(5):
+        out = estimate_pose(detections(rvec, tvec, (0,), noise_px=0.5, seed=seed), BOARD, CAM, PoseConfig())
+        assert out.pose is not None, out.reason
+        assert out.pose.reproj_rms_px < 1.0
+        assert np.linalg.norm(out.pose.tvec_m - tvec) < 0.01 * np.linalg.norm(tvec)

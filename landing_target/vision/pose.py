@@ -78,10 +78,16 @@ def _single_marker(
     offset = np.array([center_m[0], center_m[1], 0.0])
     sols = []
     for i in range(int(n)):
-        rvec = np.asarray(rvecs[i], dtype=np.float64).reshape(3)
+        # IPPE's solutions come from the homography of the four corners, not from a least-squares
+        # fit: on a large marker that alone leaves px-level reprojection error, so each one is
+        # polished (it stays in its own basin, so the two solutions remain distinct).
+        rv, tv = cv2.solvePnPRefineLM(obj, img.reshape(4, 1, 2), k, _NO_DIST, rvecs[i], tvecs[i])
+        rvecs_i = np.asarray(rv, dtype=np.float64)
+        tvecs_i = np.asarray(tv, dtype=np.float64)
+        rvec = rvecs_i.reshape(3)
         r, _ = cv2.Rodrigues(rvec)
-        tvec = np.asarray(tvecs[i], dtype=np.float64).reshape(3) - r @ offset
-        rms = _rms(obj, img, np.asarray(rvecs[i], dtype=np.float64), np.asarray(tvecs[i], dtype=np.float64), k)
+        tvec = tvecs_i.reshape(3) - r @ offset
+        rms = _rms(obj, img, rvecs_i, tvecs_i, k)
         sols.append(PoseSolution(rvec, tvec, rms))
     sols.sort(key=lambda s: s.reproj_rms_px)
     best = sols[0]
