@@ -91,11 +91,12 @@ def test_bad_corners_are_rejected_with_a_reason() -> None:
 
 
 def test_large_lone_marker_with_noisy_corners_passes_the_gate() -> None:
-    # About 600 px across with half-pixel corner noise: IPPE alone leaves px-level error here.
-    rvec = looking_down(tilt_deg=25.0)
-    tvec = np.array([0.01, 0.0, 0.17])
-    for seed in range(5):
-        out = estimate_pose(detections(rvec, tvec, (0,), noise_px=0.5, seed=seed), BOARD, CAM, PoseConfig())
+    # About 1000 px across, nearly head-on, with 0.6 px corner noise: IPPE's homography-based
+    # pose alone leaves about 2 px of reprojection error here (found by the pad study).
+    rvec = looking_down(tilt_deg=5.0)
+    tvec = np.array([0.0, 0.0, 0.1])
+    for seed in range(1, 6):
+        out = estimate_pose(detections(rvec, tvec, (0,), noise_px=0.6, seed=seed), BOARD, CAM, PoseConfig())
         assert out.pose is not None, out.reason
         assert out.pose.reproj_rms_px < 1.0
         assert np.linalg.norm(out.pose.tvec_m - tvec) < 0.01 * np.linalg.norm(tvec)
