@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from landing_target.camera.calibration import load_calibration
+from landing_target.camera.lens_lut import iterative_maps as ideal_maps
+from landing_target.camera.lens_lut import lookup_maps
+from landing_target.vision.corners import refine_quads
 from landing_target.vision.dictionaries import load_dictionary, marker_bits, predefined_names
 from landing_target.vision.native.codebook import build_codebook, decode, pack_bits
-from landing_target.vision.native.corners import refine_quads
-from landing_target.vision.native.lens import lookup_maps
 from landing_target.vision.native.stages import (
     QuadFilter,
     adaptive_threshold,
@@ -29,7 +30,6 @@ from landing_target.vision.native.stages import (
     threshold_window_px,
     warp_cells,
 )
-from landing_target.vision.refine import ideal_maps
 
 WHITE, BLACK = 220.0, 35.0
 

@@ -12,7 +12,8 @@ Why the settings differ from OpenCV's defaults:
   image when the markers are large. Corners are then refined at full resolution.
 * Corner refinement is what makes distance accurate: OpenCV's default (none) leaves corners on
   the contour's pixel grid. ``lines`` fits a straight line to each edge from sub-pixel edge
-  positions and intersects them (:mod:`landing_target.vision.refine`).
+  positions and intersects them (:mod:`landing_target.vision.corners`, shared with the native
+  backend).
 """
 
 from __future__ import annotations
@@ -22,12 +23,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from landing_target.camera.lens_lut import lookup_maps
 from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
 from landing_target.vision.board import BoardSpec
+from landing_target.vision.corners import refine_quads
 from landing_target.vision.dictionaries import load_dictionary
-from landing_target.vision.refine import ideal_maps, refine_quads_lines
 
 _REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -77,7 +79,7 @@ class OpenCvDetector:
 
     def __init__(self, config: DetectorConfig, board: BoardSpec, camera: CameraModel | None = None) -> None:
         self._config = config
-        self._maps = ideal_maps(camera) if camera is not None else (None, None)
+        self._maps = lookup_maps(camera) if camera is not None else (None, None)
         self._dictionary = load_dictionary(
             None if board.dictionary_file else board.dictionary, board.dictionary_file
         )
@@ -86,7 +88,6 @@ class OpenCvDetector:
         self._detector = cv2.aruco.ArucoDetector(self._dictionary, cv2.aruco.DetectorParameters())
         self._params_key: tuple[int, int, float, int | None] | None = None
         self._prev: FloatArray | None = None  # previous board markers' corners, (M, 4, 2)
-        self._prev_ids: list[int] = []
         self._confidence: dict[int, float] = {}
         self._since_full = 0
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
@@ -123,8 +124,10 @@ class OpenCvDetector:
         y1 = min(int(hi[1] + margin[1]) + 1, h)
         dec = 1
         if cfg.decimate:
-            # Scaled so the median marker stays large enough; the smaller ones are looked for
-            # afterwards at full resolution where they were (see detect()).
+            # Scaled so the median marker stays large enough. Smaller ones may be missed in such
+            # a frame: the larger ones carry the pose, and the scheduled full-resolution search
+            # (or the fallback when the window finds nothing) picks the small ones up again as
+            # they grow. Looking for each at full resolution cost more than it gained.
             median_side = float(np.median(sides.min(axis=1)))
             dec = min(max(int(median_side // cfg.decimated_min_side_px), 1), MAX_DECIMATION)
         # Whole multiples of the decimation, so pixel centres map back exactly.
@@ -152,31 +155,6 @@ class OpenCvDetector:
             quads, ids = self._raw(crop, 1.0, win)
         return [q + [x0, y0] for q in quads], ids
 
-    def _recover_small(
-        self, image: ImageU8, quads: list[FloatArray], ids: list[int]
-    ) -> tuple[list[FloatArray], list[int]]:
-        """Look at full resolution, where they were, for board markers the decimated pass lost."""
-        assert self._prev is not None
-        h, w = image.shape[:2]
-        found = set(ids)
-        for prev_quad, prev_id in zip(self._prev, self._prev_ids, strict=True):
-            if prev_id in found:
-                continue
-            side = float(np.linalg.norm(prev_quad - np.roll(prev_quad, -1, axis=0), axis=1).max())
-            lo = np.floor(prev_quad.min(axis=0) - side - 16).astype(int)
-            hi = np.ceil(prev_quad.max(axis=0) + side + 16).astype(int)
-            x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
-            x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
-            if x1 - x0 < 8 or y1 - y0 < 8:
-                continue
-            q2, i2 = self._detect_in(image, (x0, y0, x1, y1, 1, 0))
-            for q, i in zip(q2, i2, strict=True):
-                if i not in found:
-                    quads.append(q)
-                    ids.append(i)
-                    found.add(i)
-        return quads, ids
-
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
         h, w = image.shape[:2]
         self._confidence = {}
@@ -188,8 +166,6 @@ class OpenCvDetector:
             window = (0, 0, w, h, 1, 0)
             quads, ids = self._detect_in(image, window)
             full = True
-        if window[4] > 1 and self._prev is not None:
-            quads, ids = self._recover_small(image, quads, ids)
         self.last_search = window
         self._since_full = 0 if full else self._since_full + 1
         if quads and self._config.corner_refinement == "lines":
@@ -198,20 +174,17 @@ class OpenCvDetector:
             dec = window[4]
             # At full resolution a contour corner is within about a pixel of the true corner, so
             # a refinement that moves a corner further than MAX_REFINE_SHIFT_PX has locked onto
-            # something else (blur, a neighbour, glare) and the contour corner is kept.
-            refined = refine_quads_lines(
+            # something else (blur, a neighbour, glare) and the contour corner is kept. From a
+            # downscaled search the corners are up to ``dec`` px off: the profiles reach further.
+            refined, _ = refine_quads(
                 image,
                 start,
                 self._bits,
                 to_ideal,
                 to_pixels,
-                MAX_REFINE_SHIFT_PX if dec == 1 else 1.0 + 2.0 * dec,
-                initial_error_px=float(dec),
+                max_shift_px=MAX_REFINE_SHIFT_PX if dec == 1 else 1.0 + 2.0 * dec,
+                max_reach_px=max(3.0, 1.5 * dec),
             )
-            if dec > 1:
-                # Corners from a downscaled search are a few pixels off: a second pass from the
-                # first pass's lines samples the edges where they really are.
-                refined = refine_quads_lines(image, refined, self._bits, to_ideal, to_pixels, MAX_REFINE_SHIFT_PX)
             quads = list(refined)
         out = sorted(
             (MarkerDetection(i, q, self._confidence.get(i, 1.0)) for i, q in zip(ids, quads, strict=True)),
@@ -219,7 +192,6 @@ class OpenCvDetector:
         )
         board = [d for d in out if d.marker_id in self._board_ids]
         self._prev = np.stack([d.corners_px for d in board]) if board else None
-        self._prev_ids = [d.marker_id for d in board]
         return tuple(out)
 
 

@@ -1,8 +1,9 @@
 """Sub-pixel corners from straight-line fits to the four outer edges, every marker at once.
 
-The same idea as :mod:`landing_target.vision.refine` (a corner from a contour sits on the pixel
-grid; the whole outer edge, black border against white quiet zone, says far more about where
-it is), done differently in two ways:
+A corner from a contour sits on the pixel grid, and ``cornerSubPix`` looks only at a small
+window around it, where the marker's inner bits disturb the gradient. The whole outer edge,
+black border against the white quiet zone, says far more about where the corner is (the
+approach of AprilTag's quad fitting). Shared by both detector backends. Two choices matter:
 
 * The edge position along each profile across the edge is where the intensity crosses halfway
   between the local black and white levels. Under any symmetric blur that is exactly the edge

@@ -5,8 +5,8 @@ needs it for every edge sample of every marker in every frame. The distortion fi
 so it is tabulated once on a coarse grid (every ``step_px`` pixels, with the same tight
 iterative solver as :func:`~landing_target.camera.model.undistort_to_normalized`) and
 interpolated bilinearly by ``cv2.remap``; the interpolation error is far below a thousandth of
-a pixel for real lenses. The ideal plane is scaled by the camera matrix, as in
-:func:`landing_target.vision.refine.ideal_maps`, so tolerances stay in pixels.
+a pixel for real lenses. The ideal plane is scaled by the camera matrix, so tolerances stay
+in pixels. :func:`iterative_maps` is the slow exact reference it is tested against.
 """
 
 from __future__ import annotations
@@ -56,3 +56,20 @@ def lookup_maps(camera: CameraModel, step_px: float = 4.0) -> tuple[PointMap | N
 
     return to_ideal, to_pixels
 
+
+
+def iterative_maps(camera: CameraModel) -> tuple[PointMap | None, PointMap | None]:
+    """The same maps computed exactly, point by point (the reference for :func:`lookup_maps`)."""
+    if camera.lens == "pinhole" and not np.any(camera.dist_coeffs):
+        return None, None
+    k = camera.camera_matrix
+
+    def to_ideal(px: FloatArray) -> FloatArray:
+        xy = undistort_to_normalized(camera, px)
+        return np.asarray(xy * [k[0, 0], k[1, 1]] + [k[0, 2], k[1, 2]], dtype=np.float64)
+
+    def to_pixels(ideal: FloatArray) -> FloatArray:
+        xy = (ideal - [k[0, 2], k[1, 2]]) / [k[0, 0], k[1, 1]]
+        return project_points(camera, np.column_stack([xy, np.ones(len(xy))]))
+
+    return to_ideal, to_pixels
