@@ -1,0 +1,147 @@
+"""The simulated autopilot's end of the MAVLink link: a real UDP socket on 127.0.0.1 or the
+master side of a real pseudo-terminal, speaking MAVLink 2 through pymavlink.
+
+The daemon's end (its own sender and transport) connects to :attr:`AutopilotEnd.url`. This end
+sends the autopilot's HEARTBEAT (so the daemon picks its ArduPilot encoder) and decodes every
+message the daemon sends; LANDING_TARGET goes to the simulated precision landing.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import select
+import socket
+import struct
+import time
+import tty
+from pathlib import Path
+from typing import Any, Literal
+
+from landing_target.errors import LinkError
+
+log = logging.getLogger(__name__)
+
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_STATE_ACTIVE = 4
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+COPTER_MODE_LAND = 9
+
+
+class AutopilotEnd:
+    """One link end. ``system_id`` 1, component 1, like an ArduCopter."""
+
+    def __init__(self, transport: Literal["udp", "pty"], tlog: Path | None = None) -> None:
+        from pymavlink.dialects.v20 import common as mavlink2  # lazily: only the simulator needs it
+
+        self.transport = transport
+        self._sock: socket.socket | None = None
+        self._master_fd: int | None = None
+        self._slave_fd: int | None = None
+        self._peer: tuple[str, int] | None = None
+        try:
+            if transport == "udp":
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sock.bind(("127.0.0.1", 0))  # loopback only, a free port
+                sock.setblocking(False)
+                self._sock = sock
+                self.url = f"udpout:127.0.0.1:{sock.getsockname()[1]}"
+            else:
+                master, slave = os.openpty()
+                tty.setraw(slave)
+                os.set_blocking(master, False)
+                self._master_fd, self._slave_fd = master, slave
+                self.url = f"serial:{os.ttyname(slave)}:921600"
+        except OSError as exc:
+            raise LinkError(f"cannot open the simulated autopilot's {transport} end: {exc}") from exc
+        self._mav: Any = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        self._mav.robust_parsing = True
+        self._tlog = tlog.open("wb") if tlog is not None else None
+        self.received: dict[str, int] = {}
+        self.bytes_received = 0
+
+    def _write(self, data: bytes) -> None:
+        if self._sock is not None:
+            if self._peer is not None:
+                try:
+                    self._sock.sendto(data, self._peer)
+                except OSError as exc:
+                    log.debug("autopilot end: send failed: %s", exc)
+        elif self._master_fd is not None:
+            try:
+                os.write(self._master_fd, data)
+            except BlockingIOError:
+                log.debug("autopilot end: pty full, HEARTBEAT dropped")
+
+    def send_heartbeat(self) -> None:
+        msg = self._mav.heartbeat_encode(
+            MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODE_LAND,
+            MAV_STATE_ACTIVE,
+        )
+        self._write(msg.pack(self._mav))
+
+    def _read_raw(self) -> bytes:
+        chunks = []
+        if self._sock is not None:
+            while True:
+                try:
+                    data, addr = self._sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                self._peer = addr  # answer whoever talks to us (the daemon's udpout socket)
+                chunks.append(data)
+        elif self._master_fd is not None:
+            while True:
+                try:
+                    data = os.read(self._master_fd, 65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break  # the daemon closed its end
+                if not data:
+                    break
+                chunks.append(data)
+        return b"".join(chunks)
+
+    def read(self, t_ns: int) -> list[Any]:
+        """Every complete message that has arrived, decoded (bad bytes are skipped)."""
+        raw = self._read_raw()
+        if not raw:
+            return []
+        self.bytes_received += len(raw)
+        msgs = self._mav.parse_buffer(raw) or []
+        for m in msgs:
+            name = m.get_type()
+            self.received[name] = self.received.get(name, 0) + 1
+            if self._tlog is not None:
+                self._tlog.write(struct.pack(">Q", t_ns // 1000) + bytes(m.get_msgbuf()))
+        return list(msgs)
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        fd = self._sock.fileno() if self._sock is not None else self._master_fd
+        if fd is None:
+            return False
+        end = time.monotonic() + timeout_s
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            ready, _, _ = select.select([fd], [], [], left)
+            if ready:
+                return True
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        for fd in (self._master_fd, self._slave_fd):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master_fd = self._slave_fd = None
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None

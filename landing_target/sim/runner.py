@@ -1,0 +1,298 @@
+"""The closed loop on simulated time: vehicle -> camera -> the daemon's pipeline and MAVLink
+sender -> a real link -> the simulated autopilot -> the vehicle.
+
+Time is the simulation's own (nanoseconds from 0) and runs as fast as the machine allows. One
+fixed step (``loop_rate_hz``) advances wind, vehicle and autopilot; the camera captures when a
+period has passed; a frame reaches the daemon ``latency`` after its mid-exposure instant and its
+message leaves ``processing`` later (modelled times, so a run is reproducible; the pipeline's
+real wall time is measured and reported beside them). Bytes really cross a UDP socket on
+127.0.0.1 or a pseudo-terminal; the loop waits for each message to arrive before going on, and
+the autopilot acts on it ``link delay`` later.
+
+Frames: local NED around the pad's starting point on the ground (see :mod:`.vehicle`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from landing_target.camera.calibration import calibration_to_dict
+from landing_target.camera.recording import RecordingWriter
+from landing_target.pipeline import Pipeline
+from landing_target.sim.camera_sim import CameraSim, CapturedFrame
+from landing_target.sim.link import AutopilotEnd
+from landing_target.sim.precland import SimAutopilot, TargetMessage
+from landing_target.sim.scenario import Scenario
+from landing_target.sim.vehicle import AirframeParams, calm_wind, initial_state, step, wind_step
+from landing_target.types import FloatArray, FrameResult
+
+log = logging.getLogger(__name__)
+
+SAMPLE_PERIOD_S = 0.05
+
+
+class Companion(Protocol):
+    """The daemon's side of the link as the loop drives it (its TargetSender)."""
+
+    def submit(self, result: FrameResult, now_ns: int) -> None: ...
+    def poll(self, now_ns: int) -> None: ...
+    def close(self) -> None: ...
+    @property
+    def messages_sent(self) -> int: ...
+
+
+CompanionFactory = Callable[[Scenario, str], Companion]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One trajectory point (every 50 ms of simulated time)."""
+
+    t_s: float
+    position_ned_m: FloatArray
+    attitude_rad: FloatArray
+    pad_ned_m: FloatArray
+    estimate_ne_m: FloatArray | None  # the autopilot's target estimate, when acquired
+    mode: str
+
+
+@dataclass
+class SimResult:
+    scenario: str
+    seed: int
+    landed: bool
+    touchdown_ne_m: FloatArray | None
+    pad_ne_m: FloatArray
+    touchdown_error_m: float | None
+    time_to_land_s: float | None
+    frames: int
+    frames_with_target: int
+    messages_sent: int
+    messages_received: int
+    message_rate_hz: float
+    latency_ms: float | None  # capture -> the autopilot acting on it, simulated time
+    pipeline_ms: float | None  # the pipeline's real wall time per frame
+    pad_in_view_s: float | None
+    target_found_s: float | None
+    settled_rms_m: float | None  # horizontal RMS about the pad once over it (oscillation)
+    tilt_rms_deg: float | None
+    retries: int
+    wall_s: float
+    sim_s: float
+    status: list[tuple[float, str]] = field(default_factory=list)
+    trajectory: list[Sample] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        def r(v: float | None, nd: int = 4) -> float | None:
+            return None if v is None else round(float(v), nd)
+
+        return {
+            "scenario": self.scenario,
+            "seed": self.seed,
+            "landed": self.landed,
+            "touchdown_error_m": r(self.touchdown_error_m),
+            "time_to_land_s": r(self.time_to_land_s, 2),
+            "frames": self.frames,
+            "frames_with_target": self.frames_with_target,
+            "messages_sent": self.messages_sent,
+            "messages_received": self.messages_received,
+            "message_rate_hz": r(self.message_rate_hz, 2),
+            "latency_ms": r(self.latency_ms, 1),
+            "pipeline_ms": r(self.pipeline_ms, 2),
+            "pad_in_view_s": r(self.pad_in_view_s, 3),
+            "target_found_s": r(self.target_found_s, 3),
+            "settled_rms_m": r(self.settled_rms_m),
+            "tilt_rms_deg": r(self.tilt_rms_deg, 2),
+            "retries": self.retries,
+            "sim_s": r(self.sim_s, 2),
+            "wall_s": r(self.wall_s, 2),
+        }
+
+
+def _recording_meta(scenario: Scenario, seed: int) -> dict[str, Any]:
+    cfg = scenario.config
+    cam = cfg.camera.model
+    return {
+        "source": "sim",
+        "fps": scenario.camera.fps,
+        "width_px": cam.width_px,
+        "height_px": cam.height_px,
+        "config_toml": cfg.file.read_text(encoding="utf-8") if cfg.file.exists() else "",
+        "config_file": cfg.file.name,
+        "calibration": calibration_to_dict(cam),
+        "sim": {"scenario": scenario.name, "scenario_file": str(scenario.file), "seed": seed},
+    }
+
+
+def run_scenario(
+    scenario: Scenario,
+    companion_factory: CompanionFactory,
+    seed: int = 0,
+    record_dir: Path | None = None,
+    airframe: AirframeParams | None = None,
+    wait_timeout_s: float = 2.0,
+) -> SimResult:
+    """Fly one scenario to touchdown (or ``duration_max_s``)."""
+    wall0 = time.perf_counter()
+    sc = scenario
+    air = airframe or AirframeParams()
+    rng = np.random.default_rng(seed)
+    wind_rng, cam_rng = (np.random.default_rng(s) for s in rng.integers(0, 2**63, 2))
+    dt_s = 1.0 / sc.loop_rate_hz
+    dt_ns = round(dt_s * 1e9)
+    pad0 = np.zeros(3)
+    pad_vel = np.array([*sc.pad_velocity_ne_m_s, 0.0])
+    state = initial_state(np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad)
+    wind = calm_wind()
+    camera = CameraSim(sc.config, sc.camera, cam_rng)
+    pipeline = Pipeline(sc.config)
+    autopilot = SimAutopilot(sc.autopilot, sc.loop_rate_hz, state, sc.mission, rangefinder=sc.rangefinder)
+    writer = RecordingWriter(record_dir, _recording_meta(sc, seed), with_truth=True) if record_dir else None
+    end = AutopilotEnd(sc.transport, tlog=record_dir / "mavlink.tlog" if record_dir else None)
+    companion = companion_factory(sc, end.url)
+    processing_ns = round(sc.processing_s * 1e9)
+    link_ns = round(sc.link_delay_s * 1e9)
+    pending: deque[CapturedFrame] = deque()
+    in_flight: deque[tuple[int, int, TargetMessage]] = deque()  # (arrive_ns, capture_ns, message)
+    frames = with_target = received = 0
+    latencies: list[float] = []
+    wall_pipeline: list[float] = []
+    first_msg_ns: int | None = None
+    last_msg_ns = 0
+    pad_in_view_ns: int | None = None
+    samples: list[Sample] = []
+    next_sample_ns = 0
+    next_heartbeat_ns = 0
+    t_ns = 0
+    max_ns = round(sc.duration_max_s * 1e9)
+    cmd = autopilot.update(state, dt_s)
+    try:
+        while t_ns < max_ns and not state.landed:
+            t_ns += dt_ns
+            pad = pad0 + pad_vel * (t_ns / 1e9)
+            wind = wind_step(wind, sc.wind, dt_s, wind_rng)
+            state = step(state, cmd, wind.velocity_ned_m_s(sc.wind), dt_s, air)
+            if t_ns >= next_heartbeat_ns:
+                end.send_heartbeat()
+                next_heartbeat_ns += 1_000_000_000
+            if camera.due(t_ns):
+                cf = camera.capture(state, pad)
+                pending.append(cf)
+                if cf.pad_in_view and pad_in_view_ns is None:
+                    pad_in_view_ns = t_ns
+                if writer is not None:
+                    writer.write_frame(cf.frame, (cf.rvec, cf.tvec_m))
+            while pending and pending[0].ready_ns + processing_ns <= t_ns:
+                cf = pending.popleft()
+                w0 = time.perf_counter()
+                result = pipeline.process(cf.frame)
+                wall_pipeline.append(time.perf_counter() - w0)
+                frames += 1
+                with_target += result.target is not None
+                sent_before = companion.messages_sent
+                companion.submit(result, t_ns)
+                if companion.messages_sent > sent_before:
+                    # Wait (wall time) for the bytes, so a run does not depend on scheduling.
+                    got = _collect(end, t_ns, link_ns, cf.frame.t_capture_ns, in_flight, wait_timeout_s)
+                    if not got:
+                        log.warning("t=%.2f s: a sent LANDING_TARGET did not arrive", t_ns / 1e9)
+            companion.poll(t_ns)
+            _collect(end, t_ns, link_ns, None, in_flight, 0.0)
+            while in_flight and in_flight[0][0] <= t_ns:
+                arrive_ns, capture_ns, msg = in_flight.popleft()
+                autopilot.handle_landing_target(msg, arrive_ns)
+                received += 1
+                latencies.append((arrive_ns - capture_ns) / 1e6)
+                first_msg_ns = arrive_ns if first_msg_ns is None else first_msg_ns
+                last_msg_ns = arrive_ns
+            cmd = autopilot.update(state, dt_s)
+            if t_ns >= next_sample_ns or state.landed:
+                next_sample_ns += round(SAMPLE_PERIOD_S * 1e9)
+                est = autopilot.precland.target_position_ne_m()
+                samples.append(
+                    Sample(t_ns / 1e9, state.position_ned_m.copy(), state.attitude_rad.copy(), pad.copy(), est,
+                           autopilot.mode)
+                )
+    finally:
+        companion.close()
+        end.close()
+        if writer is not None:
+            writer.close()
+    pad_final = pad0 + pad_vel * (t_ns / 1e9)
+    touchdown = state.position_ned_m[:2].copy() if state.landed else None
+    err = float(np.linalg.norm(touchdown - pad_final[:2])) if touchdown is not None else None
+    span_s = (last_msg_ns - first_msg_ns) / 1e9 if first_msg_ns is not None else 0.0
+    settled, tilt = _oscillation(samples)
+    found = autopilot.status.first("PrecLand: Target Found")
+    return SimResult(
+        scenario=sc.name,
+        seed=seed,
+        landed=state.landed,
+        touchdown_ne_m=touchdown,
+        pad_ne_m=pad_final[:2],
+        touchdown_error_m=err,
+        time_to_land_s=t_ns / 1e9 if state.landed else None,
+        frames=frames,
+        frames_with_target=with_target,
+        messages_sent=companion.messages_sent,
+        messages_received=received,
+        message_rate_hz=(received - 1) / span_s if span_s > 0 else 0.0,
+        latency_ms=float(np.mean(latencies)) if latencies else None,
+        pipeline_ms=1e3 * float(np.mean(wall_pipeline)) if wall_pipeline else None,
+        pad_in_view_s=pad_in_view_ns / 1e9 if pad_in_view_ns is not None else None,
+        target_found_s=found,
+        settled_rms_m=settled,
+        tilt_rms_deg=tilt,
+        retries=autopilot.sm.retry_count,
+        wall_s=time.perf_counter() - wall0,
+        sim_s=t_ns / 1e9,
+        status=list(autopilot.status.entries),
+        trajectory=samples,
+    )
+
+
+def _collect(
+    end: AutopilotEnd,
+    t_ns: int,
+    link_ns: int,
+    capture_ns: int | None,
+    in_flight: deque[tuple[int, int, TargetMessage]],
+    wait_s: float,
+) -> bool:
+    """Read what has arrived; with ``wait_s``, wait for at least one LANDING_TARGET."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        got = False
+        for m in end.read(t_ns):
+            if m.get_type() == "LANDING_TARGET":
+                in_flight.append((t_ns + link_ns, capture_ns if capture_ns is not None else t_ns,
+                                  TargetMessage.from_message(m)))
+                got = True
+        left = deadline - time.monotonic()
+        if got or left <= 0 or not end.wait_readable(left):
+            return got
+
+
+def _oscillation(samples: list[Sample]) -> tuple[float | None, float | None]:
+    """RMS horizontal distance to the pad and RMS tilt from the moment the vehicle first comes
+    within 0.5 m of the pad in LAND until touchdown: near zero for a clean landing, large when
+    the vehicle swings about the pad (the wobble users report with a PLND_LAG too short)."""
+    start = None
+    for i, s in enumerate(samples):
+        if s.mode == "LAND" and np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) < 0.5:
+            start = i
+            break
+    if start is None or len(samples) - start < 3:
+        return None, None
+    d = np.array([np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) for s in samples[start:]])
+    tilt = np.array([math.degrees(math.hypot(s.attitude_rad[0], s.attitude_rad[1])) for s in samples[start:]])
+    return float(np.sqrt(np.mean(d * d))), float(np.sqrt(np.mean(tilt * tilt)))
