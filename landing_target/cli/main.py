@@ -26,6 +26,7 @@ SUBCOMMANDS = (
     "synth",
     "bench",
     "demo",
+    "sim",
 )
 
 

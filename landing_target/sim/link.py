@@ -27,12 +27,15 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_STATE_ACTIVE = 4
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 COPTER_MODE_LAND = 9
+MAV_PARAM_TYPE_REAL32 = 9
 
 
 class AutopilotEnd:
     """One link end. ``system_id`` 1, component 1, like an ArduCopter."""
 
-    def __init__(self, transport: Literal["udp", "pty"], tlog: Path | None = None) -> None:
+    def __init__(
+        self, transport: Literal["udp", "pty"], tlog: Path | None = None, params: dict[str, float] | None = None
+    ) -> None:
         from pymavlink.dialects.v20 import common as mavlink2  # lazily: only the simulator needs it
 
         self.transport = transport
@@ -58,6 +61,7 @@ class AutopilotEnd:
         self._mav: Any = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         self._mav.robust_parsing = True
         self._tlog = tlog.open("wb") if tlog is not None else None
+        self.params = dict(params or {})
         self.received: dict[str, int] = {}
         self.bytes_received = 0
 
@@ -116,7 +120,21 @@ class AutopilotEnd:
             self.received[name] = self.received.get(name, 0) + 1
             if self._tlog is not None:
                 self._tlog.write(struct.pack(">Q", t_ns // 1000) + bytes(m.get_msgbuf()))
+            if name == "PARAM_REQUEST_READ":
+                self._answer_param(m)
         return list(msgs)
+
+    def _answer_param(self, req: Any) -> None:
+        pid = req.param_id
+        name = pid.decode(errors="replace") if isinstance(pid, bytes) else str(pid)
+        name = name.rstrip("\0")
+        if name not in self.params:
+            return  # ArduPilot stays silent about a parameter it does not have
+        names = sorted(self.params)
+        msg = self._mav.param_value_encode(
+            name.encode(), float(self.params[name]), MAV_PARAM_TYPE_REAL32, len(names), names.index(name)
+        )
+        self._write(msg.pack(self._mav))
 
     def wait_readable(self, timeout_s: float) -> bool:
         fd = self._sock.fileno() if self._sock is not None else self._master_fd

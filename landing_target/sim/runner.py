@@ -27,6 +27,7 @@ import numpy as np
 
 from landing_target.camera.calibration import calibration_to_dict
 from landing_target.camera.recording import RecordingWriter
+from landing_target.clock import ManualClock
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim, CapturedFrame
 from landing_target.sim.link import AutopilotEnd
@@ -89,6 +90,7 @@ class SimResult:
     wall_s: float
     sim_s: float
     status: list[tuple[float, str]] = field(default_factory=list)
+    advice: list[str] = field(default_factory=list)  # the daemon's parameter advice
     trajectory: list[Sample] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
@@ -118,6 +120,51 @@ class SimResult:
         }
 
 
+class SenderCompanion:
+    """The daemon's own :class:`~landing_target.mavlink.sender.TargetSender`, on the loop's clock,
+    connected to the simulated autopilot by its own URL parser and transport."""
+
+    def __init__(self, scenario: Scenario, url: str) -> None:
+        from landing_target.mavlink.sender import open_sender
+
+        self.clock = ManualClock()
+        self.sender = open_sender(
+            scenario.config.mavlink, url=url, autopilot="auto", clock=self.clock,
+            camera_offset_frd_m=scenario.config.camera.mount.offset_frd_m,
+        )
+
+    @property
+    def messages_sent(self) -> int:
+        return self.sender.sent
+
+    def submit(self, result: FrameResult, now_ns: int) -> None:
+        self.clock.set(max(now_ns, self.clock.monotonic_ns()))
+        self.sender.submit(result, now_ns)
+
+    def poll(self, now_ns: int) -> None:
+        self.clock.set(max(now_ns, self.clock.monotonic_ns()))
+        self.sender.poll(now_ns)
+
+    def advice(self) -> list[str]:
+        return [a.line() for a in self.sender.component.advice]
+
+    def close(self) -> None:
+        self.sender.close()
+
+
+def ardupilot_params(scenario: Scenario) -> dict[str, float]:
+    """What the simulated ArduCopter answers PARAM_REQUEST_READ with."""
+    ap = scenario.autopilot
+    cam = ap.cam_pos_frd_m
+    return {
+        "PLND_ENABLED": 1.0, "PLND_TYPE": 1.0, "PLND_EST_TYPE": 1.0, "PLND_LAG": ap.lag_s,
+        "PLND_YAW_ALIGN": math.degrees(ap.yaw_align_rad) * 100.0, "PLND_ORIENT": 25.0,
+        "PLND_CAM_POS_X": cam[0], "PLND_CAM_POS_Y": cam[1], "PLND_CAM_POS_Z": cam[2],
+        "PLND_STRICT": float(ap.strict), "PLND_RET_MAX": float(ap.retry_max), "PLND_TIMEOUT": ap.retry_timeout_s,
+        "PLND_XY_DIST_MAX": ap.xy_dist_max_m, "PLND_OPTIONS": float(ap.options),
+    }
+
+
 def _recording_meta(scenario: Scenario, seed: int) -> dict[str, Any]:
     cfg = scenario.config
     cam = cfg.camera.model
@@ -135,7 +182,7 @@ def _recording_meta(scenario: Scenario, seed: int) -> dict[str, Any]:
 
 def run_scenario(
     scenario: Scenario,
-    companion_factory: CompanionFactory,
+    companion_factory: CompanionFactory = SenderCompanion,
     seed: int = 0,
     record_dir: Path | None = None,
     airframe: AirframeParams | None = None,
@@ -157,7 +204,9 @@ def run_scenario(
     pipeline = Pipeline(sc.config)
     autopilot = SimAutopilot(sc.autopilot, sc.loop_rate_hz, state, sc.mission, rangefinder=sc.rangefinder)
     writer = RecordingWriter(record_dir, _recording_meta(sc, seed), with_truth=True) if record_dir else None
-    end = AutopilotEnd(sc.transport, tlog=record_dir / "mavlink.tlog" if record_dir else None)
+    end = AutopilotEnd(
+        sc.transport, tlog=record_dir / "mavlink.tlog" if record_dir else None, params=ardupilot_params(sc)
+    )
     companion = companion_factory(sc, end.url)
     processing_ns = round(sc.processing_s * 1e9)
     link_ns = round(sc.link_delay_s * 1e9)
@@ -222,6 +271,7 @@ def run_scenario(
                     Sample(t_ns / 1e9, state.position_ned_m.copy(), state.attitude_rad.copy(), pad.copy(), est,
                            autopilot.mode)
                 )
+        advice = list(getattr(companion, "advice", list)())
     finally:
         companion.close()
         end.close()
@@ -256,6 +306,7 @@ def run_scenario(
         wall_s=time.perf_counter() - wall0,
         sim_s=t_ns / 1e9,
         status=list(autopilot.status.entries),
+        advice=advice,
         trajectory=samples,
     )
 

@@ -1,0 +1,84 @@
+"""``landing-target sim``: fly a scenario in the closed-loop simulator (or a real SITL).
+
+Prints the touchdown error, time to land, frames with a target, message rate and latency; with
+``--json`` the last line is one JSON object (touchdown_error_m, time_to_land_s, frames,
+frames_with_target, messages_sent, landed, and more).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from landing_target.errors import ConfigError, InputError
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "sim",
+        help="land a simulated drone on the pad (closed loop, no hardware)",
+        description="Fly a scenario file (sitl/scenarios/*.toml) with the daemon's pipeline and "
+        "MAVLink sender in the loop, on simulated time.",
+    )
+    p.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")
+    p.add_argument("--seed", type=int, default=0, help="random seed (wind, noise, exposure); default 0")
+    p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the trajectory into this PNG")
+    p.add_argument("--record", type=Path, metavar="DIR", help="keep the flight as a recording (replay reads it)")
+    sitl = p.add_mutually_exclusive_group()
+    sitl.add_argument("--ardupilot-sitl", type=Path, metavar="PATH", help="fly a real ArduCopter SITL binary")
+    sitl.add_argument("--px4-sitl", type=Path, metavar="PATH", help="fly a real PX4 SITL (SIH) binary")
+    p.set_defaults(run=run)
+
+
+def _line(label: str, value: str) -> str:
+    return f"{label:<24}{value}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from landing_target.sim.runner import run_scenario
+    from landing_target.sim.scenario import load_scenario
+
+    if args.ardupilot_sitl is not None or args.px4_sitl is not None:
+        path = args.ardupilot_sitl or args.px4_sitl
+        kind = "--ardupilot-sitl" if args.ardupilot_sitl is not None else "--px4-sitl"
+        if not Path(path).is_file():
+            raise InputError(f"{kind} {path}: no such SITL binary")
+        raise ConfigError(
+            kind, "", "the real-SITL bridges are not part of this build yet; run without it for the built-in loop"
+        )
+    scenario = load_scenario(args.scenario)
+    if args.record is not None and args.record.exists() and any(args.record.iterdir()):
+        raise InputError(f"--record {args.record}: folder exists and is not empty")
+    result = run_scenario(scenario, seed=args.seed, record_dir=args.record)
+    s = result.summary()
+    err = result.touchdown_error_m
+    print(_line("scenario", f"{scenario.name} (seed {args.seed}): {scenario.description}"))
+    print(_line("landed", "yes" if result.landed else f"no (stopped after {result.sim_s:.1f} s)"))
+    print(_line("touchdown error", f"{err * 100:.1f} cm" if err is not None else "-"))
+    print(_line("time to land", f"{result.time_to_land_s:.1f} s" if result.time_to_land_s else "-"))
+    print(_line("frames with a target", f"{result.frames_with_target} of {result.frames}"))
+    print(_line("messages", f"{result.messages_sent} sent, {result.messages_received} received, "
+                f"{result.message_rate_hz:.1f} Hz"))
+    lat = f"{result.latency_ms:.0f} ms capture to autopilot" if result.latency_ms is not None else "-"
+    pipe = f", pipeline {result.pipeline_ms:.1f} ms wall per frame" if result.pipeline_ms is not None else ""
+    print(_line("latency", lat + pipe))
+    if result.settled_rms_m is not None:
+        print(_line("over the pad", f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS"))
+    print(_line("speed", f"{result.sim_s:.1f} s simulated in {result.wall_s:.1f} s"))
+    for t, text in result.status:
+        print(_line(f"  t={t:6.2f} s", text))
+    for line in result.advice:
+        print(_line("  daemon advice", line))
+    if args.plot is not None:
+        from landing_target.sim.plot import write_plot
+
+        write_plot(result, args.plot)
+        print(_line("plot", str(args.plot)))
+    if args.record is not None:
+        print(_line("recording", str(args.record)))
+    if args.json:
+        print(json.dumps(s))
+    return 0
