@@ -25,8 +25,18 @@ sys.path.insert(0, str(ROOT))
 from landing_target.sim.runner import run_scenario  # noqa: E402
 from landing_target.sim.scenario import load_scenario  # noqa: E402
 
-ORDER = ["nominal", "gusty", "low_light", "shadowed", "occluded", "latency_matched", "latency_mismatched",
-         "yaw_offset", "moving_pad", "out_of_view"]
+ORDER = [
+    "nominal",
+    "gusty",
+    "low_light",
+    "shadowed",
+    "occluded",
+    "latency_matched",
+    "latency_mismatched",
+    "yaw_offset",
+    "moving_pad",
+    "out_of_view",
+]
 
 
 def main() -> int:
@@ -36,8 +46,10 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write every run's summary here")
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    files = sorted((ROOT / "sitl" / "scenarios").glob("*.toml"), key=lambda p: (ORDER + [p.stem]).index(p.stem)
-                   if p.stem in ORDER else len(ORDER))
+    files = sorted(
+        (ROOT / "sitl" / "scenarios").glob("*.toml"),
+        key=lambda p: ORDER.index(p.stem) if p.stem in ORDER else len(ORDER),
+    )
     if args.only:
         files = [f for f in files if f.stem in args.only]
     rows, runs = [], []
@@ -51,27 +63,42 @@ def main() -> int:
             res.append(r)
             print(f"  {sc.name} seed {seed}: {json.dumps(r.summary())}", file=sys.stderr, flush=True)
         errs = [r.touchdown_error_m for r in res if r.touchdown_error_m is not None]
+
         def med(vals: list[float | None]) -> float:
             v = [x for x in vals if x is not None]
             return statistics.median(v) if v else float("nan")
-        rows.append((
-            sc.name, sum(r.landed for r in res), len(res),
-            100 * statistics.median(errs) if errs else float("nan"), 100 * max(errs) if errs else float("nan"),
-            med([r.time_to_land_s for r in res]),
-            med([r.frames_with_target / max(r.frames, 1) for r in res]) * 100,
-            med([r.message_rate_hz for r in res]), med([r.latency_ms for r in res]),
-            100 * med([r.settled_rms_m for r in res]), med([r.tilt_rms_deg for r in res]),
-            sum(r.retries for r in res),
-        ))
-    head = (f"{'scenario':<20}{'landed':>7}{'err med cm':>11}{'worst cm':>9}{'land s':>8}{'tgt %':>7}"
-            f"{'msg Hz':>7}{'lat ms':>7}{'wobble cm':>10}{'tilt deg':>9}{'retries':>8}")
+
+        rows.append(
+            (
+                sc.name,
+                sum(r.landed for r in res),
+                len(res),
+                100 * statistics.median(errs) if errs else float("nan"),
+                100 * max(errs) if errs else float("nan"),
+                med([r.time_to_land_s for r in res]),
+                med([r.frames_with_target / max(r.frames, 1) for r in res]) * 100,
+                med([r.message_rate_hz for r in res]),
+                med([r.latency_ms for r in res]),
+                100 * med([r.settled_rms_m for r in res]),
+                med([r.tilt_rms_deg for r in res]),
+                sum(r.retries for r in res),
+            )
+        )
+    head = (
+        f"{'scenario':<20}{'landed':>7}{'err med cm':>11}{'worst cm':>9}{'land s':>8}{'tgt %':>7}"
+        f"{'msg Hz':>7}{'lat ms':>7}{'wobble cm':>10}{'tilt deg':>9}{'retries':>8}"
+    )
     print(head)
     print("-" * len(head))
-    for (name, landed, n, emed, ewst, tland, tgt, hz, lat, wob, tilt, retries) in rows:
-        print(f"{name:<20}{f'{landed}/{n}':>7}{emed:>11.1f}{ewst:>9.1f}{tland:>8.1f}{tgt:>7.0f}"
-              f"{hz:>7.1f}{lat:>7.0f}{wob:>10.1f}{tilt:>9.2f}{retries:>8}")
-    print(f"({args.seeds} seeds per scenario; {time.perf_counter() - t0:.0f} s wall; wobble = horizontal RMS "
-          "about the pad from first arrival within 0.5 m to touchdown)")
+    for name, landed, n, emed, ewst, tland, tgt, hz, lat, wob, tilt, retries in rows:
+        print(
+            f"{name:<20}{f'{landed}/{n}':>7}{emed:>11.1f}{ewst:>9.1f}{tland:>8.1f}{tgt:>7.0f}"
+            f"{hz:>7.1f}{lat:>7.0f}{wob:>10.1f}{tilt:>9.2f}{retries:>8}"
+        )
+    print(
+        f"({args.seeds} seeds per scenario; {time.perf_counter() - t0:.0f} s wall; wobble = horizontal RMS "
+        "about the pad from first arrival within 0.5 m to touchdown)"
+    )
     if args.json is not None:
         args.json.write_text(json.dumps(runs, indent=1) + "\n", encoding="utf-8")
     return 0

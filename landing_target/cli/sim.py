@@ -26,7 +26,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (wind, noise, exposure); default 0")
     p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the trajectory into this PNG")
-    p.add_argument("--record", type=Path, metavar="DIR", help="keep the flight as a recording (replay reads it)")
+    p.add_argument(
+        "--record", type=Path, metavar="DIR", help="keep the flight as a recording (replay reads it)"
+    )
     sitl = p.add_mutually_exclusive_group()
     sitl.add_argument("--ardupilot-sitl", type=Path, metavar="PATH", help="fly a real ArduCopter SITL binary")
     sitl.add_argument("--px4-sitl", type=Path, metavar="PATH", help="fly a real PX4 SITL (SIH) binary")
@@ -47,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
         if not Path(path).is_file():
             raise InputError(f"{kind} {path}: no such SITL binary")
         raise ConfigError(
-            kind, "", "the real-SITL bridges are not part of this build yet; run without it for the built-in loop"
+            kind,
+            "",
+            "the real-SITL bridges are not part of this build yet; run without it for the built-in loop",
         )
     scenario = load_scenario(args.scenario)
     if args.record is not None and args.record.exists() and any(args.record.iterdir()):
@@ -60,13 +64,23 @@ def run(args: argparse.Namespace) -> int:
     print(_line("touchdown error", f"{err * 100:.1f} cm" if err is not None else "-"))
     print(_line("time to land", f"{result.time_to_land_s:.1f} s" if result.time_to_land_s else "-"))
     print(_line("frames with a target", f"{result.frames_with_target} of {result.frames}"))
-    print(_line("messages", f"{result.messages_sent} sent, {result.messages_received} received, "
-                f"{result.message_rate_hz:.1f} Hz"))
+    print(
+        _line(
+            "messages",
+            f"{result.messages_sent} sent, {result.messages_received} received, "
+            f"{result.message_rate_hz:.1f} Hz",
+        )
+    )
     lat = f"{result.latency_ms:.0f} ms capture to autopilot" if result.latency_ms is not None else "-"
     pipe = f", pipeline {result.pipeline_ms:.1f} ms wall per frame" if result.pipeline_ms is not None else ""
     print(_line("latency", lat + pipe))
     if result.settled_rms_m is not None:
-        print(_line("over the pad", f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS"))
+        print(
+            _line(
+                "over the pad",
+                f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS",
+            )
+        )
     print(_line("speed", f"{result.sim_s:.1f} s simulated in {result.wall_s:.1f} s"))
     for t, text in result.status:
         print(_line(f"  t={t:6.2f} s", text))

@@ -20,7 +20,6 @@ from landing_target.synth.descent import R_ENU_NED, VehiclePose, camera_pose
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import FloatArray, Frame
 
-
 MAX_MOTION_BLUR_PX = 25.0
 
 
@@ -80,10 +79,10 @@ class CameraSim:
         return t_ns >= self.next_capture_ns
 
     def _project_pad(self, s: VehicleState, pad_ned_m: FloatArray) -> FloatArray | None:
-        rvec, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m))
+        _, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m))
         if tvec[2] <= 0.05:
             return None
-        return project_points(self.camera, tvec.reshape(1, 3))[0]
+        return np.asarray(project_points(self.camera, tvec.reshape(1, 3))[0], dtype=np.float64)
 
     def _near_image(self, px: FloatArray) -> bool:
         # Where the distortion model is meaningful: within half an image of the frame.
@@ -97,7 +96,9 @@ class CameraSim:
         rvec, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m))
         look = p.look
         if p.brightness_jitter:
-            look = replace(look, brightness=look.brightness * (1.0 + self._rng.uniform(-1, 1) * p.brightness_jitter))
+            look = replace(
+                look, brightness=look.brightness * (1.0 + self._rng.uniform(-1, 1) * p.brightness_jitter)
+            )
         a = self._project_pad(_extrapolate(s, -p.exposure_s / 2), pad_ned_m)
         b = self._project_pad(_extrapolate(s, p.exposure_s / 2), pad_ned_m)
         if a is not None and b is not None and self._near_image(a) and self._near_image(b):

@@ -8,6 +8,7 @@ message the daemon sends; LANDING_TARGET goes to the simulated precision landing
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import select
@@ -34,7 +35,10 @@ class AutopilotEnd:
     """One link end. ``system_id`` 1, component 1, like an ArduCopter."""
 
     def __init__(
-        self, transport: Literal["udp", "pty"], tlog: Path | None = None, params: dict[str, float] | None = None
+        self,
+        transport: Literal["udp", "pty"],
+        tlog: Path | None = None,
+        params: dict[str, float] | None = None,
     ) -> None:
         from pymavlink.dialects.v20 import common as mavlink2  # lazily: only the simulator needs it
 
@@ -80,7 +84,10 @@ class AutopilotEnd:
 
     def send_heartbeat(self) -> None:
         msg = self._mav.heartbeat_encode(
-            MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODE_LAND,
+            MAV_TYPE_QUADROTOR,
+            MAV_AUTOPILOT_ARDUPILOTMEGA,
+            MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            COPTER_MODE_LAND,
             MAV_STATE_ACTIVE,
         )
         self._write(msg.pack(self._mav))
@@ -93,7 +100,10 @@ class AutopilotEnd:
                     data, addr = self._sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):
                     break
+                first = self._peer is None
                 self._peer = addr  # answer whoever talks to us (the daemon's udpout socket)
+                if first:
+                    self.send_heartbeat()  # as a GCS-facing port would: let it know who we are at once
                 chunks.append(data)
         elif self._master_fd is not None:
             while True:
@@ -155,10 +165,8 @@ class AutopilotEnd:
             self._sock = None
         for fd in (self._master_fd, self._slave_fd):
             if fd is not None:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         self._master_fd = self._slave_fd = None
         if self._tlog is not None:
             self._tlog.close()

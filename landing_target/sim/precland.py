@@ -239,7 +239,12 @@ class PrecLand:
         return np.asarray(self.rel_vel_ne_m_s + self._vel_ned[:2], dtype=np.float64)
 
     def update(
-        self, now_ms: int, frame: InertialFrame, pos_ned_m: FloatArray, gyro_rad_s: float, rangefinder_m: float | None
+        self,
+        now_ms: int,
+        frame: InertialFrame,
+        pos_ned_m: FloatArray,
+        gyro_rad_s: float,
+        rangefinder_m: float | None,
     ) -> None:
         self.now_ms = now_ms
         self._pos_ned, self._vel_ned = pos_ned_m, frame.vel_ned_m_s
@@ -354,9 +359,10 @@ class PrecLand:
         if self.state is TargetState.RECENTLY_LOST:
             d_target = float(np.linalg.norm(self._pos_ned[:2] - self.last_target_ned_m[:2]))
             d_vehicle = float(np.linalg.norm(self._pos_ned[:2] - self.last_vehicle_ned_m[:2]))
-            if self.now_ms - self.last_valid_target_ms > LANDING_TARGET_LOST_TIMEOUT_MS or max(
-                d_target, d_vehicle
-            ) > LANDING_TARGET_LOST_DIST_THRESH_M:
+            if (
+                self.now_ms - self.last_valid_target_ms > LANDING_TARGET_LOST_TIMEOUT_MS
+                or max(d_target, d_vehicle) > LANDING_TARGET_LOST_DIST_THRESH_M
+            ):
                 self.state = TargetState.NEVER_SEEN
 
 
@@ -484,7 +490,9 @@ class SimAutopilot:
         now_ms = s.t_ns // 1_000_000
         alt = s.altitude_m
         rf = alt if self.rangefinder else None
-        frame = InertialFrame(now_ms, dt_s, s.velocity_ned_m_s - self._prev_vel, s.r_ned_body(), s.velocity_ned_m_s)
+        frame = InertialFrame(
+            now_ms, dt_s, s.velocity_ned_m_s - self._prev_vel, s.r_ned_body(), s.velocity_ned_m_s
+        )
         self._prev_vel = s.velocity_ned_m_s.copy()
         self.precland.update(now_ms, frame, s.position_ned_m, float(np.linalg.norm(s.rates_rad_s)), rf)
         if self.mode == "AUTO":
@@ -507,7 +515,9 @@ class SimAutopilot:
         return cmd
 
     def _goto(self, s: VehicleState, target_ned: FloatArray, dt_s: float) -> AttitudeCommand:
-        climb = sqrt_controller(float(s.position_ned_m[2] - target_ned[2]), self.p.pos_z_p, self.p.accel_z_mss)
+        climb = sqrt_controller(
+            float(s.position_ned_m[2] - target_ned[2]), self.p.pos_z_p, self.p.accel_z_mss
+        )
         climb = min(max(climb, -self.p.land_speed_high_m_s), 2.5)
         self._hold_ne = np.asarray(target_ned[:2], dtype=np.float64).copy()
         return self.pos.update(s, target_ned[:2], np.zeros(2), climb, self.yaw_rad, dt_s, 2.0)

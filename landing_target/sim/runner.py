@@ -129,7 +129,10 @@ class SenderCompanion:
 
         self.clock = ManualClock()
         self.sender = open_sender(
-            scenario.config.mavlink, url=url, autopilot="auto", clock=self.clock,
+            scenario.config.mavlink,
+            url=url,
+            autopilot="auto",
+            clock=self.clock,
             camera_offset_frd_m=scenario.config.camera.mount.offset_frd_m,
         )
 
@@ -157,11 +160,20 @@ def ardupilot_params(scenario: Scenario) -> dict[str, float]:
     ap = scenario.autopilot
     cam = ap.cam_pos_frd_m
     return {
-        "PLND_ENABLED": 1.0, "PLND_TYPE": 1.0, "PLND_EST_TYPE": 1.0, "PLND_LAG": ap.lag_s,
-        "PLND_YAW_ALIGN": math.degrees(ap.yaw_align_rad) * 100.0, "PLND_ORIENT": 25.0,
-        "PLND_CAM_POS_X": cam[0], "PLND_CAM_POS_Y": cam[1], "PLND_CAM_POS_Z": cam[2],
-        "PLND_STRICT": float(ap.strict), "PLND_RET_MAX": float(ap.retry_max), "PLND_TIMEOUT": ap.retry_timeout_s,
-        "PLND_XY_DIST_MAX": ap.xy_dist_max_m, "PLND_OPTIONS": float(ap.options),
+        "PLND_ENABLED": 1.0,
+        "PLND_TYPE": 1.0,
+        "PLND_EST_TYPE": 1.0,
+        "PLND_LAG": ap.lag_s,
+        "PLND_YAW_ALIGN": math.degrees(ap.yaw_align_rad) * 100.0,
+        "PLND_ORIENT": 25.0,
+        "PLND_CAM_POS_X": cam[0],
+        "PLND_CAM_POS_Y": cam[1],
+        "PLND_CAM_POS_Z": cam[2],
+        "PLND_STRICT": float(ap.strict),
+        "PLND_RET_MAX": float(ap.retry_max),
+        "PLND_TIMEOUT": ap.retry_timeout_s,
+        "PLND_XY_DIST_MAX": ap.xy_dist_max_m,
+        "PLND_OPTIONS": float(ap.options),
     }
 
 
@@ -198,7 +210,9 @@ def run_scenario(
     dt_ns = round(dt_s * 1e9)
     pad0 = np.zeros(3)
     pad_vel = np.array([*sc.pad_velocity_ne_m_s, 0.0])
-    state = initial_state(np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad)
+    state = initial_state(
+        np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad
+    )
     wind = calm_wind()
     camera = CameraSim(sc.config, sc.camera, cam_rng)
     pipeline = Pipeline(sc.config)
@@ -268,8 +282,14 @@ def run_scenario(
                 next_sample_ns += round(SAMPLE_PERIOD_S * 1e9)
                 est = autopilot.precland.target_position_ne_m()
                 samples.append(
-                    Sample(t_ns / 1e9, state.position_ned_m.copy(), state.attitude_rad.copy(), pad.copy(), est,
-                           autopilot.mode)
+                    Sample(
+                        t_ns / 1e9,
+                        state.position_ned_m.copy(),
+                        state.attitude_rad.copy(),
+                        pad.copy(),
+                        est,
+                        autopilot.mode,
+                    )
                 )
         advice = list(getattr(companion, "advice", list)())
     finally:
@@ -325,8 +345,13 @@ def _collect(
         got = False
         for m in end.read(t_ns):
             if m.get_type() == "LANDING_TARGET":
-                in_flight.append((t_ns + link_ns, capture_ns if capture_ns is not None else t_ns,
-                                  TargetMessage.from_message(m)))
+                in_flight.append(
+                    (
+                        t_ns + link_ns,
+                        capture_ns if capture_ns is not None else t_ns,
+                        TargetMessage.from_message(m),
+                    )
+                )
                 got = True
         left = deadline - time.monotonic()
         if got or left <= 0 or not end.wait_readable(left):

@@ -162,8 +162,22 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
     ln.finish()
     root.finish()
     return Scenario(
-        file=file, name=name, description=description, config=config, duration_max_s=duration,
-        loop_rate_hz=loop_rate, start_ne_m=start_ne, start_altitude_m=start_alt, start_yaw_rad=start_yaw,
-        mission=mission, pad_velocity_ne_m_s=pad_vel, camera=camera, processing_s=processing, wind=wind,
-        autopilot=ap, rangefinder=rangefinder, transport=transport, link_delay_s=delay,
+        file=file,
+        name=name,
+        description=description,
+        config=config,
+        duration_max_s=duration,
+        loop_rate_hz=loop_rate,
+        start_ne_m=start_ne,
+        start_altitude_m=start_alt,
+        start_yaw_rad=start_yaw,
+        mission=mission,
+        pad_velocity_ne_m_s=pad_vel,
+        camera=camera,
+        processing_s=processing,
+        wind=wind,
+        autopilot=ap,
+        rangefinder=rangefinder,
+        transport=transport,
+        link_delay_s=delay,
     )

@@ -68,8 +68,12 @@ class VehicleState:
 def initial_state(position_ned_m: FloatArray, yaw_rad: float = 0.0, t_ns: int = 0) -> VehicleState:
     z3 = np.zeros(3)
     return VehicleState(
-        t_ns, np.asarray(position_ned_m, dtype=np.float64).copy(), z3.copy(), np.array([0.0, 0.0, yaw_rad]),
-        z3.copy(), z3.copy(),
+        t_ns,
+        np.asarray(position_ned_m, dtype=np.float64).copy(),
+        z3.copy(),
+        np.array([0.0, 0.0, yaw_rad]),
+        z3.copy(),
+        z3.copy(),
     )
 
 

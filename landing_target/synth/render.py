@@ -79,6 +79,11 @@ class BoardRenderer:
         pad = margin_cells * max_cell
         self.sheet_m = (x0 - pad, x1 + pad, y0 - pad, y1 + pad)
         self._rays = self._sub_rays()
+        # The lighting gradient's coordinates, once per camera (building them per frame cost a
+        # third of a closed-loop frame's rendering).
+        hh, ww = camera.height_px, camera.width_px
+        self._grad_x = (np.arange(ww, dtype=np.float32) / ww - 0.5)[None, :]
+        self._grad_y = (np.arange(hh, dtype=np.float32) / hh - 0.5)[:, None]
 
     def _sub_rays(self) -> tuple[F32, F32]:
         w, h, s = self.camera.width_px, self.camera.height_px, self.s
@@ -165,6 +170,8 @@ class BoardRenderer:
                 vals = m.bits[np.clip(row, 0, m.cells - 1), np.clip(col, 0, m.cells - 1)]
                 patch = big[q0:q1, p0:p1]
                 patch[inside] = np.where(vals[inside] > 0, np.float32(white), np.float32(black))
+        if s == 1:
+            return big
         out = big.reshape(self.camera.height_px, s, self.camera.width_px, s).mean(axis=(1, 3))
         return out.astype(np.float32)
 
@@ -177,9 +184,9 @@ class BoardRenderer:
         if look.occlusion > 0:
             img = self._occlude(img, rvec, tvec_m, look, rng)
         if look.gradient:
-            yy, xx = np.mgrid[0:hh, 0:ww].astype(np.float32)
-            d = (xx / ww - 0.5) * math.cos(look.gradient_angle_rad) + (yy / hh - 0.5) * math.sin(look.gradient_angle_rad)
-            img = img * (1.0 + look.gradient * d)
+            ca, sa = math.cos(look.gradient_angle_rad), math.sin(look.gradient_angle_rad)
+            d = self._grad_x * np.float32(ca) + self._grad_y * np.float32(sa)
+            img = img * (np.float32(1.0) + np.float32(look.gradient) * d)
         img = img * look.brightness
         if look.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), look.blur_sigma_px)

@@ -1,0 +1,242 @@
+"""The closed-loop simulator: the pure models, the scenario files, and short real landings with
+the daemon's pipeline and MAVLink sender in the loop over UDP and a pseudo-terminal."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from landing_target.camera.recording import read_frame_entries, read_metadata, read_truth
+from landing_target.errors import ConfigError
+from landing_target.sim.precland import (
+    InertialFrame,
+    PosVelEKF,
+    PrecLand,
+    PrecLandParams,
+    StatusLog,
+    TargetMessage,
+    TargetState,
+)
+from landing_target.sim.runner import run_scenario
+from landing_target.sim.scenario import load_scenario
+from landing_target.sim.vehicle import (
+    AirframeParams,
+    AttitudeCommand,
+    WindParams,
+    calm_wind,
+    initial_state,
+    step,
+    wind_step,
+)
+from landing_target.synth.descent import r_ned_body
+from landing_target.vision.geometry import los_angles
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / "sitl" / "scenarios"
+
+
+def _short(
+    tmp_path: Path, name: str = "short", transport: str = "udp", alt: float = 6.0, extra: str = ""
+) -> Path:
+    """A short nominal landing: 6 m up, the pad 1.5 m away, everything else nominal."""
+    f = tmp_path / f"{name}.toml"
+    f.write_text(
+        f'name = "{name}"\nconfig = "{(ROOT / "sitl" / "pad_640x360.toml").as_posix()}"\n'
+        "duration_max_s = 40.0\n"
+        f"[start]\noffset_ne_m = [0.9, 1.2]\naltitude_m = {alt}\n"
+        "[camera]\nlatency_ms = 40.0\nprocessing_ms = 15.0\n"
+        f'[autopilot]\nplnd_lag_s = 0.06\nland_alt_low_m = 3.0\n[link]\ntransport = "{transport}"\n{extra}',
+        encoding="utf-8",
+    )
+    return f
+
+
+# --- the vehicle -------------------------------------------------------------------------------
+
+
+def test_vehicle_tilts_to_accelerate_and_hovers_level() -> None:
+    p = AirframeParams()
+    s = initial_state(np.array([0.0, 0.0, -10.0]))
+    forward = AttitudeCommand(0.0, math.radians(-10.0), 0.0, 0.0)  # nose down: accelerate north
+    for _ in range(200):
+        s = step(s, forward, np.zeros(3), 0.005, p)
+    assert s.attitude_rad[1] == pytest.approx(math.radians(-10.0), abs=math.radians(0.5))
+    assert s.velocity_ned_m_s[0] > 1.0  # ~g tan(10 deg) = 1.7 m/s^2 minus drag, for 1 s
+    assert abs(s.position_ned_m[2] + 10.0) < 0.05  # thrust was raised to hold the height
+    level = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+    for _ in range(4000):
+        s = step(s, level, np.zeros(3), 0.005, p)
+    assert abs(s.velocity_ned_m_s[0]) < 0.05  # drag bleeds off the speed
+
+
+def test_wind_pushes_downwind_and_gusts_vary() -> None:
+    p = AirframeParams()
+    wp = WindParams(mean_ned_m_s=(0.0, 4.0, 0.0), gust_sigma_m_s=1.0, gust_peak_m_s=3.0, gusts_per_min=30.0)
+    rng = np.random.default_rng(1)
+    s, w = initial_state(np.array([0.0, 0.0, -10.0])), calm_wind()
+    level = AttitudeCommand(0.0, 0.0, 0.0, 0.0)
+    speeds = []
+    for _ in range(4000):
+        w = wind_step(w, wp, 0.005, rng)
+        speeds.append(float(np.linalg.norm(w.velocity_ned_m_s(wp))))
+        s = step(s, level, w.velocity_ned_m_s(wp), 0.005, p)
+    assert s.velocity_ned_m_s[1] > 2.0  # drifting east with the wind
+    assert np.std(speeds) > 0.3
+
+
+def test_touchdown_stops_the_vehicle() -> None:
+    s = initial_state(np.array([0.0, 0.0, -0.3]))
+    down = AttitudeCommand(0.0, 0.0, 0.0, -1.0)
+    for _ in range(400):
+        s = step(s, down, np.zeros(3), 0.005, AirframeParams())
+    assert s.landed and s.altitude_m == 0.0 and not np.any(s.velocity_ned_m_s)
+
+
+# --- the autopilot's estimator ------------------------------------------------------------------
+
+
+def test_posvel_ekf_converges_and_rejects_an_outlier_by_nis() -> None:
+    f = PosVelEKF()
+    f.init(0.0, 1.0, 0.0, 4.0)
+    for _ in range(50):
+        f.predict(0.1, 0.0, 0.25)
+        f.fuse_pos(2.0, 0.01)
+    assert f.x[0] == pytest.approx(2.0, abs=0.01)
+    assert f.pos_nis(2.0, 0.01) < 1.0 < f.pos_nis(5.0, 0.01)
+
+
+def _fly_wobble(lag_param_s: float, true_delay_s: float) -> float:
+    """Roll a vehicle hovering at 10 m over a target at the origin back and forth (3 deg, 1 Hz)
+    and feed PrecLand the true line of sight ``true_delay_s`` late; return the RMS error of its
+    target estimate."""
+    rate = 400.0
+    dt = 1 / rate
+    status = StatusLog()
+    pl = PrecLand(PrecLandParams(lag_s=lag_param_s), rate, status)
+    pos = np.array([0.0, 0.0, -10.0])
+    delay_steps = round(true_delay_s * rate)
+    history: list[np.ndarray] = []
+    errs = []
+    for i in range(int(12 * rate)):
+        t_ms = int(i * dt * 1000)
+        roll = math.radians(3.0) * math.sin(2 * math.pi * 1.0 * i * dt)
+        r = r_ned_body(roll, 0.0, 0.0)
+        history.append(r)
+        if i % 27 == 0 and i >= delay_steps:  # ~15 Hz camera
+            r_then = history[i - delay_steps]
+            los_body = r_then.T @ (np.zeros(3) - pos)
+            ax, ay = los_angles(los_body)
+            pl.handle_msg(TargetMessage(ax, ay, float(np.linalg.norm(los_body)), 12), t_ms)
+        pl.update(t_ms, InertialFrame(t_ms, dt, np.zeros(3), r, np.zeros(3)), pos, 0.0, 10.0)
+        est = pl.target_position_ne_m()
+        if est is not None and i > 6 * rate:
+            errs.append(float(np.linalg.norm(est)))
+    assert status.first("PrecLand: Target Found") is not None
+    assert status.first("PrecLand: Init Complete") is not None
+    return float(np.sqrt(np.mean(np.square(errs))))
+
+
+def test_plnd_lag_compensates_only_when_it_matches_the_delay() -> None:
+    matched = _fly_wobble(0.135, 0.135)
+    mismatched = _fly_wobble(0.02, 0.135)
+    # 3 deg of roll swinging at 1 Hz changes by up to 2.5 deg in 115 ms: up to 0.4 m at 10 m
+    # before the filter smooths it (about 9 cm RMS after it).
+    assert matched < 0.01
+    assert mismatched > 10 * matched and mismatched > 0.05
+
+
+def test_target_lost_after_two_seconds_without_messages() -> None:
+    status = StatusLog()
+    pl = PrecLand(PrecLandParams(), 100.0, status)
+    pos = np.array([0.0, 0.0, -5.0])
+    eye = np.eye(3)
+    for i in range(600):
+        t_ms = i * 10
+        if i < 300 and i % 7 == 0:
+            pl.handle_msg(TargetMessage(0.0, 0.0, 5.0, 12), t_ms)
+        pl.update(t_ms, InertialFrame(t_ms, 0.01, np.zeros(3), eye, np.zeros(3)), pos, 0.0, 5.0)
+    texts = [s for _, s in status.entries]
+    assert texts == ["PrecLand: Target Found", "PrecLand: Init Complete", "PrecLand: Target Lost"]
+    lost_t = status.first("PrecLand: Target Lost")
+    assert lost_t is not None and 4.9 < lost_t < 5.1  # last message at ~2.94 s, + 2 s
+    assert pl.state is TargetState.RECENTLY_LOST
+
+
+def test_unsupported_frame_is_dropped_with_one_statustext() -> None:
+    status = StatusLog()
+    pl = PrecLand(PrecLandParams(), 100.0, status)
+    pl.handle_msg(TargetMessage(0.1, 0.1, 5.0, 0), 0)
+    pl.handle_msg(TargetMessage(0.1, 0.1, 5.0, 0), 10)
+    assert [s for _, s in status.entries] == ["Plnd: Frame not supported "]
+
+
+# --- scenarios ----------------------------------------------------------------------------------
+
+
+def test_every_scenario_file_loads() -> None:
+    names = {load_scenario(f).name for f in SCENARIOS.glob("*.toml")}
+    assert {
+        "nominal",
+        "gusty",
+        "low_light",
+        "shadowed",
+        "occluded",
+        "latency_matched",
+        "latency_mismatched",
+        "yaw_offset",
+        "moving_pad",
+        "out_of_view",
+    } <= names
+
+
+def test_scenario_errors_name_the_key(tmp_path: Path) -> None:
+    f = _short(tmp_path, extra="[wind]\nmean_ne_m_s = [1.0]\n")
+    with pytest.raises(ConfigError, match=r"wind\.mean_ne_m_s: expected a list of 2"):
+        load_scenario(f)
+    g = _short(tmp_path, name="typo", extra="[camera2]\nfps = 3\n")
+    with pytest.raises(ConfigError, match="camera2: unknown key"):
+        load_scenario(g)
+
+
+# --- closed loop --------------------------------------------------------------------------------
+
+
+def test_short_nominal_landing_through_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The CI landing: the daemon's pipeline and sender over UDP 127.0.0.1, simulated time."""
+    import argparse
+
+    from landing_target.cli import sim
+
+    parser = argparse.ArgumentParser()
+    sim.add_parser(parser.add_subparsers())
+    rec, png = tmp_path / "rec", tmp_path / "t.png"
+    args = parser.parse_args(
+        ["sim", "--scenario", str(_short(tmp_path)), "--json", "--plot", str(png), "--record", str(rec)]
+    )
+    assert args.run(args) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    res = json.loads(out[-1])
+    assert res["landed"] is True
+    assert res["touchdown_error_m"] < 0.05
+    assert res["frames_with_target"] > 0.6 * res["frames"]
+    assert res["messages_sent"] == res["frames_with_target"] == res["messages_received"]
+    assert 10.0 < res["message_rate_hz"] < 16.0
+    assert res["latency_ms"] == pytest.approx(57.0, abs=1.0)  # 40 camera + 15 processing + 2 link
+    assert any("PrecLand: Init Complete" in line for line in out)
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    # The recording is one replay reads: frames, truth and the MAVLink the autopilot received.
+    assert read_metadata(rec)["source"] == "sim"
+    entries = read_frame_entries(rec)
+    assert len(entries) >= res["frames"]  # frames still in the camera pipe at touchdown too
+    assert len(read_truth(rec)) == len(entries)
+    assert (rec / "mavlink.tlog").stat().st_size > 0
+
+
+def test_landing_over_a_pseudo_terminal(tmp_path: Path) -> None:
+    r = run_scenario(load_scenario(_short(tmp_path, "pty", transport="pty", alt=3.0)), seed=3)
+    assert r.landed and r.touchdown_error_m is not None and r.touchdown_error_m < 0.05
+    assert r.messages_received == r.messages_sent > 20
