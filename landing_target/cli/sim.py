@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from landing_target.errors import ConfigError, InputError
+from landing_target.errors import InputError
 
 
 def add_parser(subparsers: Any) -> None:
@@ -39,21 +39,53 @@ def _line(label: str, value: str) -> str:
     return f"{label:<24}{value}"
 
 
+SITL_ALTITUDE_M = 15.0
+
+
+def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
+    """Fly a real SITL: the pad is placed so the vehicle, taking off at home, starts at the
+    scenario's offset from it, at 15 m."""
+    import sys
+
+    from landing_target.sim import netns
+    from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, SitlBridge, resolve_binary
+
+    kind: Literal["ardupilot", "px4"] = "ardupilot" if args.ardupilot_sitl is not None else "px4"
+    binary = resolve_binary(
+        args.ardupilot_sitl or args.px4_sitl, ENV_ARDUPILOT if kind == "ardupilot" else ENV_PX4
+    )
+    if not netns.in_private_netns():
+        # Everything (this process, the SITL) goes into a loopback-only network namespace.
+        return netns.reexec_in_private_netns(sys.argv[1:])
+    netns.bring_up_loopback()
+    pad = (-scenario.start_ne_m[0], -scenario.start_ne_m[1])
+    result = SitlBridge(kind, binary, scenario, pad_ne_m=pad, altitude_m=SITL_ALTITUDE_M).fly()
+    s = result.summary()
+    err = result.touchdown_error_m
+    print(_line("autopilot", f"{kind} SITL {binary}"))
+    print(_line("landed", "yes" if result.landed else "no"))
+    print(_line("touchdown error", f"{err * 100:.1f} cm (simulator truth)" if err is not None else "-"))
+    est = result.touchdown_estimate_error_m
+    if est is not None:
+        print(_line("  autopilot's estimate", f"{est * 100:.1f} cm"))
+    print(_line("frames with a target", f"{result.frames_with_target} of {result.frames}"))
+    print(_line("messages sent", str(result.messages_sent)))
+    found = s["target_found_after_in_view_s"]
+    print(_line("target found", f"{found:.2f} s after the pad came into view" if found is not None else "-"))
+    for t, text in result.status:
+        print(_line(f"  t={t:6.2f} s", text))
+    if args.json:
+        print(json.dumps(s))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from landing_target.sim.runner import run_scenario
     from landing_target.sim.scenario import load_scenario
 
-    if args.ardupilot_sitl is not None or args.px4_sitl is not None:
-        path = args.ardupilot_sitl or args.px4_sitl
-        kind = "--ardupilot-sitl" if args.ardupilot_sitl is not None else "--px4-sitl"
-        if not Path(path).is_file():
-            raise InputError(f"{kind} {path}: no such SITL binary")
-        raise ConfigError(
-            kind,
-            "",
-            "the real-SITL bridges are not part of this build yet; run without it for the built-in loop",
-        )
     scenario = load_scenario(args.scenario)
+    if args.ardupilot_sitl is not None or args.px4_sitl is not None:
+        return _run_sitl(args, scenario)
     if args.record is not None and args.record.exists() and any(args.record.iterdir()):
         raise InputError(f"--record {args.record}: folder exists and is not empty")
     result = run_scenario(scenario, seed=args.seed, record_dir=args.record)

@@ -1,0 +1,354 @@
+"""Bridges that fly the daemon against a real autopilot SITL (ArduCopter or PX4 with SIH).
+
+The SITL binary is the user's (a path given by flag or environment variable; never shipped,
+never downloaded, never built here). The bridge:
+
+1. runs in a private network namespace with only loopback (:mod:`.netns`), then starts the SITL
+   there, so its every-address ports are reachable from nowhere else;
+2. talks to the SITL as a ground station (pymavlink) to read the vehicle's *true* pose
+   (ArduPilot: SIMSTATE for attitude and position, GLOBAL_POSITION_INT for height; PX4:
+   HIL_STATE_QUATERNION, the SIH ground truth) and to fly: take off to 15 m over a point 4 m
+   from the pad, then LAND (ArduPilot) or AUTO precision land (PX4);
+3. renders the camera's view of a pad placed 4 m from home from that pose, in real time, and
+   gives each frame to the daemon's own Pipeline and TargetSender on their own link (ArduPilot:
+   its SERIAL1 TCP port; PX4: the onboard UDP link), whose LANDING_TARGETs go to the SITL;
+4. measures the touchdown against the pad from the simulator's own position, notes when the
+   pad came into view and when the autopilot said "PrecLand: Target Found".
+
+Frames: local NED around home (the takeoff point); the pad is at ``pad_ne_m``.
+
+Not verified here: this machine has no SITL binaries (building ArduPilot or PX4 was out of
+scope), so the flight sequences follow the firmware's documented MAVLink interface and have not
+been flown; the tests only exercise the namespace isolation and the argument handling.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from landing_target.clock import SystemClock
+from landing_target.errors import InputError, LandingTargetError
+from landing_target.pipeline import Pipeline
+from landing_target.sim.camera_sim import CameraSim
+from landing_target.sim.netns import check_loopback_only
+from landing_target.sim.scenario import Scenario
+from landing_target.sim.vehicle import VehicleState
+from landing_target.types import FloatArray
+
+log = logging.getLogger(__name__)
+
+ENV_ARDUPILOT = "LANDING_TARGET_ARDUPILOT_SITL"
+ENV_PX4 = "LANDING_TARGET_PX4_SITL"
+EARTH_RADIUS_M = 6378137.0
+HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot's CMAC test field, the SITL default
+COPTER_MODE_GUIDED = 4
+COPTER_MODE_LAND = 9
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MSG_SIMSTATE = 164
+MSG_GLOBAL_POSITION_INT = 33
+MSG_HIL_STATE_QUATERNION = 115
+MSG_EXTENDED_SYS_STATE = 245
+MAV_LANDED_STATE_ON_GROUND = 1
+
+ARDUPILOT_PARAMS = """\
+# Precision landing over MAVLink for the landing-target SITL bridge (written by the bridge).
+PLND_ENABLED 1
+PLND_TYPE 1
+PLND_EST_TYPE 1
+PLND_LAG {lag:.3f}
+PLND_ORIENT 25
+PLND_YAW_ALIGN 0
+PLND_XY_DIST_MAX 2.5
+PLND_STRICT 1
+LAND_SPEED 50
+SERIAL1_PROTOCOL 2
+SERIAL1_BAUD 921
+SR1_EXTRA1 0
+SR1_POSITION 0
+"""
+
+
+def resolve_binary(flag: Path | None, env_var: str) -> Path:
+    path = flag if flag is not None else (Path(os.environ[env_var]) if os.environ.get(env_var) else None)
+    if path is None:
+        raise InputError(f"no SITL binary: give its path or set {env_var}")
+    if not path.is_file() or not os.access(path, os.X_OK):
+        raise InputError(f"{path}: not an executable SITL binary")
+    return path
+
+
+@dataclass
+class BridgeResult:
+    autopilot: str
+    landed: bool = False
+    touchdown_error_m: float | None = None
+    touchdown_estimate_error_m: float | None = None  # from the autopilot's own position estimate
+    time_to_land_s: float | None = None
+    frames: int = 0
+    frames_with_target: int = 0
+    messages_sent: int = 0
+    pad_in_view_s: float | None = None
+    target_found_s: float | None = None
+    status: list[tuple[float, str]] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        found = (
+            self.target_found_s - self.pad_in_view_s
+            if self.target_found_s is not None and self.pad_in_view_s is not None
+            else None
+        )
+        return {
+            "autopilot": self.autopilot,
+            "landed": self.landed,
+            "touchdown_error_m": self.touchdown_error_m,
+            "touchdown_estimate_error_m": self.touchdown_estimate_error_m,
+            "time_to_land_s": self.time_to_land_s,
+            "frames": self.frames,
+            "frames_with_target": self.frames_with_target,
+            "messages_sent": self.messages_sent,
+            "target_found_after_in_view_s": found,
+        }
+
+
+def ne_from_latlon(lat_deg: float, lon_deg: float, home: tuple[float, float, float]) -> FloatArray:
+    """North/east metres of a point from home (equirectangular: exact enough over 100 m)."""
+    dn = math.radians(lat_deg - home[0]) * EARTH_RADIUS_M
+    de = math.radians(lon_deg - home[1]) * EARTH_RADIUS_M * math.cos(math.radians(home[0]))
+    return np.array([dn, de])
+
+
+def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class SitlBridge:
+    """One flight against one SITL binary. ``kind`` chooses the start-up and flight sequence."""
+
+    def __init__(
+        self,
+        kind: Literal["ardupilot", "px4"],
+        binary: Path,
+        scenario: Scenario,
+        pad_ne_m: tuple[float, float] = (4.0, 0.0),
+        altitude_m: float = 15.0,
+        timeout_s: float = 240.0,
+    ) -> None:
+        self.kind = kind
+        self.binary = binary
+        self.sc = scenario
+        self.pad_ne = np.array(pad_ne_m)
+        self.alt = altitude_m
+        self.timeout_s = timeout_s
+        self.home = HOME
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._t0 = time.monotonic()
+        self.result = BridgeResult(kind)
+        self._pos_ned = np.zeros(3)
+        self._att = np.zeros(3)
+        self._est_ne: FloatArray | None = None
+        self._pose_t_ns = 0
+        self._landed_state = 0
+        self._armed = False
+
+    # -- process --------------------------------------------------------------------------------
+    def _start(self, work: Path) -> str:
+        """Start the SITL; return the ground-station URL (pymavlink syntax)."""
+        log_file = (work / "sitl.log").open("wb")
+        if self.kind == "ardupilot":
+            parm = work / "precland.parm"
+            lag = self.sc.autopilot.lag_s
+            parm.write_text(ARDUPILOT_PARAMS.format(lag=lag), encoding="utf-8")
+            home = ",".join(str(v) for v in (*self.home, 0))
+            cmd = [str(self.binary), "--model", "quad", "--speedup", "1", "-I0", "--home", home,
+                   "--defaults", str(parm)]  # fmt: skip
+            gcs = "tcp:127.0.0.1:5760"
+            env = dict(os.environ)
+        else:
+            etc = self.binary.parent.parent / "etc"
+            cmd = [str(self.binary), "-d", str(etc)]
+            gcs = "udpin:127.0.0.1:14550"
+            env = dict(os.environ, PX4_SYS_AUTOSTART="10040", PX4_SIM_MODEL="sihsim_quadx",
+                       PX4_HOME_LAT=str(self.home[0]), PX4_HOME_LON=str(self.home[1]),
+                       PX4_HOME_ALT=str(self.home[2]))  # fmt: skip
+        log.info("starting %s in %s", " ".join(cmd), work)
+        try:
+            self._proc = subprocess.Popen(cmd, cwd=work, stdout=log_file, stderr=subprocess.STDOUT, env=env)
+        except OSError as exc:
+            raise InputError(f"{self.binary}: cannot start: {exc}") from exc
+        return gcs
+
+    def _stop(self) -> None:
+        proc, self._proc = self._proc, None
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+    def now_s(self) -> float:
+        return time.monotonic() - self._t0
+
+    # -- ground station ---------------------------------------------------------------------------
+    def _handle(self, m: Any) -> None:
+        t = m.get_type()
+        if t == "SIMSTATE":
+            ne = ne_from_latlon(m.lat / 1e7, m.lng / 1e7, self.home)
+            self._pos_ned[:2] = ne
+            self._att = np.array([m.roll, m.pitch, m.yaw])
+            self._pose_t_ns = time.monotonic_ns()
+        elif t == "GLOBAL_POSITION_INT":
+            self._pos_ned[2] = -m.relative_alt / 1000.0
+            if self.kind == "ardupilot":
+                self._est_ne = ne_from_latlon(m.lat / 1e7, m.lon / 1e7, self.home)
+        elif t == "HIL_STATE_QUATERNION":
+            self._pos_ned = np.array([*ne_from_latlon(m.lat / 1e7, m.lon / 1e7, self.home),
+                                      -(m.alt / 1000.0 - self.home[2])])  # fmt: skip
+            self._att = np.array(euler_from_quaternion(tuple(m.attitude_quaternion)))
+            self._pose_t_ns = time.monotonic_ns()
+        elif t == "LOCAL_POSITION_NED":
+            self._est_ne = np.array([m.x, m.y])
+        elif t == "EXTENDED_SYS_STATE":
+            self._landed_state = m.landed_state
+        elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
+            self._armed = bool(m.base_mode & 128)
+        elif t == "STATUSTEXT":
+            text = m.text.decode(errors="replace") if isinstance(m.text, bytes) else str(m.text)
+            self.result.status.append((self.now_s(), text.rstrip("\0")))
+            log.info("SITL: %s", text)
+
+    def _drain(self, gcs: Any) -> None:
+        while True:
+            m = gcs.recv_match(blocking=False)
+            if m is None:
+                return
+            self._handle(m)
+
+    def _command(self, gcs: Any, cmd: int, *params: float) -> None:
+        p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
+        gcs.mav.command_long_send(gcs.target_system, gcs.target_component, cmd, 0, *p)
+
+    def _wait(self, gcs: Any, until: Any, timeout_s: float, what: str, tick: Any = None) -> None:
+        end = time.monotonic() + timeout_s
+        while not until():
+            if self._proc is not None and self._proc.poll() is not None:
+                raise LandingTargetError(f"the SITL exited (code {self._proc.returncode}) while {what}")
+            if time.monotonic() > end:
+                raise LandingTargetError(f"SITL: timed out after {timeout_s:.0f} s {what}")
+            self._drain(gcs)
+            if tick is not None:
+                tick()
+            time.sleep(0.002)
+
+    # -- the flight ---------------------------------------------------------------------------------
+    def fly(self) -> BridgeResult:
+        from pymavlink import mavutil  # lazily: only the bridges need it
+
+        from landing_target.mavlink.sender import open_sender
+
+        check_loopback_only()
+        with tempfile.TemporaryDirectory(prefix=f"lt-{self.kind}-sitl-") as tmp:
+            gcs_url = self._start(Path(tmp))
+            try:
+                return self._fly(mavutil, open_sender, gcs_url)
+            finally:
+                self._stop()
+
+    def _fly(self, mavutil: Any, open_sender: Any, gcs_url: str) -> BridgeResult:
+        gcs = None
+        for _ in range(60):  # the SITL takes a moment to open its port
+            try:
+                gcs = mavutil.mavlink_connection(gcs_url, source_system=255, source_component=190)
+                break
+            except OSError:
+                time.sleep(0.5)
+        if gcs is None:
+            raise LandingTargetError(f"cannot connect to the SITL at {gcs_url}")
+        if gcs.wait_heartbeat(timeout=60) is None:
+            raise LandingTargetError("the SITL sent no HEARTBEAT within 60 s")
+        truth = MSG_SIMSTATE if self.kind == "ardupilot" else MSG_HIL_STATE_QUATERNION
+        for msg_id, hz in ((truth, 50.0), (MSG_GLOBAL_POSITION_INT, 20.0), (MSG_EXTENDED_SYS_STATE, 5.0)):
+            self._command(gcs, MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+        companion_url = "tcp:127.0.0.1:5762" if self.kind == "ardupilot" else "udpin:127.0.0.1:14540"
+        sender = open_sender(
+            self.sc.config.mavlink, url=companion_url, autopilot=self.kind, clock=SystemClock(),
+            camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
+        )  # fmt: skip
+        # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
+        camera = CameraSim(self.sc.config, replace(self.sc.camera, latency_s=0.0), np.random.default_rng(0))
+        pipeline = Pipeline(self.sc.config)
+        pad = np.array([self.pad_ne[0], self.pad_ne[1], 0.0])
+
+        def tick() -> None:
+            sender.poll()
+            now = time.monotonic_ns()
+            if self._pose_t_ns == 0 or not camera.due(now):
+                return
+            state = VehicleState(self._pose_t_ns, self._pos_ned.copy(), np.zeros(3), self._att.copy(),
+                                 np.zeros(3), np.zeros(3))  # fmt: skip
+            cf = camera.capture(state, pad)
+            camera.next_capture_ns = now + round(1e9 / self.sc.camera.fps)
+            if cf.pad_in_view and self.result.pad_in_view_s is None and self._armed:
+                self.result.pad_in_view_s = self.now_s()
+            result = pipeline.process(cf.frame)
+            self.result.frames += 1
+            self.result.frames_with_target += result.target is not None
+            if sender.submit(result):
+                self.result.messages_sent += 1
+
+        try:
+            # Arming is refused until the EKF and GPS are ready (15-40 s after boot): ask every 2 s.
+            next_try = [0.0]
+
+            def try_arm() -> None:
+                tick()
+                if self.now_s() >= next_try[0]:
+                    next_try[0] = self.now_s() + 2.0
+                    if self.kind == "ardupilot":
+                        gcs.set_mode(COPTER_MODE_GUIDED)
+                    self._command(gcs, MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+            self._wait(gcs, lambda: self._armed, 120, "arming", try_arm)
+            self._command(gcs, MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                          self.alt if self.kind == "ardupilot" else self.home[2] + self.alt)  # fmt: skip
+            self._wait(gcs, lambda: -self._pos_ned[2] > self.alt - 0.5, 60, "climbing", tick)
+            t_land = self.now_s()
+            if self.kind == "ardupilot":
+                gcs.set_mode(COPTER_MODE_LAND)
+            else:
+                self._command(gcs, MAV_CMD_DO_SET_MODE, 1, 4, 9)  # AUTO, PRECLAND
+            self._wait(
+                gcs,
+                lambda: self._landed_state == MAV_LANDED_STATE_ON_GROUND or not self._armed,
+                self.timeout_s, "landing", tick,
+            )  # fmt: skip
+            r = self.result
+            r.landed = True
+            r.time_to_land_s = self.now_s() - t_land
+            r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
+            if self._est_ne is not None:
+                r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
+            found = next((t for t, s in r.status if "Target Found" in s or "Landing target" in s), None)
+            r.target_found_s = found
+        finally:
+            sender.close()
+            gcs.close()
+        return self.result

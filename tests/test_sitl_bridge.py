@@ -1,0 +1,104 @@
+"""The real-SITL bridges: loopback isolation (real namespaces), and flights that run only when
+a SITL binary is given (LANDING_TARGET_ARDUPILOT_SITL / LANDING_TARGET_PX4_SITL)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from landing_target.errors import InputError
+from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, ne_from_latlon, resolve_binary
+
+ROOT = Path(__file__).resolve().parent.parent
+
+_CHILD = """
+import socket, sys
+from landing_target.sim.netns import bring_up_loopback, check_loopback_only, interfaces
+bring_up_loopback()
+check_loopback_only()
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("0.0.0.0", int(sys.argv[1])))   # "every address", as a SITL binds
+s.settimeout(1.5)
+try:
+    s.recvfrom(100)
+    print("reached")
+except TimeoutError:
+    print("isolated", ",".join(interfaces()))
+"""
+
+
+def _netns_works() -> bool:
+    if shutil.which("unshare") is None:
+        return False
+    r = subprocess.run(["unshare", "--user", "--map-root-user", "--net", "true"], capture_output=True)
+    return r.returncode == 0
+
+
+@pytest.mark.skipif(not _netns_works(), reason="unprivileged network namespaces are not available here")
+def test_a_port_bound_to_every_address_in_the_namespace_is_unreachable_from_outside() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    child = subprocess.Popen(
+        ["unshare", "--user", "--map-root-user", "--net", "--", sys.executable, "-c", _CHILD, str(port)],
+        stdout=subprocess.PIPE, text=True, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )  # fmt: skip
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        end = time.monotonic() + 1.2
+        while time.monotonic() < end:
+            s.sendto(b"x", ("127.0.0.1", port))
+            time.sleep(0.05)
+    out, _ = child.communicate(timeout=10)
+    assert out.strip() == "isolated lo"
+
+
+def test_missing_binary_is_one_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(ENV_ARDUPILOT, raising=False)
+    with pytest.raises(InputError, match=ENV_ARDUPILOT):
+        resolve_binary(None, ENV_ARDUPILOT)
+    with pytest.raises(InputError, match="not an executable"):
+        resolve_binary(tmp_path / "arducopter", ENV_ARDUPILOT)
+
+
+def test_ne_from_latlon_is_metres() -> None:
+    home = (-35.363261, 149.165230, 584.0)
+    ne = ne_from_latlon(home[0] + 1e-5, home[1] + 1e-5, home)
+    assert ne[0] == pytest.approx(1.113, abs=0.002)
+    assert ne[1] == pytest.approx(0.908, abs=0.002)
+
+
+def _fly(flag: str, binary: str) -> dict[str, object]:
+    scenario = str(ROOT / "sitl/scenarios/nominal.toml")
+    out = subprocess.run(
+        [sys.executable, "-m", "landing_target", "sim", "--scenario", scenario, flag, binary, "--json"],
+        capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    result: dict[str, object] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
+@pytest.mark.skipif(
+    not os.environ.get(ENV_ARDUPILOT), reason=f"set {ENV_ARDUPILOT} to an ArduCopter SITL binary"
+)
+def test_ardupilot_sitl_lands_on_the_pad() -> None:
+    r = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT])
+    assert r["landed"] is True
+    assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.15
+    found = r["target_found_after_in_view_s"]
+    assert isinstance(found, float) and found < 1.0
+
+
+@pytest.mark.skipif(not os.environ.get(ENV_PX4), reason=f"set {ENV_PX4} to a PX4 SITL (SIH) px4 binary")
+def test_px4_sitl_lands_on_the_pad() -> None:
+    r = _fly("--px4-sitl", os.environ[ENV_PX4])
+    assert r["landed"] is True
+    assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.15
