@@ -4,7 +4,8 @@
 
 Per scenario: touchdown error median and worst over the seeds, how many landed, time to land,
 frames with a target, message rate, capture-to-autopilot latency, and the oscillation over the
-pad (horizontal RMS about the pad and tilt RMS once the vehicle is first within 0.5 m of it).
+pad (horizontal RMS about the pad and tilt RMS from 3 s after the vehicle is first within 0.5 m
+of it).
 Targets (issue 5): nominal median <= 5 cm, every scenario median <= 10 cm; the mismatched-lag
 scenario oscillates, the matched one does not.
 """
@@ -97,7 +98,7 @@ def main() -> int:
         )
     print(
         f"({args.seeds} seeds per scenario; {time.perf_counter() - t0:.0f} s wall; wobble = horizontal RMS "
-        "about the pad from first arrival within 0.5 m to touchdown)"
+        "about the pad from 3 s after first arrival within 0.5 m to touchdown)"
     )
     if args.json is not None:
         args.json.write_text(json.dumps(runs, indent=1) + "\n", encoding="utf-8")

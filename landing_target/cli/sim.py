@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     if result.settled_rms_m is not None:
         print(
             _line(
-                "over the pad",
+                "wobble over the pad",
                 f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS",
             )
         )

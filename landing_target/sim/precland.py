@@ -22,7 +22,8 @@ reading them:
 
 Frames: local NED (metres), origin at the pad's starting point on the ground. Times are the
 simulation's monotonic nanoseconds; ArduPilot's millisecond arithmetic is kept where it matters.
-What is left out: the EKF's own errors (the vehicle's velocity and attitude are known exactly),
+What is left out: the EKF's position and velocity errors (known exactly here; the attitude
+estimate carries a fixed per-flight error, ``ahrs_error_rad``),
 IMU offsets, PLND_LAND_OFS_*, pilot repositioning and yaw alignment to the target.
 """
 
@@ -37,6 +38,7 @@ import numpy as np
 
 from landing_target.sim.control import PosControlParams, PositionController, sqrt_controller
 from landing_target.sim.vehicle import AttitudeCommand, VehicleState
+from landing_target.synth.descent import r_ned_body
 from landing_target.types import FloatArray
 
 MAV_FRAME_LOCAL_FRD = 20
@@ -467,8 +469,12 @@ class SimAutopilot:
         mission: Mission,
         pos_params: PosControlParams | None = None,
         rangefinder: bool = True,
+        ahrs_error_rad: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         self.p = params
+        # The AHRS's attitude error (roll, pitch, yaw): PrecLand rotates each line of sight with
+        # the *estimated* attitude, so a real autopilot's fraction of a degree shows at touchdown.
+        self.ahrs_error_rad = ahrs_error_rad
         self.status = StatusLog()
         self.precland = PrecLand(params, loop_rate_hz, self.status)
         self.sm = PrecLandStateMachine(self.precland)
@@ -490,9 +496,10 @@ class SimAutopilot:
         now_ms = s.t_ns // 1_000_000
         alt = s.altitude_m
         rf = alt if self.rangefinder else None
-        frame = InertialFrame(
-            now_ms, dt_s, s.velocity_ned_m_s - self._prev_vel, s.r_ned_body(), s.velocity_ned_m_s
-        )
+        er, ep, ey = self.ahrs_error_rad
+        roll, pitch, yaw = (float(a) for a in s.attitude_rad)
+        r_est = r_ned_body(roll + er, pitch + ep, yaw + ey)
+        frame = InertialFrame(now_ms, dt_s, s.velocity_ned_m_s - self._prev_vel, r_est, s.velocity_ned_m_s)
         self._prev_vel = s.velocity_ned_m_s.copy()
         self.precland.update(now_ms, frame, s.position_ned_m, float(np.linalg.norm(s.rates_rad_s)), rf)
         if self.mode == "AUTO":

@@ -39,6 +39,7 @@ from landing_target.types import FloatArray, FrameResult
 log = logging.getLogger(__name__)
 
 SAMPLE_PERIOD_S = 0.05
+OSCILLATION_SETTLE_S = 3.0
 
 
 class Companion(Protocol):
@@ -205,7 +206,9 @@ def run_scenario(
     sc = scenario
     air = airframe or AirframeParams()
     rng = np.random.default_rng(seed)
-    wind_rng, cam_rng = (np.random.default_rng(s) for s in rng.integers(0, 2**63, 2))
+    wind_rng, cam_rng, ahrs_rng = (np.random.default_rng(s) for s in rng.integers(0, 2**63, 3))
+    tilt_e = ahrs_rng.normal(0.0, sc.ahrs_tilt_sigma_rad, 2)
+    ahrs_error = (float(tilt_e[0]), float(tilt_e[1]), float(ahrs_rng.normal(0.0, sc.ahrs_yaw_sigma_rad)))
     dt_s = 1.0 / sc.loop_rate_hz
     dt_ns = round(dt_s * 1e9)
     pad0 = np.zeros(3)
@@ -216,7 +219,14 @@ def run_scenario(
     wind = calm_wind()
     camera = CameraSim(sc.config, sc.camera, cam_rng)
     pipeline = Pipeline(sc.config)
-    autopilot = SimAutopilot(sc.autopilot, sc.loop_rate_hz, state, sc.mission, rangefinder=sc.rangefinder)
+    autopilot = SimAutopilot(
+        sc.autopilot,
+        sc.loop_rate_hz,
+        state,
+        sc.mission,
+        rangefinder=sc.rangefinder,
+        ahrs_error_rad=ahrs_error,
+    )
     writer = RecordingWriter(record_dir, _recording_meta(sc, seed), with_truth=True) if record_dir else None
     end = AutopilotEnd(
         sc.transport, tlog=record_dir / "mavlink.tlog" if record_dir else None, params=ardupilot_params(sc)
@@ -359,13 +369,14 @@ def _collect(
 
 
 def _oscillation(samples: list[Sample]) -> tuple[float | None, float | None]:
-    """RMS horizontal distance to the pad and RMS tilt from the moment the vehicle first comes
-    within 0.5 m of the pad in LAND until touchdown: near zero for a clean landing, large when
-    the vehicle swings about the pad (the wobble users report with a PLND_LAG too short)."""
+    """RMS horizontal distance to the pad and RMS tilt from 3 s after the vehicle first comes
+    within 0.5 m of the pad in LAND (past the overshoot of the move over it) until touchdown:
+    small for a clean landing, large when the vehicle keeps swinging about the pad (the wobble
+    users report with a PLND_LAG too short)."""
     start = None
     for i, s in enumerate(samples):
         if s.mode == "LAND" and np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) < 0.5:
-            start = i
+            start = i + round(OSCILLATION_SETTLE_S / SAMPLE_PERIOD_S)
             break
     if start is None or len(samples) - start < 3:
         return None, None

@@ -19,7 +19,8 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [wind]       mean_ne_m_s, gust_sigma_m_s, gust_tc_s, gust_peak_m_s, gust_duration_s, gusts_per_min
     [autopilot]  plnd_lag_s, plnd_strict, plnd_ret_max, plnd_timeout_s, plnd_ret_behave,
                  plnd_xy_dist_max_m, plnd_options, plnd_acc_p_nse, land_speed_m_s,
-                 land_speed_high_m_s, land_alt_low_m, rangefinder
+                 land_speed_high_m_s, land_alt_low_m, rangefinder,
+                 ahrs_tilt_sigma_deg = 0.3, ahrs_yaw_sigma_deg = 1.0  # the AHRS's attitude error
     [link]       transport = "udp" | "pty", delay_ms = 2.0
 
 The frames: north/east/down around the pad's starting point on the ground.
@@ -61,6 +62,8 @@ class Scenario:
     wind: WindParams = field(default_factory=WindParams)
     autopilot: PrecLandParams = field(default_factory=PrecLandParams)
     rangefinder: bool = True
+    ahrs_tilt_sigma_rad: float = math.radians(0.3)
+    ahrs_yaw_sigma_rad: float = math.radians(1.0)
     transport: Literal["udp", "pty"] = "udp"
     link_delay_s: float = 0.002
 
@@ -154,6 +157,8 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         land_alt_low_m=a.float("land_alt_low_m", 10.0, 1.0, 100.0),
     )
     rangefinder = a.bool("rangefinder", True)
+    ahrs_tilt = math.radians(a.float("ahrs_tilt_sigma_deg", 0.3, 0.0, 5.0))
+    ahrs_yaw = math.radians(a.float("ahrs_yaw_sigma_deg", 1.0, 0.0, 20.0))
     a.finish()
 
     ln = root.table("link")
@@ -178,6 +183,8 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         wind=wind,
         autopilot=ap,
         rangefinder=rangefinder,
+        ahrs_tilt_sigma_rad=ahrs_tilt,
+        ahrs_yaw_sigma_rad=ahrs_yaw,
         transport=transport,
         link_delay_s=delay,
     )
