@@ -39,9 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "sitl" / "scenarios"
 
 
-def _short(
-    tmp_path: Path, name: str = "short", transport: str = "udp", alt: float = 6.0, extra: str = ""
-) -> Path:
+def _short(tmp_path: Path, name: str = "short", transport: str = "udp", alt: float = 6.0, extra: str = "") -> Path:
     """A short nominal landing: 6 m up, the pad 1.5 m away, everything else nominal."""
     f = tmp_path / f"{name}.toml"
     f.write_text(
@@ -207,17 +205,11 @@ def test_scenario_errors_name_the_key(tmp_path: Path) -> None:
 
 def test_short_nominal_landing_through_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The CI landing: the daemon's pipeline and sender over UDP 127.0.0.1, simulated time."""
-    import argparse
+    from landing_target.cli.main import main
 
-    from landing_target.cli import sim
-
-    parser = argparse.ArgumentParser()
-    sim.add_parser(parser.add_subparsers())
     rec, png = tmp_path / "rec", tmp_path / "t.png"
-    args = parser.parse_args(
-        ["sim", "--scenario", str(_short(tmp_path)), "--json", "--plot", str(png), "--record", str(rec)]
-    )
-    assert args.run(args) == 0
+    code = main(["sim", "--scenario", str(_short(tmp_path)), "--json", "--plot", str(png), "--record", str(rec)])
+    assert code == 0
     out = capsys.readouterr().out.strip().splitlines()
     res = json.loads(out[-1])
     assert res["landed"] is True
@@ -234,6 +226,11 @@ def test_short_nominal_landing_through_the_cli(tmp_path: Path, capsys: pytest.Ca
     assert len(entries) >= res["frames"]  # frames still in the camera pipe at touchdown too
     assert len(read_truth(rec)) == len(entries)
     assert (rec / "mavlink.tlog").stat().st_size > 0
+    replayed = tmp_path / "replay.jsonl"
+    cfg = str(ROOT / "sitl" / "pad_640x360.toml")
+    assert main(["replay", str(rec), "--config", cfg, "--json-out", str(replayed)]) == 0
+    lines = replayed.read_text(encoding="utf-8").splitlines()
+    assert len(lines) == len(entries)
 
 
 def test_landing_over_a_pseudo_terminal(tmp_path: Path) -> None:

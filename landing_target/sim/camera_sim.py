@@ -96,9 +96,7 @@ class CameraSim:
         rvec, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m))
         look = p.look
         if p.brightness_jitter:
-            look = replace(
-                look, brightness=look.brightness * (1.0 + self._rng.uniform(-1, 1) * p.brightness_jitter)
-            )
+            look = replace(look, brightness=look.brightness * (1.0 + self._rng.uniform(-1, 1) * p.brightness_jitter))
         a = self._project_pad(_extrapolate(s, -p.exposure_s / 2), pad_ned_m)
         b = self._project_pad(_extrapolate(s, p.exposure_s / 2), pad_ned_m)
         if a is not None and b is not None and self._near_image(a) and self._near_image(b):

@@ -44,9 +44,7 @@ def _ticks(img: np.ndarray, lo: float, hi: float, axis: str, to_px: float, origi
         p = round(origin + (v - lo) * to_px) if axis == "x" else round(origin - (v - lo) * to_px)
         if axis == "x":
             cv2.line(img, (p, _M), (p, _H - _M), _GREY, 1)
-            cv2.putText(
-                img, f"{v:g}", (p - 10, _H - _M + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _DARK, 1, cv2.LINE_AA
-            )
+            cv2.putText(img, f"{v:g}", (p - 10, _H - _M + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _DARK, 1, cv2.LINE_AA)
         else:
             cv2.line(img, (_M, p), (_W - _M, p), _GREY, 1)
             cv2.putText(img, f"{v:g}", (5, p + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _DARK, 1, cv2.LINE_AA)
@@ -57,9 +55,7 @@ def _ticks(img: np.ndarray, lo: float, hi: float, axis: str, to_px: float, origi
 
 def _polyline(img: np.ndarray, pts: FloatArray, colour: tuple[int, int, int], thickness: int = 1) -> None:
     if len(pts) >= 2:
-        cv2.polylines(
-            img, [np.round(pts).astype(np.int32).reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA
-        )
+        cv2.polylines(img, [np.round(pts).astype(np.int32).reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA)
 
 
 def render_plot(result: SimResult) -> np.ndarray:
@@ -76,9 +72,7 @@ def render_plot(result: SimResult) -> np.ndarray:
     scale = (_W - 2 * _M) / (2 * half)
 
     def top(ne: FloatArray) -> FloatArray:
-        return np.column_stack(
-            [_M + (ne[:, 1] - (cx - half)) * scale, _H - _M - (ne[:, 0] - (cy - half)) * scale]
-        )
+        return np.column_stack([_M + (ne[:, 1] - (cx - half)) * scale, _H - _M - (ne[:, 0] - (cy - half)) * scale])
 
     a = _panel(f"{result.scenario} (seed {result.seed}): from above")
     _ticks(a, cx - half, cx + half, "x", scale, _M, "east (m)")
@@ -120,9 +114,7 @@ def render_plot(result: SimResult) -> np.ndarray:
     cv2.putText(out, text, (_M, _H - 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _RED, 1, cv2.LINE_AA)
     legend = [("vehicle", _BLUE), ("pad", _GREEN), ("autopilot's estimate", _ORANGE), ("touchdown", _RED)]
     for i, (name, col) in enumerate(legend):
-        cv2.putText(
-            out, name, (_W + _M + 10 + 120 * i, 45), cv2.FONT_HERSHEY_SIMPLEX, 0.4, col, 1, cv2.LINE_AA
-        )
+        cv2.putText(out, name, (_W + _M + 10 + 120 * i, 45), cv2.FONT_HERSHEY_SIMPLEX, 0.4, col, 1, cv2.LINE_AA)
     return out
 
 

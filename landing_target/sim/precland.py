@@ -522,9 +522,7 @@ class SimAutopilot:
         return cmd
 
     def _goto(self, s: VehicleState, target_ned: FloatArray, dt_s: float) -> AttitudeCommand:
-        climb = sqrt_controller(
-            float(s.position_ned_m[2] - target_ned[2]), self.p.pos_z_p, self.p.accel_z_mss
-        )
+        climb = sqrt_controller(float(s.position_ned_m[2] - target_ned[2]), self.p.pos_z_p, self.p.accel_z_mss)
         climb = min(max(climb, -self.p.land_speed_high_m_s), 2.5)
         self._hold_ne = np.asarray(target_ned[:2], dtype=np.float64).copy()
         return self.pos.update(s, target_ned[:2], np.zeros(2), climb, self.yaw_rad, dt_s, 2.0)

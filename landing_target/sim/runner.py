@@ -189,7 +189,13 @@ def _recording_meta(scenario: Scenario, seed: int) -> dict[str, Any]:
         "config_toml": cfg.file.read_text(encoding="utf-8") if cfg.file.exists() else "",
         "config_file": cfg.file.name,
         "calibration": calibration_to_dict(cam),
-        "sim": {"scenario": scenario.name, "scenario_file": str(scenario.file), "seed": seed},
+        "sim": {
+            "scenario": scenario.name,
+            "scenario_file": str(scenario.file),
+            "seed": seed,
+            # The scenario may turn the mount; config_toml is the file as written.
+            "mount_yaw_deg": cfg.camera.mount.yaw_deg,
+        },
     }
 
 
@@ -213,9 +219,7 @@ def run_scenario(
     dt_ns = round(dt_s * 1e9)
     pad0 = np.zeros(3)
     pad_vel = np.array([*sc.pad_velocity_ne_m_s, 0.0])
-    state = initial_state(
-        np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad
-    )
+    state = initial_state(np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad)
     wind = calm_wind()
     camera = CameraSim(sc.config, sc.camera, cam_rng)
     pipeline = Pipeline(sc.config)
