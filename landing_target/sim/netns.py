@@ -4,7 +4,8 @@ namespace that has nothing but its own ``lo``.
 ArduPilot SITL listens on every address (TCP 5760.., UDP 5501 for RC in) and PX4 opens UDP ports
 too; inside a fresh namespace "every address" is only that namespace's 127.0.0.1, which nothing
 outside can reach. The namespace is made with util-linux ``unshare --user --map-root-user --net``
-(no privileges needed where unprivileged user namespaces are allowed); when that is impossible
+(no privileges needed where unprivileged user namespaces are allowed), with a PID namespace so
+nothing outlives the bridge; when that is impossible
 the bridge refuses to start rather than expose the ports.
 """
 
@@ -62,7 +63,10 @@ def reexec_in_private_netns(argv: Sequence[str]) -> int:
     if unshare is None:
         raise NetnsError("util-linux 'unshare' is not installed: cannot keep the SITL on loopback")
     env = dict(os.environ, **{ENV_FLAG: "1"})
-    cmd = [unshare, "--user", "--map-root-user", "--net", "--", sys.executable, "-m", "landing_target", *argv]
+    # --pid --fork: the bridge is PID 1 of its own PID namespace, so when it ends, however it ends,
+    # the kernel ends the SITL too; --kill-child: when this process is killed, so is the bridge.
+    cmd = [unshare, "--user", "--map-root-user", "--net", "--pid", "--fork", "--kill-child", "--",
+           sys.executable, "-m", "landing_target", *argv]  # fmt: skip
     try:
         return subprocess.call(cmd, env=env)
     except OSError as exc:

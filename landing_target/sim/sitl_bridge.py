@@ -27,6 +27,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import socket
 import subprocess
 import tempfile
 import time
@@ -158,6 +159,7 @@ class SitlBridge:
         self.timeout_s = timeout_s
         self.home = HOME
         self._proc: subprocess.Popen[bytes] | None = None
+        self._log_path: Path | None = None
         self._t0 = time.monotonic()
         self.result = BridgeResult(kind)
         self._pos_ned = np.zeros(3)
@@ -170,7 +172,8 @@ class SitlBridge:
     # -- process --------------------------------------------------------------------------------
     def _start(self, work: Path) -> str:
         """Start the SITL; return the ground-station URL (pymavlink syntax)."""
-        log_file = (work / "sitl.log").open("wb")
+        self._log_path = work / "sitl.log"
+        log_file = self._log_path.open("wb")
         if self.kind == "ardupilot":
             parm = work / "precland.parm"
             lag = self.sc.autopilot.lag_s
@@ -203,6 +206,26 @@ class SitlBridge:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+    def _wait_port(self, port: int, timeout_s: float) -> None:
+        """Wait for the SITL to listen on 127.0.0.1:port (it takes a moment after start)."""
+        end = time.monotonic() + timeout_s
+        while True:
+            if self._proc is not None and self._proc.poll() is not None:
+                tail = self._log_path.read_text(errors="replace")[-300:].strip() if self._log_path else ""
+                raise LandingTargetError(
+                    f"{self.binary} exited (code {self._proc.returncode}) before opening port {port}"
+                    + (f"; its last output: {tail!r}" if tail else "")
+                )
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                    return
+            except OSError:
+                if time.monotonic() > end:
+                    raise LandingTargetError(
+                        f"the SITL did not open 127.0.0.1:{port} within {timeout_s:.0f} s"
+                    ) from None
+                time.sleep(0.25)
 
     def now_s(self) -> float:
         return time.monotonic() - self._t0
@@ -273,15 +296,9 @@ class SitlBridge:
                 self._stop()
 
     def _fly(self, mavutil: Any, open_sender: Any, gcs_url: str) -> BridgeResult:
-        gcs = None
-        for _ in range(60):  # the SITL takes a moment to open its port
-            try:
-                gcs = mavutil.mavlink_connection(gcs_url, source_system=255, source_component=190)
-                break
-            except OSError:
-                time.sleep(0.5)
-        if gcs is None:
-            raise LandingTargetError(f"cannot connect to the SITL at {gcs_url}")
+        if gcs_url.startswith("tcp:"):
+            self._wait_port(int(gcs_url.rsplit(":", 1)[1]), 60.0)
+        gcs = mavutil.mavlink_connection(gcs_url, source_system=255, source_component=190)
         if gcs.wait_heartbeat(timeout=60) is None:
             raise LandingTargetError("the SITL sent no HEARTBEAT within 60 s")
         truth = MSG_SIMSTATE if self.kind == "ardupilot" else MSG_HIL_STATE_QUATERNION
