@@ -76,7 +76,7 @@ def test_ne_from_latlon_is_metres() -> None:
 
 
 def _fly(flag: str, binary: str) -> dict[str, object]:
-    scenario = str(ROOT / "sitl/scenarios/nominal.toml")
+    scenario = str(ROOT / "sitl/bridge_nominal.toml")
     out = subprocess.run(
         [sys.executable, "-m", "landing_target", "sim", "--scenario", scenario, flag, binary, "--json"],
         capture_output=True, text=True, timeout=600, cwd=ROOT,

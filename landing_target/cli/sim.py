@@ -39,12 +39,10 @@ def _line(label: str, value: str) -> str:
     return f"{label:<24}{value}"
 
 
-SITL_ALTITUDE_M = 15.0
-
-
 def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
-    """Fly a real SITL: the pad is placed so the vehicle, taking off at home, starts at the
-    scenario's offset from it, at 15 m."""
+    """Fly a real SITL: the pad is placed so that the vehicle, climbing over its takeoff point
+    to the scenario's altitude, starts at the scenario's offset from it (sitl/bridge_nominal.toml:
+    4 m at 15 m)."""
     import sys
 
     from landing_target.sim import netns
@@ -59,7 +57,7 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
         return netns.reexec_in_private_netns(sys.argv[1:])
     netns.bring_up_loopback()
     pad = (-scenario.start_ne_m[0], -scenario.start_ne_m[1])
-    result = SitlBridge(kind, binary, scenario, pad_ne_m=pad, altitude_m=SITL_ALTITUDE_M).fly()
+    result = SitlBridge(kind, binary, scenario, pad_ne_m=pad, altitude_m=scenario.start_altitude_m).fly()
     s = result.summary()
     err = result.touchdown_error_m
     print(_line("autopilot", f"{kind} SITL {binary}"))
