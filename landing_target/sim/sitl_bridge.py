@@ -158,6 +158,7 @@ class SitlBridge:
         self.alt = altitude_m
         self.timeout_s = timeout_s
         self.home = HOME
+        self._home_set = False
         self._proc: subprocess.Popen[bytes] | None = None
         self._log_path: Path | None = None
         self._t0 = time.monotonic()
@@ -184,12 +185,18 @@ class SitlBridge:
             gcs = "tcp:127.0.0.1:5760"
             env = dict(os.environ)
         else:
+            # As PX4's sitl_run.sh starts it from a build tree: bin/px4 -d <build>/etc, in a work folder.
             etc = self.binary.parent.parent / "etc"
             cmd = [str(self.binary), "-d", str(etc)]
             gcs = "udpin:127.0.0.1:14550"
-            env = dict(os.environ, PX4_SYS_AUTOSTART="10040", PX4_SIM_MODEL="sihsim_quadx",
-                       PX4_HOME_LAT=str(self.home[0]), PX4_HOME_LON=str(self.home[1]),
-                       PX4_HOME_ALT=str(self.home[2]))  # fmt: skip
+            env = dict(
+                os.environ,
+                PX4_SYS_AUTOSTART="10040",
+                PX4_SIM_MODEL="sihsim_quadx",
+                PX4_HOME_LAT=str(self.home[0]),
+                PX4_HOME_LON=str(self.home[1]),
+                PX4_HOME_ALT=str(self.home[2]),
+            )  # PX4_HOME_* is read by Gazebo classic; SIH has its own origin (see _handle)
         log.info("starting %s in %s", " ".join(cmd), work)
         try:
             self._proc = subprocess.Popen(cmd, cwd=work, stdout=log_file, stderr=subprocess.STDOUT, env=env)
@@ -233,6 +240,13 @@ class SitlBridge:
     # -- ground station ---------------------------------------------------------------------------
     def _handle(self, m: Any) -> None:
         t = m.get_type()
+        if t in ("SIMSTATE", "HIL_STATE_QUATERNION") and not self._home_set:
+            # Home is where the simulator first puts the vehicle (PX4's SIH takes its own
+            # SIH_LOC_* origin whatever we ask for).
+            lon = m.lng if t == "SIMSTATE" else m.lon
+            alt = m.alt / 1000.0 if t == "HIL_STATE_QUATERNION" else self.home[2]
+            self.home = (m.lat / 1e7, lon / 1e7, alt)
+            self._home_set = True
         if t == "SIMSTATE":
             ne = ne_from_latlon(m.lat / 1e7, m.lng / 1e7, self.home)
             self._pos_ned[:2] = ne
