@@ -95,8 +95,10 @@ def main() -> int:
         n_ours += len(ids & got)
         n_def += len(ids & got_def)
         false = (got - ids) | (got_def - ids)
-        print(f"{file:<44}{len(ids):>9}{len(ids & got):>6}{len(ids & got_def):>8}"
-              + (f"  false: {sorted(false)}" if false else ""))
+        print(
+            f"{file:<44}{len(ids):>9}{len(ids & got):>6}{len(ids & got_def):>8}"
+            + (f"  false: {sorted(false)}" if false else "")
+        )
     print(f"hand-labelled tags found: ours {n_ours}/{n_lab}, OpenCV default {n_def}/{n_lab}")
     return 0
 

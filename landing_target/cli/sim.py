@@ -26,9 +26,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (wind, noise, exposure); default 0")
     p.add_argument("--json", action="store_true", help="end with one JSON line of the results")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the trajectory into this PNG")
-    p.add_argument(
-        "--record", type=Path, metavar="DIR", help="keep the flight as a recording (replay reads it)"
-    )
+    p.add_argument("--record", type=Path, metavar="DIR", help="keep the flight as a recording (replay reads it)")
     sitl = p.add_mutually_exclusive_group()
     sitl.add_argument("--ardupilot-sitl", type=Path, metavar="PATH", help="fly a real ArduCopter SITL binary")
     sitl.add_argument("--px4-sitl", type=Path, metavar="PATH", help="fly a real PX4 SITL (SIH) binary")
@@ -49,9 +47,7 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
     from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, SitlBridge, resolve_binary
 
     kind: Literal["ardupilot", "px4"] = "ardupilot" if args.ardupilot_sitl is not None else "px4"
-    binary = resolve_binary(
-        args.ardupilot_sitl or args.px4_sitl, ENV_ARDUPILOT if kind == "ardupilot" else ENV_PX4
-    )
+    binary = resolve_binary(args.ardupilot_sitl or args.px4_sitl, ENV_ARDUPILOT if kind == "ardupilot" else ENV_PX4)
     if not netns.in_private_netns():
         # Everything (this process, the SITL) goes into a loopback-only network namespace.
         return netns.reexec_in_private_netns(sys.argv[1:])
@@ -97,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         _line(
             "messages",
-            f"{result.messages_sent} sent, {result.messages_received} received, "
-            f"{result.message_rate_hz:.1f} Hz",
+            f"{result.messages_sent} sent, {result.messages_received} received, {result.message_rate_hz:.1f} Hz",
         )
     )
     lat = f"{result.latency_ms:.0f} ms capture to autopilot" if result.latency_ms is not None else "-"
@@ -108,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
         print(
             _line(
                 "wobble over the pad",
-                f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS",
+                f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS, "
+                f"target estimate off by {(result.estimate_rms_m or 0.0) * 100:.1f} cm RMS",
             )
         )
     print(_line("speed", f"{result.sim_s:.1f} s simulated in {result.wall_s:.1f} s"))

@@ -86,6 +86,7 @@ class SimResult:
     pad_in_view_s: float | None
     target_found_s: float | None
     settled_rms_m: float | None  # horizontal RMS about the pad once over it (oscillation)
+    estimate_rms_m: float | None  # RMS error of the autopilot's target estimate, same span
     tilt_rms_deg: float | None
     retries: int
     wall_s: float
@@ -114,6 +115,7 @@ class SimResult:
             "pad_in_view_s": r(self.pad_in_view_s, 3),
             "target_found_s": r(self.target_found_s, 3),
             "settled_rms_m": r(self.settled_rms_m),
+            "estimate_rms_m": r(self.estimate_rms_m),
             "tilt_rms_deg": r(self.tilt_rms_deg, 2),
             "retries": self.retries,
             "sim_s": r(self.sim_s, 2),
@@ -315,7 +317,7 @@ def run_scenario(
     touchdown = state.position_ned_m[:2].copy() if state.landed else None
     err = float(np.linalg.norm(touchdown - pad_final[:2])) if touchdown is not None else None
     span_s = (last_msg_ns - first_msg_ns) / 1e9 if first_msg_ns is not None else 0.0
-    settled, tilt = _oscillation(samples)
+    settled, tilt, est_rms = _oscillation(samples)
     found = autopilot.status.first("PrecLand: Target Found")
     return SimResult(
         scenario=sc.name,
@@ -335,6 +337,7 @@ def run_scenario(
         pad_in_view_s=pad_in_view_ns / 1e9 if pad_in_view_ns is not None else None,
         target_found_s=found,
         settled_rms_m=settled,
+        estimate_rms_m=est_rms,
         tilt_rms_deg=tilt,
         retries=autopilot.sm.retry_count,
         wall_s=time.perf_counter() - wall0,
@@ -372,18 +375,22 @@ def _collect(
             return got
 
 
-def _oscillation(samples: list[Sample]) -> tuple[float | None, float | None]:
+def _oscillation(samples: list[Sample]) -> tuple[float | None, float | None, float | None]:
     """RMS horizontal distance to the pad and RMS tilt from 3 s after the vehicle first comes
     within 0.5 m of the pad in LAND (past the overshoot of the move over it) until touchdown:
     small for a clean landing, large when the vehicle keeps swinging about the pad (the wobble
-    users report with a PLND_LAG too short)."""
+    users report with a PLND_LAG too short). The third figure is the RMS error of the autopilot's
+    target estimate over the same span: what drives the swinging, as opposed to wind."""
     start = None
     for i, s in enumerate(samples):
         if s.mode == "LAND" and np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) < 0.5:
             start = i + round(OSCILLATION_SETTLE_S / SAMPLE_PERIOD_S)
             break
     if start is None or len(samples) - start < 3:
-        return None, None
-    d = np.array([np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) for s in samples[start:]])
-    tilt = np.array([math.degrees(math.hypot(s.attitude_rad[0], s.attitude_rad[1])) for s in samples[start:]])
-    return float(np.sqrt(np.mean(d * d))), float(np.sqrt(np.mean(tilt * tilt)))
+        return None, None, None
+    span = samples[start:]
+    d = np.array([np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) for s in span])
+    tilt = np.array([math.degrees(math.hypot(s.attitude_rad[0], s.attitude_rad[1])) for s in span])
+    e = np.array([np.linalg.norm(s.estimate_ne_m - s.pad_ned_m[:2]) for s in span if s.estimate_ne_m is not None])
+    est = float(np.sqrt(np.mean(e * e))) if len(e) else None
+    return float(np.sqrt(np.mean(d * d))), float(np.sqrt(np.mean(tilt * tilt))), est
