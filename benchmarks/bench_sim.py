@@ -4,9 +4,8 @@
 
 Per scenario: touchdown error median and worst over the seeds, how many landed, time to land,
 frames with a target, message rate, capture-to-autopilot latency, and the oscillation over the
-pad (horizontal RMS about the pad, RMS error of the autopilot's target estimate and tilt RMS, from 3 s
-after the vehicle is first within 0.5 m
-of it).
+pad (horizontal RMS about the pad, RMS error of the autopilot's target estimate and tilt RMS,
+from 3 s after the vehicle is first within 0.5 m of it).
 Targets (issue 5): nominal median <= 5 cm, every scenario median <= 10 cm; the mismatched-lag
 scenario oscillates, the matched one does not.
 """

@@ -17,6 +17,8 @@ from landing_target.sim.precland import (
     PosVelEKF,
     PrecLand,
     PrecLandParams,
+    PrecLandStateMachine,
+    Status,
     StatusLog,
     TargetMessage,
     TargetState,
@@ -162,6 +164,36 @@ def test_target_lost_after_two_seconds_without_messages() -> None:
     lost_t = status.first("PrecLand: Target Lost")
     assert lost_t is not None and 4.9 < lost_t < 5.1  # last message at ~2.94 s, + 2 s
     assert pl.state is TargetState.RECENTLY_LOST
+
+
+def test_lost_target_descends_then_retries_from_higher_up() -> None:
+    """PLND_STRICT = 1: keep descending PLND_TIMEOUT s after the target was last used, then
+    climb back 1.5 m above where it was last seen (PLND_RET_BEHAVE = 0)."""
+    status = StatusLog()
+    pl = PrecLand(PrecLandParams(strict=1, retry_timeout_s=1.0), 100.0, status)
+    sm = PrecLandStateMachine(pl)
+    pos = np.array([1.0, 2.0, -5.0])
+    eye = np.eye(3)
+    seen = []
+    for i in range(800):
+        t_ms = i * 10
+        if i < 300 and i % 7 == 0:
+            pl.handle_msg(TargetMessage(0.0, 0.0, 5.0, 12), t_ms)
+        pl.update(t_ms, InertialFrame(t_ms, 0.01, np.zeros(3), eye, np.zeros(3)), pos, 0.0, 5.0)
+        st, goto = sm.update(pos)
+        seen.append((t_ms, st, goto))
+    lost_ms = 1000 * (status.first("PrecLand: Target Lost") or 0.0)
+    retry_ms = 1000 * (status.first("PrecLand: Retrying") or 0.0)
+    init_ms = 1000 * (status.first("PrecLand: Init Complete") or 0.0)
+    assert lost_ms > 4900
+    # Seen but not yet initialised: "never seen", the failsafe (hold, then land).
+    assert all(st is Status.FAILSAFE for t, st, _ in seen if t < init_ms - 10)
+    # Then descending, through the loss, until PLND_TIMEOUT has passed since the last output.
+    assert all(st is Status.DESCEND for t, st, _ in seen if init_ms + 10 < t < retry_ms)
+    retrying = [g for t, st, g in seen if st is Status.RETRYING]
+    assert retrying and retrying[0] is not None
+    assert np.allclose(retrying[0], [1.0, 2.0, -6.5])
+    assert sm.retry_count == 1
 
 
 def test_unsupported_frame_is_dropped_with_one_statustext() -> None:
