@@ -26,6 +26,11 @@ SUBCOMMANDS = (
     "synth",
     "bench",
     "demo",
+    "check-autopilot",
+    "board",
+    "calibrate",
+    "study",
+    "design",
     "sim",
 )
 

@@ -16,10 +16,12 @@ answering, heartbeats, retries - happens there.
 * PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION are requested with MAV_CMD_SET_MESSAGE_INTERVAL
   (repeated until they arrive) and kept in a :class:`~.vehicle_state.VehicleStateHistory`.
 * Parameters in :mod:`.params` are read by name once per connection; the advice is logged once.
-* Reboot: a heartbeat gap > ``heartbeat_timeout_s`` or a jump back of the autopilot's clock
-  (time_boot_ms, TIMESYNC) forgets the autopilot: on its next heartbeat it is detected again,
-  the streams re-requested, the time sync and the vehicle history reset.
-* Garbage and truncated packets are skipped by pymavlink's robust parser and counted.
+* Reboot: a heartbeat gap > ``heartbeat_timeout_s`` forgets the autopilot: on its next heartbeat
+  it is detected again. A jump back of its clock (time_boot_ms, TIMESYNC) starts the connection
+  over at once. Either way the time sync and vehicle history are reset, the streams requested
+  again and the parameters read again.
+* Garbage and truncated packets are skipped and counted (:mod:`.framing` resynchronises at
+  once, where a plain MAVLink parser can lose seconds of a quiet link to one noise byte).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import numpy as np
 from landing_target.clock import Clock
 from landing_target.config.model import MavlinkConfig
 from landing_target.mavlink import fields as F
+from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.params import (
     Expectations,
     ParamAdvice,
@@ -76,6 +79,7 @@ class ComponentStats:
     heartbeats_received: int
     messages_received: int
     bad_packets: int
+    bad_bytes: int
     lost_packets: int
     timesync_answered: int
     timesync_round_trips: int
@@ -116,13 +120,14 @@ class MavlinkComponent:
         dialect = load_dialect()
         self._dialect = dialect
         self._mav = dialect.MAVLink(None, srcSystem=config.system_id or 1, srcComponent=config.component_id)
-        self._mav.robust_parsing = True
+        self._framer = Framer(dialect.MAVLink(None))
         self.timesync = TimeSyncEstimator()
         self.history = VehicleStateHistory()
         self.autopilot: AutopilotInfo | None = None
         self.params: dict[str, float] = {}
         self.advice: list[ParamAdvice] = []
         self._advice_done = False
+        self._logged_advice: set[str] = set()
         self._param_requests = 0
         self._next_param_ns = 0
         self._next_heartbeat_ns = 0
@@ -137,6 +142,7 @@ class MavlinkComponent:
         self.received: Counter[str] = Counter()
         self.heartbeats_sent = 0
         self.bad_packets = 0
+        self.bad_bytes = 0
         self.lost_packets = 0
         self.timesync_answered = 0
         self.reboots_detected = 0
@@ -148,7 +154,7 @@ class MavlinkComponent:
     # -- identity ----------------------------------------------------------------------------
     @property
     def encoder_kind(self) -> str | None:
-        """"ardupilot" or "px4": forced by the config, else detected; None until known."""
+        """ "ardupilot" or "px4": forced by the config, else detected; None until known."""
         if self.config.autopilot != "auto":
             return self.config.autopilot
         if self.autopilot is not None and self.autopilot.kind in ("ardupilot", "px4"):
@@ -170,8 +176,19 @@ class MavlinkComponent:
 
     def landing_target_message(self, f: F.LandingTargetFields) -> Any:
         return self._mav.landing_target_encode(
-            f.time_usec, f.target_num, f.frame, f.angle_x_rad, f.angle_y_rad, f.distance_m,
-            f.size_x_rad, f.size_y_rad, f.x_m, f.y_m, f.z_m, list(f.q_wxyz), f.type,
+            f.time_usec,
+            f.target_num,
+            f.frame,
+            f.angle_x_rad,
+            f.angle_y_rad,
+            f.distance_m,
+            f.size_x_rad,
+            f.size_y_rad,
+            f.x_m,
+            f.y_m,
+            f.z_m,
+            list(f.q_wxyz),
+            f.type,
             1 if f.position_valid else 0,
         )
 
@@ -193,18 +210,9 @@ class MavlinkComponent:
         return msgs
 
     def _parse(self, data: bytes) -> list[Any]:
-        out: list[Any] = []
-        try:
-            parsed = self._mav.parse_buffer(data) or []
-        except Exception:  # pymavlink raises a bare MAVError on some malformed input even when robust
-            log.debug("unparseable bytes skipped", exc_info=True)
-            self.bad_packets += 1
-            return out
-        for msg in parsed:
-            if msg.get_type() == "BAD_DATA":
-                self.bad_packets += 1
-                continue
-            out.append(msg)
+        out = self._framer.feed(data)
+        self.bad_packets = self._framer.bad_frames
+        self.bad_bytes = self._framer.bad_bytes
         return out
 
     def _periodic(self, now: int) -> None:
@@ -223,7 +231,8 @@ class MavlinkComponent:
         if now - self._last_hb_ns > self.heartbeat_timeout_ns:
             log.warning(
                 "autopilot (system %d) silent for %.1f s: forgetting it until its next heartbeat",
-                ap.system_id, (now - self._last_hb_ns) / _S,
+                ap.system_id,
+                (now - self._last_hb_ns) / _S,
             )
             self._forget()
             return
@@ -259,6 +268,12 @@ class MavlinkComponent:
             "autopilot found: %s (system %d, component %d)", info.kind, info.system_id, info.component_id
         )
         forced = self.config.autopilot
+        if forced == "auto" and info.kind == "other":
+            log.warning(
+                "the autopilot (MAV_AUTOPILOT %d) is neither ArduPilot nor PX4: nothing will be sent "
+                "until [mavlink] autopilot names the encoder to use",
+                info.autopilot_enum,
+            )
         if forced != "auto" and forced != info.kind and not self._warned_forced:
             self._warned_forced = True
             log.warning("config forces autopilot = %r but the heartbeat says %s", forced, info.kind)
@@ -305,19 +320,23 @@ class MavlinkComponent:
         self._advice_done = True
         kind = self.encoder_kind or ""
         self.advice = check_params(kind, self.params, self.expectations)
+        self._log_advice()
+
+    def _log_advice(self) -> None:
+        # Once per advice for the component's life: a reconnect or reboot reads the parameters
+        # again but repeats only what changed.
         for a in self.advice:
-            log.warning("autopilot parameter: %s", a.line())
+            if a.line() not in self._logged_advice:
+                self._logged_advice.add(a.line())
+                log.warning("autopilot parameter: %s", a.line())
 
     def recheck_params(self, expectations: Expectations) -> list[ParamAdvice]:
         """Check again with new expectations (e.g. a measured latency); log only new advice."""
         self.expectations = expectations
         if not self._advice_done:
             return []
-        old = {a.line() for a in self.advice}
         self.advice = check_params(self.encoder_kind or "", self.params, expectations)
-        for a in self.advice:
-            if a.line() not in old:
-                log.warning("autopilot parameter: %s", a.line())
+        self._log_advice()
         return self.advice
 
     @property
@@ -350,7 +369,7 @@ class MavlinkComponent:
             return
         if mtype == "LOCAL_POSITION_NED":
             t = int(msg.time_boot_ms) * 1_000_000
-            if self._boot_clock_jumped(t):
+            if self._boot_clock_jumped(t, now):
                 return
             self.timesync.add_one_way(t, now)
             p = np.array([msg.x, msg.y, msg.z])
@@ -358,7 +377,7 @@ class MavlinkComponent:
                 self.state_samples += 1
         elif mtype == "ATTITUDE_QUATERNION":
             t = int(msg.time_boot_ms) * 1_000_000
-            if self._boot_clock_jumped(t):
+            if self._boot_clock_jumped(t, now):
                 return
             self.timesync.add_one_way(t, now)
             if self.history.add_attitude(t, np.array([msg.q1, msg.q2, msg.q3, msg.q4])):
@@ -404,20 +423,25 @@ class MavlinkComponent:
         if sent is None or self.autopilot is None or msg.get_srcSystem() != self.autopilot.system_id:
             return
         if self.timesync.add_round_trip(sent, tc1, now):
-            self._reboot("its clock jumped (TIMESYNC)")
+            self._reboot("its clock jumped (TIMESYNC)", now)
 
-    def _boot_clock_jumped(self, t_ns: int) -> bool:
+    def _boot_clock_jumped(self, t_ns: int, now: int) -> bool:
         last = self._last_boot_ns
         if last is not None and t_ns < last - _S:
-            self._reboot(f"time_boot_ms went back {(last - t_ns) / _S:.1f} s")
+            self._reboot(f"time_boot_ms went back {(last - t_ns) / _S:.1f} s", now)
             return True
         self._last_boot_ns = t_ns if last is None else max(last, t_ns)
         return False
 
-    def _reboot(self, why: str) -> None:
+    def _reboot(self, why: str, now: int) -> None:
+        """The same autopilot, restarted: start its connection over at once (no wait for a
+        heartbeat, which may be a second away): time sync, history, streams, parameters."""
         self.reboots_detected += 1
-        log.warning("autopilot reboot detected: %s; detecting it again", why)
+        info = self.autopilot
+        log.warning("autopilot reboot detected: %s; starting its connection over", why)
         self._forget()
+        if info is not None:
+            self._found(info, now)
 
     # -- reporting -----------------------------------------------------------------------------
     def stats(self) -> ComponentStats:
@@ -430,6 +454,7 @@ class MavlinkComponent:
             heartbeats_received=self.received["HEARTBEAT"],
             messages_received=sum(self.received.values()),
             bad_packets=self.bad_packets,
+            bad_bytes=self.bad_bytes,
             lost_packets=self.lost_packets,
             timesync_answered=self.timesync_answered,
             timesync_round_trips=self.timesync.round_trips,

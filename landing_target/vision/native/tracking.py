@@ -1,0 +1,177 @@
+"""Where the board will be in the next frame: the search window and the marker sizes expected.
+
+Pure functions. The board plane (z = 0 of the board frame, metres) maps to the image by a
+homography fitted to the corners of the board markers found in the previous frame; projecting
+every board marker through it predicts which markers are in view and how large they are.
+Lens distortion bends that map a little; the window's margin absorbs it and the motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from landing_target.types import FloatArray, MarkerDetection
+from landing_target.vision.board import BoardSpec
+
+# A marker predicted at least this large (and well inside the image) is certain to be found;
+# missing it means the window was wrong. Smaller ones may be lost to blur without that meaning.
+SURE_SIDE_PX = 20.0
+
+
+@dataclass(frozen=True)
+class Region:
+    """A search window in image pixels: columns x0..x1-1, rows y0..y1-1."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @property
+    def area_px(self) -> int:
+        return max(0, self.x1 - self.x0) * max(0, self.y1 - self.y0)
+
+
+@dataclass(frozen=True)
+class BoardPrediction:
+    """The window to search next and the shortest side (px) of the markers expected in it
+    (those fully in the image and at least the detectable size), None when none is.
+    ``expected_ids`` are the markers that should certainly be found (well inside the image
+    and at least SURE_SIDE_PX and half as large again as the detectable size); the board's image centre gives the
+    motion to the next frame."""
+
+    region: Region
+    min_expected_side_px: float | None
+    centre_px: tuple[float, float] = (0.0, 0.0)
+    expected_ids: frozenset[int] = frozenset()
+
+
+@dataclass(frozen=True)
+class BoardGeometry:
+    """A board's markers as arrays (built once): ids (K) and corners on the board plane
+    (Kx4x2, metres, OpenCV's corner order)."""
+
+    ids: npt.NDArray[np.int64]
+    corners_xy_m: FloatArray
+    id_list: tuple[int, ...] = ()
+
+    def index(self, marker_id: int) -> int | None:
+        return self.id_list.index(marker_id) if marker_id in self.id_list else None
+
+
+def board_geometry(board: BoardSpec) -> BoardGeometry:
+    ids = np.array([m.marker_id for m in board.markers], dtype=np.int64)
+    corners = np.stack([m.corners_board_m()[:, :2] for m in board.markers])
+    return BoardGeometry(ids, corners, tuple(int(i) for i in ids))
+
+
+def board_homography(geom: BoardGeometry, detections: tuple[MarkerDetection, ...]) -> FloatArray | None:
+    """Board plane (x, y in metres) -> image homography from the detected board markers."""
+    obj = []
+    img = []
+    for d in detections:
+        k = geom.index(d.marker_id)
+        if k is None:
+            continue
+        obj.append(geom.corners_xy_m[k])
+        img.append(d.corners_px)
+    if not obj:
+        return None
+    src = np.concatenate(obj).astype(np.float64)
+    dst = np.concatenate(img).astype(np.float64)
+    h, _ = cv2.findHomography(src, dst, 0)
+    if h is None or not np.all(np.isfinite(h)):
+        return None
+    return np.asarray(h, dtype=np.float64)
+
+
+def predict_board(
+    geom: BoardGeometry,
+    detections: tuple[MarkerDetection, ...],
+    width_px: int,
+    height_px: int,
+    min_side_px: float,
+    margin: float,
+    previous: BoardPrediction | None = None,
+) -> BoardPrediction | None:
+    """The next search window around the board seen in ``detections`` (None if not seen).
+
+    The window covers the whole board as projected (so markers not found this frame are still
+    searched for), moved on by the board's image motion since ``previous`` (constant
+    velocity), plus ``margin`` times its size and that motion on each side, clipped to the
+    image.
+    """
+    on_board = tuple(d for d in detections if geom.index(d.marker_id) is not None)
+    if not on_board:
+        return None
+    found = np.concatenate([d.corners_px for d in on_board])
+    h = board_homography(geom, on_board)
+    pts = found
+    min_side: float | None = None
+    expected: frozenset[int] = frozenset()
+    if h is not None:
+        k = len(geom.ids)
+        xy = geom.corners_xy_m.reshape(-1, 2)
+        p = np.column_stack([xy, np.ones(len(xy))]) @ h.T
+        in_front = p[:, 2] > 1e-9
+        q = (p[:, :2] / np.where(in_front, p[:, 2], 1.0)[:, None]).reshape(k, 4, 2)
+        front = in_front.reshape(k, 4).all(axis=1)
+        inside = front & (
+            (q[..., 0] >= 0) & (q[..., 1] >= 0) & (q[..., 0] < width_px) & (q[..., 1] < height_px)
+        ).all(axis=1)
+        sides = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+        wanted = inside & (sides >= min_side_px)
+        if wanted.any():
+            min_side = float(sides[wanted].min())
+        margin_px = 0.5 * sides[:, None]
+        well_inside = front & (
+            (q[..., 0] >= margin_px) & (q[..., 1] >= margin_px)
+            & (q[..., 0] < width_px - margin_px) & (q[..., 1] < height_px - margin_px)
+        ).all(axis=1)
+        sure = well_inside & (sides >= max(1.5 * min_side_px, SURE_SIDE_PX))
+        expected = frozenset(int(i) for i in geom.ids[sure])
+        # Markers behind the camera say nothing; wildly extrapolated corners (a tiny marker
+        # predicting a far corner of a big board) only widen the window, clipped below.
+        pts = np.concatenate([found, q[front].reshape(-1, 2)])
+    lo = pts.min(axis=0)
+    hi = pts.max(axis=0)
+    # The board origin's image is the same point whichever markers were found; the mean of
+    # the corners found is the fallback when there is no homography.
+    centre = found.mean(axis=0)
+    if h is not None and abs(h[2, 2]) > 1e-12:
+        centre = h[:2, 2] / h[2, 2]
+    motion = np.zeros(2)
+    if previous is not None:
+        motion = centre - np.asarray(previous.centre_px)
+        if not np.all(np.isfinite(motion)) or float(np.abs(motion).max()) > max(width_px, height_px) / 4:
+            motion = np.zeros(2)
+    lo = lo + np.minimum(motion, 0.0) * 2.0
+    hi = hi + np.maximum(motion, 0.0) * 2.0
+    size = float(max(hi - lo))
+    # Without a previous window the motion is unknown: twice the margin.
+    pad = (margin if previous is not None else 2.0 * margin) * size + 16.0 + float(np.abs(motion).max())
+    region = Region(
+        int(np.clip(np.floor(lo[0] - pad), 0, width_px)),
+        int(np.clip(np.floor(lo[1] - pad), 0, height_px)),
+        int(np.clip(np.ceil(hi[0] + pad) + 1, 0, width_px)),
+        int(np.clip(np.ceil(hi[1] + pad) + 1, 0, height_px)),
+    )
+    if min_side is None:
+        # Only markers found this frame to go by.
+        min_side = min(d.side_px for d in on_board)
+    return BoardPrediction(region, min_side, (float(centre[0]), float(centre[1])), expected)
+
+
+def choose_decimation(min_expected_side_px: float | None, min_side_after_px: float, max_factor: int) -> int:
+    """The largest power of two (up to ``max_factor``) that keeps every expected marker at
+    least ``min_side_after_px`` across in the decimated image; 1 when nothing is expected."""
+    if min_expected_side_px is None:
+        return 1
+    f = 1
+    while f * 2 <= max_factor and min_expected_side_px / (f * 2) >= min_side_after_px:
+        f *= 2
+    return f
