@@ -31,6 +31,7 @@ SUBCOMMANDS = (
     "calibrate",
     "study",
     "design",
+    "sim",
 )
 
 
