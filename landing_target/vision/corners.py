@@ -73,8 +73,9 @@ def edge_points(
     # within the border and the quiet zone only.
     inside = (np.abs(steps)[None, :] <= reach[:, None] + 1e-9)[:, None, None, :]  # M x 1 x 1 x S
     big = np.float32(1e6)
-    black = np.where(inside, profiles, big)[..., : k + 1].min(axis=3)
-    white = np.where(inside, profiles, -big)[..., k:].max(axis=3)
+    # Each half of the profile is masked on its own (half the work of masking the whole).
+    black = np.where(inside[..., : k + 1], profiles[..., : k + 1], big).min(axis=3)
+    white = np.where(inside[..., k:], profiles[..., k:], -big).max(axis=3)
     mid = 0.5 * (black + white)
     above = profiles >= mid[..., None]
     # A crossing between offset j and j + 1, both within reach.

@@ -254,10 +254,14 @@ def border_errors(bits: BoolArray) -> npt.NDArray[np.int64]:
     return np.asarray(total, dtype=np.int64)
 
 
+# _ROLL[r] reorders 4 corners as np.roll(quad, r, axis=0) does, without its per-call cost.
+_ROLL = tuple((np.arange(4) - r) % 4 for r in range(4))
+
+
 def order_corners(quad: FloatArray, rotation: int) -> FloatArray:
     """Corners in the marker's own order (its top-left first) from a quad whose cells read as
     the marker's bits turned ``rotation`` quarter turns counter-clockwise (``np.rot90``)."""
-    return np.asarray(np.roll(quad, rotation, axis=0), dtype=np.float64)
+    return np.asarray(quad[_ROLL[rotation % 4]], dtype=np.float64)
 
 
 def remove_duplicates(
