@@ -57,37 +57,45 @@ def edge_points(
     steps = np.arange(-k, k + 1) * _STEP_PX  # 2k+1 offsets, trimmed per marker by `reach`
     ts = np.linspace(0.1, 0.9, n)
     base = p0[:, :, None, :] + ts[None, None, :, None] * vec[:, :, None, :]  # M x 4 x N x 2
-    st = steps.astype(np.float32)
-    nx = normal[..., 0].astype(np.float32)[:, :, None, None]
-    ny = normal[..., 1].astype(np.float32)[:, :, None, None]
-    mapx = (base[..., 0].astype(np.float32)[..., None] + st * nx).reshape(m * 4 * n, -1)
-    mapy = (base[..., 1].astype(np.float32)[..., None] + st * ny).reshape(m * 4 * n, -1)
+    # Profiles are laid out offset-major (S rows, one column per edge sample, P = M*4*N), so
+    # every reduction across a profile is an element-wise operation between whole rows: far
+    # cheaper than reducing many short rows.
+    st = steps.astype(np.float32)[:, None]
+    start = base.reshape(-1, 2).astype(np.float32)
+    towards = np.broadcast_to(normal[:, :, None, :], base.shape).reshape(-1, 2).astype(np.float32)
+    mapx = start[:, 0] + st * towards[:, 0]  # S x P
+    mapy = start[:, 1] + st * towards[:, 1]
+    p_total = mapx.shape[1]
     prof = np.empty(mapx.shape, dtype=np.float32)
-    rows = 30000  # remap's map height limit is 32767
-    for i in range(0, len(mapx), rows):
-        prof[i : i + rows] = cv2.remap(
-            image, mapx[i : i + rows], mapy[i : i + rows], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    cols = 30000  # remap's map size limit is 32767
+    for i in range(0, p_total, cols):
+        prof[:, i : i + cols] = cv2.remap(
+            image,
+            np.ascontiguousarray(mapx[:, i : i + cols]),
+            np.ascontiguousarray(mapy[:, i : i + cols]),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
         )
-    profiles = prof.reshape(m, 4, n, -1)
     # Offsets beyond this marker's reach are left out, so the black and white levels come from
     # within the border and the quiet zone only.
-    inside = (np.abs(steps)[None, :] <= reach[:, None] + 1e-9)[:, None, None, :]  # M x 1 x 1 x S
+    within = np.abs(steps)[:, None] <= reach[None, :] + 1e-9  # S x M
+    inside = np.repeat(within, 4 * n, axis=1)  # S x P
     big = np.float32(1e6)
-    # Each half of the profile is masked on its own (half the work of masking the whole).
-    black = np.where(inside[..., : k + 1], profiles[..., : k + 1], big).min(axis=3)
-    white = np.where(inside[..., k:], profiles[..., k:], -big).max(axis=3)
+    black = np.where(inside[: k + 1], prof[: k + 1], big).min(axis=0)
+    white = np.where(inside[k:], prof[k:], -big).max(axis=0)
     mid = 0.5 * (black + white)
-    above = profiles >= mid[..., None]
+    above = prof >= mid
     # A crossing between offset j and j + 1, both within reach.
-    cross = ~above[..., :-1] & above[..., 1:] & inside[..., :-1] & inside[..., 1:]
-    grad = np.diff(profiles, axis=3)
+    cross = ~above[:-1] & above[1:] & inside[:-1] & inside[1:]
+    grad = np.diff(prof, axis=0)
     # The crossing with the steepest rise is the edge (noise can add spurious crossings).
-    j = np.argmax(np.where(cross, grad, -np.inf), axis=3)[..., None]
-    a = np.take_along_axis(profiles, j, axis=3)[..., 0]
-    rise = np.take_along_axis(grad, j, axis=3)[..., 0]
+    j = np.argmax(np.where(cross, grad, -np.inf), axis=0)
+    column = np.arange(p_total)
+    a = prof[j, column]
+    rise = grad[j, column]
     frac = np.clip((mid - a) / np.maximum(rise, 1e-6), 0.0, 1.0)
-    offset = steps[j[..., 0]] + _STEP_PX * frac.astype(np.float64)
-    valid = cross.any(axis=3) & (white - black > 8.0) & (length[..., None] >= 6.0)
+    offset = (steps[j] + _STEP_PX * frac.astype(np.float64)).reshape(m, 4, n)
+    valid = (cross.any(axis=0) & (white - black > 8.0)).reshape(m, 4, n) & (length[..., None] >= 6.0)
     points = base + offset[..., None] * normal[:, :, None, :]
     return points, valid
 

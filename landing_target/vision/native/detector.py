@@ -36,6 +36,7 @@ from landing_target.vision.native.stages import (
     order_corners,
     read_bits,
     remove_duplicates,
+    sample_grid,
     threshold_window_px,
     warp_cells,
 )
@@ -74,6 +75,7 @@ class NativeDetector:
         self._book: Codebook = build_codebook(dictionary, ids, self._cfg.error_correction_rate)
         self._maps = lookup_maps(camera) if camera is not None else (None, None)
         self._geometry = board_geometry(board)
+        self._grid = sample_grid(self._book.cells)
         self._prediction: BoardPrediction | None = None
         self._since_full = 0
         self.last_stage_times_ns: dict[str, int] = dict.fromkeys((*STAGES, "total"), 0)
@@ -184,7 +186,7 @@ class NativeDetector:
         qf = QuadFilter(min_side, float(max(crop.shape)), cfg.min_side_ratio, 0.03, border)
         quads = find_quads(binary, qf)
         t, times["quads"] = _lap(t, times["quads"])
-        means = warp_cells(crop, quads, cells)
+        means = warp_cells(crop, quads, cells, grid=self._grid)
         t, times["warp"] = _lap(t, times["warp"])
         bits, valid = read_bits(means)
         ok = valid & (border_contrast(means) >= cfg.min_border_contrast)

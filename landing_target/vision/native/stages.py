@@ -154,23 +154,34 @@ def sample_offsets(samples_per_cell: int) -> FloatArray:
     return np.asarray((np.arange(s) + 0.5) / s * 0.6 + 0.2, dtype=np.float64)
 
 
-def warp_cells(image: ImageU8, quads: FloatArray, cells: int, samples_per_cell: int = 3) -> F32:
+def sample_grid(cells: int, samples_per_cell: int = 3) -> FloatArray:
+    """Homogeneous canonical coordinates (3xP, P = ((cells + 2) * samples_per_cell)^2) of
+    every sample :func:`warp_cells` takes, row-major (v rows, u columns); built once per
+    dictionary, the same for every frame."""
+    g = cells + 2
+    off = sample_offsets(samples_per_cell)
+    # Canonical coordinate of every sample: cell index -1..cells, then the offset in the cell.
+    grid = ((np.arange(g)[:, None] - 1.0 + off[None, :]) / cells).reshape(-1)  # g*s values
+    uu, vv = np.meshgrid(grid, grid)  # rows = v, columns = u
+    return np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])
+
+
+def warp_cells(
+    image: ImageU8, quads: FloatArray, cells: int, samples_per_cell: int = 3, grid: FloatArray | None = None
+) -> F32:
     """Perspective warp of every quad to the canonical grid, as cell means.
 
     Returns QxGxG float32 grey levels with G = cells + 2: ring 0 is the quiet zone outside the
     marker, ring 1 its black border, the rest its bits. All candidates are sampled by one
-    ``cv2.remap`` call through their square-to-quad homographies.
+    ``cv2.remap`` call through their square-to-quad homographies. ``grid`` is
+    :func:`sample_grid` of ``cells`` and ``samples_per_cell``, when the caller keeps it.
     """
     q = len(quads)
     g = cells + 2
     s = samples_per_cell
     if q == 0:
         return np.zeros((0, g, g), dtype=np.float32)
-    off = sample_offsets(s)
-    # Canonical coordinate of every sample: cell index -1..cells, then the offset in the cell.
-    grid = ((np.arange(g)[:, None] - 1.0 + off[None, :]) / cells).reshape(-1)  # g*s values
-    uu, vv = np.meshgrid(grid, grid)  # rows = v, columns = u
-    pts = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])  # 3 x P
+    pts = sample_grid(cells, s) if grid is None else grid
     hm = square_to_quad(quads)
     img = hm @ pts  # Q x 3 x P
     wz = img[:, 2, :]
@@ -188,7 +199,16 @@ def warp_cells(image: ImageU8, quads: FloatArray, cells: int, samples_per_cell: 
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         ).astype(np.float32)
-    return np.asarray(out.reshape(q, g, s, g, s).mean(axis=(2, 4)), dtype=np.float32)
+    # Cell means: each candidate's samples as a (G*s)x(G*s) image, s x s blocks averaged by an
+    # integer-factor area resize (one call, several times cheaper than numpy's mean over two
+    # strided axes). remap's row limit above applies to resize's height too.
+    means = np.empty((q, g, g), dtype=np.float32)
+    rows = 30000 // (g * s)
+    for i in range(0, q, rows):
+        part = out[i : i + rows].reshape(-1, g * s)
+        small = cv2.resize(part, (g, part.shape[0] // s), interpolation=cv2.INTER_AREA)
+        means[i : i + rows] = np.asarray(small, dtype=np.float32).reshape(-1, g, g)
+    return means
 
 
 def border_contrast(cell_means: F32) -> FloatArray:
