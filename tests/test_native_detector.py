@@ -27,7 +27,13 @@ from landing_target.vision.detect import make_detector
 from landing_target.vision.detect_opencv import OpenCvDetector
 from landing_target.vision.native import NativeDetector
 from landing_target.vision.native.detector import STAGES
-from landing_target.vision.native.tracking import board_geometry, choose_decimation, predict_board
+from landing_target.vision.native.tracking import (
+    Region,
+    board_geometry,
+    choose_decimation,
+    image_shift,
+    predict_board,
+)
 
 _SHARED = {"track_roi", "full_search_interval", "decimate", "decimated_min_side_px"}
 
@@ -115,11 +121,13 @@ def test_every_frame_records_stage_times(descents: list[tuple[Config, Path]]) ->
         det.detect(frame.image)
         times = det.last_stage_times_ns
         assert set(times) == {*STAGES, "total"}
-        assert times["total"] > 0 and times["threshold"] > 0 and times["quads"] > 0
+        assert times["total"] > 0
+        if not det.last_search.startswith("corners"):
+            assert times["threshold"] > 0 and times["quads"] > 0
         assert times["total"] >= max(v for k, v in times.items() if k != "total")
         kinds.append(det.last_search)
-    # First frame: nothing known, full search; afterwards the board's window first.
-    assert kinds[0] == "full" and all(k.startswith("window") for k in kinds[1:]), kinds
+    # First frame: nothing known, full search; afterwards the board's predicted corners or window.
+    assert kinds[0] == "full" and all(k.startswith(("window", "corners")) for k in kinds[1:]), kinds
 
 
 def test_tracking_reports_full_search_on_schedule_and_when_lost(descents: list[tuple[Config, Path]]) -> None:
@@ -131,8 +139,9 @@ def test_tracking_reports_full_search_on_schedule_and_when_lost(descents: list[t
     for f in [frames[2]] * 4:
         assert det.detect(f.image)
         kinds.append(det.last_search)
-    assert kinds[0] == "full" and kinds[3] == "full", kinds  # two window frames between full ones
-    assert kinds[1].startswith("window") and kinds[2].startswith("window"), kinds
+    assert kinds[0] == "full" and kinds[3] == "full", kinds  # two tracked frames between full ones
+    # The board where it was: confirmed at its predicted corners, no search.
+    assert kinds[1] == "corners" and kinds[2] == "corners", kinds
     # The board vanishes: the window finds nothing and the same frame is searched in full.
     blank = np.full_like(frames[0].image, 128)
     assert det.detect(blank) == ()
@@ -179,6 +188,7 @@ def test_prediction_window_and_decimation() -> None:
         "markers",
     )
     geom = board_geometry(board)
+
     # Board plane -> image: 500 px per metre, origin at (600, 300), y up on the board.
     def to_px(xy: np.ndarray) -> np.ndarray:
         return np.column_stack([600 + 500 * xy[:, 0], 300 - 500 * xy[:, 1]])
@@ -229,7 +239,7 @@ def test_native_config_keys(tmp_path: Path, configs: Path) -> None:
     good = base.replace(
         'backend = "opencv"',
         'backend = "native"\ntrack_roi = false\n\n[detector.native]\nblur_sigma_px = 0.0\nrefine = "subpix"\n'
-        "roi_margin = 0.5\nmax_decimation = 2",
+        "roi_margin = 0.5\nmax_decimation = 2\ntrack_corners = false",
     )
     f = tmp_path / "good.toml"
     f.write_text(good)
@@ -237,7 +247,7 @@ def test_native_config_keys(tmp_path: Path, configs: Path) -> None:
     n = cfg.detector.native
     assert cfg.detector.backend == "native" and not cfg.detector.track_roi and cfg.detector.decimate
     assert n.blur_sigma_px == 0.0 and n.refine == "subpix"
-    assert n.roi_margin == 0.5 and n.max_decimation == 2 and n.board_ids_only
+    assert n.roi_margin == 0.5 and n.max_decimation == 2 and n.board_ids_only and not n.track_corners
     assert load_config(configs / "nested_pad.toml").detector.native == NativeConfig()
     for bad, key in (
         ('backend = "native"\n\n[detector.native]\nspeed = 3', "speed"),
@@ -369,7 +379,11 @@ def test_tracking_window_costs_less_than_a_full_search(descents: list[tuple[Conf
     cfg, folder = descents[0]
     frame = list(RecordingSource(folder))[2].image
     cost = {}
-    variants = (("full", {"track_roi": False}), ("window", {"track_roi": True, "full_search_interval": 1000}))
+    variants = (
+        ("full", {"track_roi": False}),
+        ("window", {"track_roi": True, "full_search_interval": 1000, "track_corners": False}),
+        ("corners", {"track_roi": True, "full_search_interval": 1000}),
+    )
     for label, kw in variants:
         det = _native(cfg, **kw)
         det.detect(frame)  # warm up; for tracking this is the full search that finds the board
@@ -377,6 +391,89 @@ def test_tracking_window_costs_less_than_a_full_search(descents: list[tuple[Conf
         for _ in range(8):
             assert det.detect(frame)
         cost[label] = time.process_time_ns() - t
-        if label == "window":
-            assert det.last_search.startswith("window")
+        if label != "full":
+            assert det.last_search.startswith(label)
     assert cost["window"] < 0.85 * cost["full"], cost
+    assert cost["corners"] < 0.85 * cost["window"], cost
+
+
+def test_tracked_corners_match_the_search_and_a_jump_falls_back(descents: list[tuple[Config, Path]]) -> None:
+    """Hovering, the markers confirmed at their predicted corners are the ones the window
+    search finds, at the same corners; when the board jumps further than the translation
+    search reaches, the predicted corners are not trusted and the window is searched."""
+    cfg, folder = descents[0]
+    rec = list(RecordingSource(folder))[2]
+    frame = rec.image
+    t = read_truth(folder)[rec.seq]
+    r, _ = cv2.Rodrigues(t.rvec)
+    searched = _native(cfg, track_corners=False)
+    tracked = _native(cfg)
+    for _ in range(3):
+        ref = searched.detect(frame)
+        got = tracked.detect(frame)
+    assert searched.last_search.startswith("window") and tracked.last_search == "corners"
+    assert [d.marker_id for d in got] == [d.marker_id for d in ref] and len(ref) >= 3
+
+    def errors(dets: tuple[MarkerDetection, ...]) -> np.ndarray:
+        out = []
+        for d in dets:
+            m = cfg.board.marker(d.marker_id)
+            assert m is not None
+            true_px = project_points(cfg.camera.model, m.corners_board_m() @ r.T + t.tvec_m)
+            out.append(np.linalg.norm(d.corners_px - true_px, axis=1))
+        return np.concatenate(out)
+
+    # The same corners to within the refinement's own spread (it is not a fixed point: a
+    # different start gives a slightly different fit), and as close to the truth.
+    assert max(abs(a.corners_px - b.corners_px).max() for a, b in zip(got, ref, strict=True)) < 0.5
+    assert errors(got).max() < 0.6 and np.median(errors(got)) <= np.median(errors(ref)) + 0.05
+    jumped = np.roll(frame, 40, axis=1)
+    moved = tracked.detect(jumped)
+    assert tracked.last_search.startswith("window"), tracked.last_search
+    assert [d.marker_id for d in moved] == [d.marker_id for d in ref]
+    for a, b in zip(moved, ref, strict=True):
+        assert np.abs(a.corners_px - (b.corners_px + [40.0, 0.0])).max() < 0.1
+
+
+def test_image_shift_measures_a_translation() -> None:
+    rng = np.random.default_rng(3)
+    img = cv2.GaussianBlur((rng.random((240, 320)) * 255).astype(np.uint8), (0, 0), 2.0)
+    img = np.asarray(cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX), dtype=np.uint8)
+    m = np.array([[1.0, 0.0, 7.3], [0.0, 1.0, -4.6]])
+    moved = np.asarray(cv2.warpAffine(img, m, (320, 240), flags=cv2.INTER_LINEAR), dtype=np.uint8)
+    box = Region(100, 80, 220, 170)
+    got = image_shift(img, moved, box, (5, -5), 8)
+    assert got is not None
+    assert got[0] == pytest.approx(7.3, abs=0.2) and got[1] == pytest.approx(-4.6, abs=0.2)
+    assert got[2] > 0.95
+    # Beyond the search: the best match is at its end, which says nothing.
+    far = image_shift(img, moved, box, (-5, 5), 4)
+    assert far is not None and far[2] == -1.0
+    assert image_shift(img, moved, Region(100, 80, 110, 90), (0, 0), 4) is None
+
+
+def test_predicted_corners_carry_growth_on() -> None:
+    board = BoardSpec("DICT_4X4_50", None, (MarkerSpec(0, (0.0, 0.0), 0.1), MarkerSpec(1, (0.3, 0.0), 0.2)), "markers")
+    geom = board_geometry(board)
+
+    def view(scale: float, dx: float) -> tuple[MarkerDetection, ...]:
+        # Board plane -> image: `scale` px per metre about (600 + dx, 300), y up on the board.
+        out = []
+        for mk in board.markers:
+            xy = mk.corners_board_m()[:, :2]
+            out.append(
+                MarkerDetection(mk.marker_id, np.column_stack([600 + dx + scale * xy[:, 0], 300 - scale * xy[:, 1]]))
+            )
+        return tuple(out)
+
+    first = predict_board(geom, view(500.0, 0.0), 1280, 720, 12.0, 0.2)
+    second = predict_board(geom, view(550.0, 20.0), 1280, 720, 12.0, 0.2, first)
+    assert second is not None and second.quad_ids == (0, 1)
+    assert second.motion_px == pytest.approx((20.0, 0.0))
+    # Up to the translation (measured from the next image), the board keeps growing: 600 px/m.
+    want = np.stack([d.corners_px for d in view(600.0, 20.0)])
+    assert np.abs(second.quads_px - want).max() < 1e-6
+    # A marker not seen yet is predicted from the homography, at its place on the board.
+    only = predict_board(geom, view(500.0, 0.0)[:1], 1280, 720, 12.0, 0.2)
+    assert only is not None and only.quad_ids == (0, 1) and only.found_ids == (0,)
+    assert np.abs(only.quads_px[1] - view(500.0, 0.0)[1].corners_px).max() < 1e-4

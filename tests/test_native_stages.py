@@ -19,6 +19,7 @@ from landing_target.vision.native.stages import (
     adaptive_threshold,
     border_contrast,
     border_errors,
+    confirm_markers,
     find_quads,
     gaussian_blur,
     make_clockwise,
@@ -34,9 +35,7 @@ from landing_target.vision.native.stages import (
 WHITE, BLACK = 220.0, 35.0
 
 
-def render_marker(
-    bits: np.ndarray, corners: np.ndarray, size: tuple[int, int] = (320, 240), ss: int = 8
-) -> np.ndarray:
+def render_marker(bits: np.ndarray, corners: np.ndarray, size: tuple[int, int] = (320, 240), ss: int = 8) -> np.ndarray:
     """A marker (bits without border, 1 = white) drawn with its black border onto a white page,
     its outer corners at ``corners`` (TL, TR, BR, BL, pixel centres), anti-aliased by
     rendering ``ss`` times larger and averaging."""
@@ -255,3 +254,16 @@ def test_lens_lookup_matches_the_iterative_undistortion(configs: Path) -> None:
     pts = np.random.default_rng(5).uniform([0, 0], [1279, 719], (500, 2))
     assert np.abs(fast_ideal(pts) - slow_ideal(pts)).max() < 0.002
     assert np.abs(fast_pixels(fast_ideal(pts)) - pts).max() < 0.002
+
+
+def test_confirm_markers_takes_only_the_right_id_the_right_way_round() -> None:
+    name = "DICT_4X4_50"
+    book = build_codebook(load_dictionary(name, None))
+    img = render_marker(dict_bits(name, 7), QUAD)
+    quads = np.stack([QUAD, QUAD, order_corners(QUAD, 1), QUAD + [60.0, 0.0]])
+    ok, dist = confirm_markers(img, quads, np.array([7, 8, 7, 7]), book, 8.0, 5)
+    # Right; another id; the right one a quarter turn off; half off the marker.
+    assert ok.tolist() == [True, False, False, False]
+    assert dist[0] == 0
+    empty_ok, _ = confirm_markers(img, np.zeros((0, 4, 2)), np.zeros(0, dtype=np.int64), book, 8.0, 5)
+    assert empty_ok.shape == (0,)

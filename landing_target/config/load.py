@@ -179,6 +179,7 @@ def _native(t: Table) -> NativeConfig:
         board_ids_only=t.bool("board_ids_only", d.board_ids_only),
         roi_margin=t.float("roi_margin", d.roi_margin, 0.0, 10.0),
         max_decimation=t.int("max_decimation", d.max_decimation, 1, 16),
+        track_corners=t.bool("track_corners", d.track_corners),
     )
     t.finish()
     return cfg

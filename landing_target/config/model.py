@@ -56,6 +56,10 @@ class NativeConfig:
     * ``roi_margin``: the tracking window's margin around the predicted board, as a fraction
       of its size (plus the board's image motion and 16 px).
     * ``max_decimation``: the coarsest decimation of a search (a power of two).
+    * ``track_corners``: while tracking, first measure the board's image translation since the
+      last frame, fit the edges at the corners predicted from it and confirm each marker's id
+      there (no threshold, contours or search); the window is searched only when a marker found
+      last frame, or one that should certainly be seen, is not confirmed.
 
     Tracking and decimation are switched by the detector-wide keys (``track_roi``,
     ``full_search_interval``, ``decimate``, ``decimated_min_side_px``), as for the OpenCV
@@ -74,6 +78,7 @@ class NativeConfig:
     board_ids_only: bool = True
     roi_margin: float = 0.2
     max_decimation: int = 4
+    track_corners: bool = True
 
 
 @dataclass(frozen=True)

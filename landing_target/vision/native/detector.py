@@ -31,6 +31,7 @@ from landing_target.vision.native.stages import (
     adaptive_threshold,
     border_contrast,
     border_errors,
+    confirm_markers,
     find_quads,
     gaussian_blur,
     order_corners,
@@ -41,18 +42,28 @@ from landing_target.vision.native.stages import (
     warp_cells,
 )
 from landing_target.vision.native.tracking import (
+    SURE_SIDE_PX,
     BoardPrediction,
     Region,
     board_geometry,
     choose_decimation,
+    image_shift,
     predict_board,
 )
 
 log = logging.getLogger(__name__)
 
-STAGES = ("blur", "threshold", "quads", "warp", "bits", "decode", "dedupe", "refine", "track")
+STAGES = ("corners", "blur", "threshold", "quads", "warp", "bits", "decode", "dedupe", "refine", "track")
 # OpenCV's maxErroneousBitsInBorderRate: white cells tolerated in the border, per bit cell.
 BORDER_ERROR_RATE = 0.35
+# Tracking at the predicted corners: how far (px) the board's translation may differ from the
+# last one (the image-shift search), the least correlation of that match (the board grows and
+# turns between frames, so even the right match is imperfect; the markers' ids read at the
+# fitted corners are the real check), and how far (px)
+# the predicted corners may be off after it (the edge profiles' reach, the largest shift).
+TRACK_SEARCH_PX = 12
+TRACK_MIN_CORRELATION = 0.5
+TRACK_REACH_PX = 3.0
 
 
 class NativeDetector:
@@ -77,6 +88,7 @@ class NativeDetector:
         self._geometry = board_geometry(board)
         self._grid = sample_grid(self._book.cells)
         self._prediction: BoardPrediction | None = None
+        self._last_image: ImageU8 | None = None
         self._since_full = 0
         self.last_stage_times_ns: dict[str, int] = dict.fromkeys((*STAGES, "total"), 0)
         self.last_search = ""
@@ -88,6 +100,7 @@ class NativeDetector:
     def reset(self) -> None:
         """Forget the tracked board: the next frame is searched in full."""
         self._prediction = None
+        self._last_image = None
         self._since_full = 0
 
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
@@ -102,7 +115,13 @@ class NativeDetector:
         full_due = pred is None or self._since_full >= det.full_search_interval
         dets: tuple[MarkerDetection, ...] = ()
         kind = "full"
-        if pred is not None and not full_due:
+        tracked = None
+        if pred is not None and not full_due and cfg.track_corners and cfg.refine == "lines":
+            tracked = self._at_predicted_corners(image, pred, times)
+        if tracked is not None:
+            dets = tracked
+            kind = "corners"
+        elif pred is not None and not full_due:
             expected = pred.min_expected_side_px
             factor = 1
             if det.decimate:
@@ -126,6 +145,7 @@ class NativeDetector:
             self._prediction = predict_board(
                 self._geometry, dets, w, h, self._config.min_marker_side_px, cfg.roi_margin, self._prediction
             )
+        self._last_image = image if det.track_roi else None
         times["track"] += time.perf_counter_ns() - t1
         times["total"] = time.perf_counter_ns() - t0
         self.last_stage_times_ns = times
@@ -155,6 +175,56 @@ class NativeDetector:
                 passes.append(self._candidates(image, full, 1, max(3, window), times))
         return self._finish(image, passes, times)
 
+    def _at_predicted_corners(
+        self, image: ImageU8, pred: BoardPrediction, times: dict[str, int]
+    ) -> tuple[MarkerDetection, ...] | None:
+        """The board markers confirmed where ``pred`` says they will be, or None (then the
+        window is searched) when a marker found last frame or expected is not confirmed.
+
+        The board's translation since the last frame is measured (:func:`image_shift`), the
+        predicted corners moved by it, one edge fit made from them and each marker's id read
+        at the fitted corners: no threshold, contours or search.
+        """
+        t = time.perf_counter_ns()
+        try:
+            before = self._last_image
+            ids = pred.quad_ids
+            # Every marker that should certainly be seen, and every one found last frame at a
+            # size that cannot just fade out (a smaller one may come and go in a search too).
+            sides = np.linalg.norm(pred.found_px - pred.found_px[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+            big = [m for m, side in zip(pred.found_ids, sides.tolist(), strict=True) if side >= SURE_SIDE_PX]
+            need = pred.expected_ids | set(big)
+            if before is None or before.shape != image.shape or not ids or not need.issubset(ids):
+                return None
+            guess = (round(pred.motion_px[0]), round(pred.motion_px[1]))
+            shift = image_shift(before, image, pred.board_box, guess, TRACK_SEARCH_PX)
+            if shift is None or shift[2] < TRACK_MIN_CORRELATION:
+                return None
+            quads = pred.quads_px + np.array([shift[0], shift[1]])
+            to_ideal, to_pixels = self._maps
+            book = self._book
+            reach = TRACK_REACH_PX
+            quads, fitted = refine_quads(image, quads, book.cells, to_ideal, to_pixels, reach, reach)
+            max_errors = int(BORDER_ERROR_RATE * book.marker_size**2)
+            ok, dist = confirm_markers(
+                image,
+                quads,
+                np.asarray(ids, dtype=np.int64),
+                book,
+                self._cfg.min_border_contrast,
+                max_errors,
+                self._grid,
+            )
+            good = np.flatnonzero(ok & fitted).tolist()
+            if not need.issubset(ids[k] for k in good):
+                return None
+            scale = book.max_correction_bits + 1
+            out = [MarkerDetection(ids[k], quads[k], 1.0 - float(dist[k]) / scale) for k in good]
+            out.sort(key=lambda d: d.marker_id)
+            return tuple(out)
+        finally:
+            times["corners"] += time.perf_counter_ns() - t
+
     def _has_board_marker(self, dets: tuple[MarkerDetection, ...]) -> bool:
         ids = self._board.ids
         return any(d.marker_id in ids for d in dets)
@@ -172,9 +242,7 @@ class NativeDetector:
             return _Candidates.empty(region, factor)
         t = time.perf_counter_ns()
         if factor > 1:
-            small = cv2.resize(
-                crop, (crop.shape[1] // factor, crop.shape[0] // factor), interpolation=cv2.INTER_AREA
-            )
+            small = cv2.resize(crop, (crop.shape[1] // factor, crop.shape[0] // factor), interpolation=cv2.INTER_AREA)
             crop = np.asarray(small, dtype=np.uint8)
         work = gaussian_blur(crop, cfg.blur_sigma_px)
         t, times["blur"] = _lap(t, times["blur"])
@@ -201,9 +269,7 @@ class NativeDetector:
         t, times["decode"] = _lap(t, times["decode"])
         return _Candidates(ids[found], rotation[found], dist[found], quads, region, factor)
 
-    def _finish(
-        self, image: ImageU8, passes: list[_Candidates], times: dict[str, int]
-    ) -> tuple[MarkerDetection, ...]:
+    def _finish(self, image: ImageU8, passes: list[_Candidates], times: dict[str, int]) -> tuple[MarkerDetection, ...]:
         """Merge the passes' candidates: duplicates out, corners refined, marker order."""
         t = time.perf_counter_ns()
         if not passes:  # an image too small for any pass

@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.types import FloatArray, ImageU8
+from landing_target.vision.native.codebook import Codebook, decode
 
 BoolArray = npt.NDArray[np.bool_]
 F32 = npt.NDArray[np.float32]
@@ -53,9 +54,7 @@ def threshold_window_px(expected_side_px: float, cells: int, window_cells: float
 def adaptive_threshold(image: ImageU8, window_px: int, c: float = THRESHOLD_C) -> ImageU8:
     """Binary image, 255 where a pixel is darker than its ``window_px`` box mean by ``c``."""
     return np.asarray(
-        cv2.adaptiveThreshold(
-            image, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, window_px, c
-        ),
+        cv2.adaptiveThreshold(image, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, window_px, c),
         dtype=np.uint8,
     )
 
@@ -317,3 +316,29 @@ def remove_duplicates(
         if not duplicate:
             keep.append(int(i))
     return np.asarray(sorted(keep), dtype=np.int64)
+
+
+def confirm_markers(
+    image: ImageU8,
+    quads: FloatArray,
+    ids: npt.NDArray[np.int64],
+    book: Codebook,
+    min_border_contrast: float,
+    max_border_errors: int,
+    grid: FloatArray | None = None,
+) -> tuple[BoolArray, npt.NDArray[np.int64]]:
+    """Which quads (Qx4x2, each in its marker's own corner order) hold marker ``ids[i]`` the
+    right way round, and the Hamming distance of each read-out.
+
+    The checks a search's candidates get (cell contrast, quiet zone against border, border
+    errors, decoding against the whole codebook), so a quad confirmed here is one a search
+    would have accepted; another marker, or the right one turned, is not confirmed.
+    """
+    if len(quads) == 0:
+        return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)
+    means = warp_cells(image, quads, book.cells, grid=grid)
+    bits, valid = read_bits(means)
+    ok = valid & (border_contrast(means) >= min_border_contrast) & (border_errors(bits) <= max_border_errors)
+    got, rotation, dist = decode(book, bits[:, 1:-1, 1:-1])
+    ok &= (got == ids) & (rotation == 0)
+    return np.asarray(ok, dtype=bool), dist
