@@ -30,10 +30,17 @@ from landing_target.types import FloatArray, ImageU8
 PointMap = Callable[[FloatArray], FloatArray]
 
 _STEP_PX = 0.25
+# Edge k-1 for each edge k of a quad.
+_PREVIOUS_EDGE = np.array([3, 0, 1, 2])
 
 
 def edge_points(
-    image: ImageU8, quads: FloatArray, cells: int, max_reach_px: float = 3.0, samples_per_edge: int = 14
+    image: ImageU8,
+    quads: FloatArray,
+    cells: int,
+    max_reach_px: float = 3.0,
+    samples_per_edge: int = 14,
+    step_px: float = _STEP_PX,
 ) -> tuple[FloatArray, np.ndarray]:
     """Sub-pixel points on each quad's four outer edges.
 
@@ -53,8 +60,8 @@ def edge_points(
     normal = np.stack([d[..., 1], -d[..., 0]], axis=-1)
     side = length.min(axis=1)  # M
     reach = np.clip(0.45 * side / cells, 1.0, max(1.0, max_reach_px))  # M
-    k = int(np.ceil(float(reach.max()) / _STEP_PX))
-    steps = np.arange(-k, k + 1) * _STEP_PX  # 2k+1 offsets, trimmed per marker by `reach`
+    k = int(np.ceil(float(reach.max()) / step_px))
+    steps = np.arange(-k, k + 1) * step_px  # 2k+1 offsets, trimmed per marker by `reach`
     ts = np.linspace(0.1, 0.9, n)
     base = p0[:, :, None, :] + ts[None, None, :, None] * vec[:, :, None, :]  # M x 4 x N x 2
     # Profiles are laid out offset-major (S rows, one column per edge sample, P = M*4*N), so
@@ -94,7 +101,7 @@ def edge_points(
     a = prof[j, column]
     rise = grad[j, column]
     frac = np.clip((mid - a) / np.maximum(rise, 1e-6), 0.0, 1.0)
-    offset = (steps[j] + _STEP_PX * frac.astype(np.float64)).reshape(m, 4, n)
+    offset = (steps[j] + step_px * frac.astype(np.float64)).reshape(m, 4, n)
     valid = (cross.any(axis=0) & (white - black > 8.0)).reshape(m, 4, n) & (length[..., None] >= 6.0)
     points = base + offset[..., None] * normal[:, :, None, :]
     return points, valid
@@ -134,6 +141,8 @@ def refine_quads(
     to_pixels: PointMap | None = None,
     max_shift_px: float = 3.0,
     max_reach_px: float = 3.0,
+    step_px: float = _STEP_PX,
+    samples_per_edge: int = 14,
 ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
     """Refined Mx4x2 corners in the same order (each quad clockwise in the image), and which
     fits succeeded. A quad whose fit fails, or whose corners would move more than
@@ -141,22 +150,21 @@ def refine_quads(
     quads = np.asarray(quads_px, dtype=np.float64).reshape(-1, 4, 2)
     if len(quads) == 0:
         return quads.copy(), np.zeros(0, dtype=bool)
-    pts, valid = edge_points(image, quads, cells, max_reach_px)
+    pts, valid = edge_points(image, quads, cells, max_reach_px, samples_per_edge, step_px)
     if to_ideal is not None:
         pts = to_ideal(pts.reshape(-1, 2)).reshape(pts.shape)
     c, d, ok = fit_lines(pts, valid)
-    # Corner k is where edge k-1 meets edge k.
-    ca, da = c[:, [3, 0, 1, 2]], d[:, [3, 0, 1, 2]]
-    cb, db = c, d
-    det = da[..., 0] * (-db[..., 1]) - (-db[..., 0]) * da[..., 1]
-    rhs = cb - ca
+    # Corner k is where edge k-1 meets edge k: ca + t da = c + s d, t = ((c - ca) x d) / (da x d).
+    ca, da = c[:, _PREVIOUS_EDGE], d[:, _PREVIOUS_EDGE]
+    rhs = c - ca
+    det = da[..., 0] * d[..., 1] - da[..., 1] * d[..., 0]
     good_det = np.abs(det) > 1e-6
-    safe = np.where(good_det, det, 1.0)
-    t = (rhs[..., 0] * (-db[..., 1]) - (-db[..., 0]) * rhs[..., 1]) / safe
+    t = (rhs[..., 0] * d[..., 1] - rhs[..., 1] * d[..., 0]) / np.where(good_det, det, 1.0)
     corners = ca + t[..., None] * da
     if to_pixels is not None:
         corners = to_pixels(corners.reshape(-1, 2)).reshape(corners.shape)
-    okq = ok.all(axis=1) & good_det.all(axis=1) & np.all(np.isfinite(corners), axis=(1, 2))
-    shift = np.linalg.norm(np.where(np.isfinite(corners), corners, 1e9) - quads, axis=2)
-    okq &= shift.max(axis=1) <= max_shift_px
+    # A corner that is not finite gives a NaN or infinite shift, which fails the comparison.
+    moved = corners - quads
+    shift2 = (moved * moved).sum(axis=2).max(axis=1)
+    okq = ok.all(axis=1) & good_det.all(axis=1) & (shift2 <= max_shift_px * max_shift_px)
     return np.where(okq[:, None, None], corners, quads), np.asarray(okq, dtype=bool)

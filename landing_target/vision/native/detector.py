@@ -64,6 +64,8 @@ BORDER_ERROR_RATE = 0.35
 TRACK_SEARCH_PX = 12
 TRACK_MIN_CORRELATION = 0.5
 TRACK_REACH_PX = 3.0
+import os
+STEP = float(os.environ.get('STEP', '0.25'))
 
 
 class NativeDetector:
@@ -204,7 +206,7 @@ class NativeDetector:
             to_ideal, to_pixels = self._maps
             book = self._book
             reach = TRACK_REACH_PX
-            quads, fitted = refine_quads(image, quads, book.cells, to_ideal, to_pixels, reach, reach)
+            quads, fitted = refine_quads(image, quads, book.cells, to_ideal, to_pixels, reach, reach, STEP)
             max_errors = int(BORDER_ERROR_RATE * book.marker_size**2)
             ok, dist = confirm_markers(
                 image,

@@ -16,6 +16,8 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
+
+F32 = npt.NDArray[np.float32]
 from landing_target.vision.board import BoardSpec
 
 # A marker predicted at least this large (and well inside the image) is certain to be found;
@@ -267,20 +269,15 @@ def image_shift(
     return gx - s + dx, gy - s + dy, min(cx, cy)
 
 
-def _sums(image: ImageU8, axis: int) -> FloatArray:
-    """Column (axis 0) or row (axis 1) sums of an image."""
-    return np.asarray(cv2.reduce(image, axis, cv2.REDUCE_SUM, dtype=cv2.CV_32F), dtype=np.float64).ravel()
+def _sums(image: ImageU8, axis: int) -> F32:
+    """Column (axis 0) or row (axis 1) sums of an image, as one row."""
+    return np.asarray(cv2.reduce(image, axis, cv2.REDUCE_SUM, dtype=cv2.CV_32F), dtype=np.float32).reshape(1, -1)
 
 
-def _best_shift(ref: FloatArray, seq: FloatArray) -> tuple[float, float]:
-    """Offset (sub-sample) of ``ref`` within ``seq`` by normalised cross-correlation, and the
-    peak's correlation."""
-    n = len(ref)
-    windows = np.lib.stride_tricks.sliding_window_view(seq, n)  # (2s+1) x n
-    r = ref - ref.mean()
-    wc = windows - windows.mean(axis=1, keepdims=True)
-    denom = np.sqrt((wc * wc).sum(axis=1) * float(r @ r)) + 1e-9
-    ncc = (wc @ r) / denom
+def _best_shift(ref: F32, seq: F32) -> tuple[float, float]:
+    """Offset (sub-sample) of the row ``ref`` within the longer row ``seq`` by normalised
+    cross-correlation (means removed: OpenCV's TM_CCOEFF_NORMED), and the peak's correlation."""
+    ncc = np.asarray(cv2.matchTemplate(seq, ref, cv2.TM_CCOEFF_NORMED), dtype=np.float64).ravel()
     k = int(np.argmax(ncc))
     if k == 0 or k == len(ncc) - 1:
         # The best match at the end of the search: the true one may lie beyond it.
