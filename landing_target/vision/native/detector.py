@@ -64,8 +64,9 @@ BORDER_ERROR_RATE = 0.35
 TRACK_SEARCH_PX = 12
 TRACK_MIN_CORRELATION = 0.5
 TRACK_REACH_PX = 3.0
-import os
-STEP = float(os.environ.get('STEP', '0.25'))
+# The edge profiles' sampling step there: a third of a pixel keeps the corners as precise as
+# the search's (quarter-pixel) refinement on the benchmark descents, at three quarters the cost.
+TRACK_STEP_PX = 1.0 / 3.0
 
 
 class NativeDetector:
@@ -206,7 +207,7 @@ class NativeDetector:
             to_ideal, to_pixels = self._maps
             book = self._book
             reach = TRACK_REACH_PX
-            quads, fitted = refine_quads(image, quads, book.cells, to_ideal, to_pixels, reach, reach, STEP)
+            quads, fitted = refine_quads(image, quads, book.cells, to_ideal, to_pixels, reach, reach, TRACK_STEP_PX)
             max_errors = int(BORDER_ERROR_RATE * book.marker_size**2)
             ok, dist = confirm_markers(
                 image,

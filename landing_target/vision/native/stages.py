@@ -210,6 +210,15 @@ def warp_cells(
     return means
 
 
+def _ring_cells(g: int, k: int) -> list[int]:
+    """Flat indices (row-major in a GxG grid) of ring ``k``'s cells, corners left out."""
+    lo, hi = k, g - 1 - k
+    side = range(lo + 1, hi)
+    return [lo * g + i for i in side] + [hi * g + i for i in side] + [i * g + lo for i in side] + [
+        i * g + hi for i in side
+    ]
+
+
 def border_contrast(cell_means: F32) -> FloatArray:
     """Per candidate: median of the quiet-zone ring minus median of the black border ring.
 
@@ -219,17 +228,10 @@ def border_contrast(cell_means: F32) -> FloatArray:
     g = cell_means.shape[1]
     if len(cell_means) == 0:
         return np.zeros(0)
-
-    def ring(k: int) -> F32:
-        a = cell_means
-        lo, hi = k, g - 1 - k
-        parts = [a[:, lo, lo + 1 : hi], a[:, hi, lo + 1 : hi], a[:, lo + 1 : hi, lo], a[:, lo + 1 : hi, hi]]
-        return np.concatenate(parts, axis=1)
-
-    def median(a: F32) -> FloatArray:
-        return np.asarray(np.sort(a, axis=1)[:, a.shape[1] // 2], dtype=np.float64)
-
-    return median(ring(0)) - median(ring(1))
+    flat = cell_means.reshape(len(cell_means), g * g)
+    quiet = np.sort(flat[:, _ring_cells(g, 0)], axis=1)
+    border = np.sort(flat[:, _ring_cells(g, 1)], axis=1)
+    return np.asarray(quiet[:, quiet.shape[1] // 2] - border[:, border.shape[1] // 2], dtype=np.float64)
 
 
 def otsu_thresholds(values: F32) -> FloatArray:

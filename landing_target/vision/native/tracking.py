@@ -16,9 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
+from landing_target.vision.board import BoardSpec
 
 F32 = npt.NDArray[np.float32]
-from landing_target.vision.board import BoardSpec
 
 # A marker predicted at least this large (and well inside the image) is certain to be found;
 # missing it means the window was wrong. Smaller ones may be lost to blur without that meaning.
@@ -284,7 +284,7 @@ def _best_shift(ref: F32, seq: F32) -> tuple[float, float]:
         return float(k), -1.0
     a, b, c = float(ncc[k - 1]), float(ncc[k]), float(ncc[k + 1])
     curv = a - 2.0 * b + c
-    frac = float(np.clip(0.5 * (a - c) / curv, -0.5, 0.5)) if curv < 0.0 else 0.0
+    frac = min(max(0.5 * (a - c) / curv, -0.5), 0.5) if curv < 0.0 else 0.0
     return k + frac, b
 
 
