@@ -49,7 +49,7 @@ from landing_target.mavlink import fields as F
 from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.params import encode_param_value
 from landing_target.types import FloatArray
-from landing_target.vision.geometry import rotation_to_quaternion_wxyz
+from landing_target.vision.geometry import r_ned_body, rotation_to_quaternion_wxyz
 
 log = logging.getLogger(__name__)
 
@@ -79,16 +79,6 @@ PX4_DEFAULT_PARAMS: tuple[tuple[str, float, int], ...] = (
 )
 
 
-def r_ned_body_euler(roll: float, pitch: float, yaw: float) -> FloatArray:
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return np.asarray(rz @ ry @ rx, dtype=np.float64)
-
-
 def hover_trajectory(t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """A vehicle drifting on a 2 m circle at 10 m, yawing slowly and wobbling a few degrees.
 
@@ -102,7 +92,7 @@ def hover_trajectory(t_s: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     roll = math.radians(4.0) * math.sin(1.1 * t_s)
     pitch = math.radians(3.0) * math.sin(0.7 * t_s + 1.0)
     yaw = 0.5 + 0.2 * t_s
-    q = rotation_to_quaternion_wxyz(r_ned_body_euler(roll, pitch, yaw))
+    q = rotation_to_quaternion_wxyz(r_ned_body(roll, pitch, yaw))
     return p, v, q
 
 

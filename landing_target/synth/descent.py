@@ -17,22 +17,9 @@ from landing_target.camera.recording import RecordingWriter
 from landing_target.config.model import Config
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import FloatArray, Frame
-from landing_target.vision.geometry import r_body_cam
+from landing_target.vision.geometry import R_ENU_NED, r_body_cam, r_ned_body
 
-# ENU world <- NED: swap x/y, flip z.
-R_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-def r_ned_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
-    """Body FRD -> NED for aerospace Euler angles (yaw, then pitch, then roll)."""
-    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
-    ry = np.array([[cp, 0, sp], [0, 1.0, 0], [-sp, 0, cp]])
-    rx = np.array([[1.0, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return np.asarray(rz @ ry @ rx, dtype=np.float64)
-
+__all__ = ["R_ENU_NED", "DescentSpec", "VehiclePose", "camera_pose", "descent_poses", "r_ned_body", "write_descent"]
 
 @dataclass(frozen=True)
 class VehiclePose:
