@@ -16,10 +16,14 @@ import cv2
 from landing_target.camera.calibration import load_calibration
 from landing_target.config.model import (
     CameraConfig,
+    CaptureConfig,
     Config,
     DetectorConfig,
+    MavlinkConfig,
     MountConfig,
     PoseConfig,
+    RecordingConfig,
+    ServiceConfig,
 )
 from landing_target.config.reader import Table
 from landing_target.errors import ConfigError
@@ -50,8 +54,20 @@ def parse_config(data: dict[str, Any], file: Path) -> Config:
     board = _board(root.table("board", required=True))
     detector = _detector(root.table("detector"))
     pose = _pose(root.table("pose"))
+    mavlink = _mavlink(root.table("mavlink"))
+    service = _service(root.table("service"))
+    recording = _recording(root.table("recording"))
     root.finish()
-    return Config(file=file, camera=camera, board=board, detector=detector, pose=pose)
+    return Config(
+        file=file,
+        camera=camera,
+        board=board,
+        detector=detector,
+        pose=pose,
+        mavlink=mavlink,
+        service=service,
+        recording=recording,
+    )
 
 
 def _camera(t: Table) -> CameraConfig:
@@ -69,8 +85,21 @@ def _camera(t: Table) -> CameraConfig:
     m.finish()
     source = t.str("source", None)
     fps = t.float("fps", None, 0.0, 1000.0, min_exclusive=True)
+    loop = t.bool("loop", False)
+    c = t.table("capture")
+    fourcc = c.str("fourcc", None)
+    if fourcc is not None and (len(fourcc) != 4 or not fourcc.isascii()):
+        raise c.error("fourcc", f"expected four ASCII characters such as 'MJPG' or 'YUYV', got {fourcc!r}")
+    capture = CaptureConfig(
+        width_px=c.int("width_px", None, 16, 16384),
+        height_px=c.int("height_px", None, 16, 16384),
+        fourcc=fourcc,
+        exposure=c.float("exposure", None),
+        gain=c.float("gain", None),
+    )
+    c.finish()
     t.finish()
-    return CameraConfig(calib_path, model, scale, mount, source, fps)
+    return CameraConfig(calib_path, model, scale, mount, source, fps, loop, capture)
 
 
 def _board(t: Table) -> BoardSpec:
@@ -162,6 +191,47 @@ def _pose(t: Table) -> PoseConfig:
         max_reproj_rms_px=t.float("max_reproj_rms_px", 2.0, 0.0, 100.0, min_exclusive=True),
         ambiguity_ratio=t.float("ambiguity_ratio", 0.6, 0.0, 1.0),
         max_prior_age_s=t.float("max_prior_age_s", 1.0, 0.0, 60.0),
+    )
+    t.finish()
+    return cfg
+
+
+def _mavlink(t: Table) -> MavlinkConfig:
+    cfg = MavlinkConfig(
+        url=t.str("url", None),
+        autopilot=t.str("autopilot", "auto", choices=("auto", "ardupilot", "px4")),
+    )
+    t.finish()
+    return cfg
+
+
+def _service(t: Table) -> ServiceConfig:
+    modes = t.strs("active_modes", ServiceConfig.active_modes)
+    if not modes or any(not m.strip() for m in modes):
+        raise t.error("active_modes", f"expected a non-empty list of flight mode names, got {list(modes)}")
+    cfg = ServiceConfig(
+        activation=t.str("activation", "always", choices=("always", "modes")),
+        active_modes=tuple(m.strip().upper() for m in modes),
+        max_frame_age_s=t.float("max_frame_age_s", 0.25, 0.0, 10.0, min_exclusive=True),
+        stats_interval_s=t.float("stats_interval_s", 5.0, 0.0, 3600.0, min_exclusive=True),
+        status_interval_s=t.float("status_interval_s", 1.0, 0.0, 3600.0, min_exclusive=True),
+        camera_retry_max_s=t.float("camera_retry_max_s", 1.0, 0.0, 60.0, min_exclusive=True),
+        camera_lost_restart_s=t.float("camera_lost_restart_s", 20.0, 0.0, 3600.0),
+        debug_stream_host=t.str("debug_stream_host", "127.0.0.1"),
+        debug_stream_port=t.int("debug_stream_port", 0, 0, 65535),
+        log_file=t.path("log_file", None, must_exist=False),
+    )
+    t.finish()
+    return cfg
+
+
+def _recording(t: Table) -> RecordingConfig:
+    cfg = RecordingConfig(
+        mode=t.str("mode", "never", choices=("always", "active", "never")),
+        directory=t.path("directory", None, must_exist=False),
+        budget_mb=t.float("budget_mb", 2000.0, 1.0, 1e7),
+        segment_s=t.float("segment_s", 60.0, 1.0, 86400.0),
+        queue_frames=t.int("queue_frames", 30, 1, 1000),
     )
     t.finish()
     return cfg

@@ -30,13 +30,36 @@ class MountConfig:
 
 
 @dataclass(frozen=True)
+class CaptureConfig:
+    """How a live camera is opened (``[camera.capture]``); None leaves the driver's setting.
+
+    ``width_px``/``height_px`` default to the calibration's size. ``fourcc`` is the pixel format
+    asked of a V4L2 camera ("MJPG" keeps the camera's own JPEG bytes for recording, "YUYV" is
+    uncompressed). ``exposure`` and ``gain`` are passed to the driver as they are (their units
+    are the driver's: V4L2 exposure_time_absolute is in 100 us steps).
+    """
+
+    width_px: int | None = None
+    height_px: int | None = None
+    fourcc: str | None = None
+    exposure: float | None = None
+    gain: float | None = None
+
+
+@dataclass(frozen=True)
 class CameraConfig:
+    """``source`` is a V4L2 device ("/dev/video0" or an index), a GStreamer pipeline (it holds
+    " ! " or starts with "gst:"), "picamera2", or a recording, video file or image folder
+    (played as a live camera at its recorded rate, or at ``fps``; ``loop`` restarts it)."""
+
     calibration_file: Path
     model: CameraModel
     scale_intrinsics: bool = False
     mount: MountConfig = field(default_factory=MountConfig)
     source: str | None = None
     fps: float | None = None
+    loop: bool = False
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
 
 
 @dataclass(frozen=True)
@@ -69,6 +92,60 @@ class PoseConfig:
     max_prior_age_s: float = 1.0
 
 
+Activation = Literal["always", "modes"]
+RecordMode = Literal["always", "active", "never"]
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """``[mavlink]``: where the autopilot is (the connection strings of the link)."""
+
+    url: str | None = None
+    autopilot: Literal["auto", "ardupilot", "px4"] = "auto"
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """``[service]``: how the daemon runs.
+
+    ``activation = "modes"`` processes and sends only while the autopilot's flight mode (from
+    its HEARTBEAT) is one of ``active_modes`` (names such as "LAND", "RTL", "PRECLAND").
+    ``max_frame_age_s``: a frame older than this when its turn comes is dropped, never sent.
+    ``camera_retry_max_s``: the longest wait between attempts to reopen a lost camera.
+    ``camera_lost_restart_s``: after the camera has been gone this long, the watchdog is no
+    longer fed, so systemd restarts the service.
+    ``debug_stream_port``: 0 = off; else an annotated MJPEG stream on ``debug_stream_host``.
+    """
+
+    activation: Activation = "always"
+    active_modes: tuple[str, ...] = ("LAND", "RTL", "PRECLAND")
+    max_frame_age_s: float = 0.25
+    stats_interval_s: float = 5.0
+    status_interval_s: float = 1.0
+    camera_retry_max_s: float = 1.0
+    camera_lost_restart_s: float = 20.0
+    debug_stream_host: str = "127.0.0.1"
+    debug_stream_port: int = 0
+    log_file: Path | None = None
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    """``[recording]``: flight recordings in rotating folders under ``directory``.
+
+    ``mode``: "always", "active" (only while the service is active, see ServiceConfig) or
+    "never". ``directory`` defaults to $STATE_DIRECTORY/recordings (systemd's StateDirectory),
+    else ./recordings beside the config. Oldest folders are deleted to keep the total under
+    ``budget_mb``; a new folder is started every ``segment_s``.
+    """
+
+    mode: RecordMode = "never"
+    directory: Path | None = None
+    budget_mb: float = 2000.0
+    segment_s: float = 60.0
+    queue_frames: int = 30
+
+
 @dataclass(frozen=True)
 class Config:
     file: Path
@@ -76,3 +153,6 @@ class Config:
     board: BoardSpec
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     pose: PoseConfig = field(default_factory=PoseConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)

@@ -1,0 +1,356 @@
+"""Flight recording: frames, capture times, poses and every MAVLink packet, in rotating folders.
+
+Each folder is a recording in the format of :mod:`landing_target.camera.recording` (so
+``landing-target replay`` and :class:`~landing_target.camera.sources.RecordingSource` read it),
+plus ``poses.jsonl`` (what the pipeline found, one JSON object per frame) and ``mavlink.tlog``
+(standard .tlog: each packet preceded by its big-endian uint64 wall-clock time in microseconds).
+The camera's own JPEG bytes are stored as they came (no re-encoding); other frames as PNG.
+
+Writing happens on the recorder's own thread behind a bounded queue, so a slow SD card never
+delays a LANDING_TARGET: when the queue is full, frames are dropped and counted. Every file is
+flushed per row and fsynced about once a second, so a crash or power cut loses at most the last
+second. Folders are named by their UTC start time; the oldest are deleted to stay under the
+disk budget.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import json
+import logging
+import os
+import queue
+import shutil
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from landing_target.camera.calibration import calibration_to_dict
+from landing_target.camera.recording import RecordingWriter
+from landing_target.config.model import Config
+from landing_target.types import Frame, FrameResult
+
+log = logging.getLogger(__name__)
+
+_SYNC_INTERVAL_NS = 1_000_000_000
+_BUDGET_CHECK_NS = 5_000_000_000
+
+
+def result_to_json(result: FrameResult, sent: bool) -> dict[str, Any]:
+    """One frame's outcome as plain JSON (angles in rad, lengths in m, times in ns)."""
+    out: dict[str, Any] = {
+        "frame": result.frame_seq,
+        "t_capture_ns": result.t_capture_ns,
+        "sent": sent,
+        "marker_ids": [d.marker_id for d in result.detections],
+        "rejected_reason": result.rejected_reason,
+        "detect_ns": result.times.detect_ns,
+        "pose_ns": result.times.pose_ns,
+    }
+    if result.pose is not None:
+        out["pose"] = {
+            "rvec": [float(v) for v in result.pose.rvec],
+            "tvec_m": [float(v) for v in result.pose.tvec_m],
+            "reproj_rms_px": float(result.pose.reproj_rms_px),
+            "method": result.pose.method,
+            "marker_ids": list(result.pose.marker_ids),
+        }
+    t = result.target
+    if t is not None:
+        out["target"] = {
+            "angle_x_rad": t.angle_x_rad,
+            "angle_y_rad": t.angle_y_rad,
+            "distance_m": t.distance_m,
+            "body_frd_m": [float(v) for v in t.body_frd_m],
+            "size_x_rad": t.size_x_rad,
+            "size_y_rad": t.size_y_rad,
+            "q_body_board_wxyz": [float(v) for v in t.q_body_board_wxyz],
+        }
+    return out
+
+
+class _SyncedBinary:
+    """An append-only file flushed on every write and fsynced at most once a second."""
+
+    def __init__(self, path: Path) -> None:
+        self._fh: BinaryIO = path.open("ab")
+        self._last_sync_ns = time.monotonic_ns()
+
+    def write(self, data: bytes) -> None:
+        self._fh.write(data)
+        self._fh.flush()
+        now = time.monotonic_ns()
+        if now - self._last_sync_ns >= _SYNC_INTERVAL_NS:
+            os.fsync(self._fh.fileno())
+            self._last_sync_ns = now
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+
+
+class Segment:
+    """One recording folder being written."""
+
+    def __init__(self, folder: Path, config: Config, frame: Frame, fps: float | None) -> None:
+        self.folder = folder
+        cam = config.camera.model
+        meta = {
+            "source": "camera",
+            "camera_source": config.camera.source,
+            "fps": fps,
+            "width_px": frame.width_px,
+            "height_px": frame.height_px,
+            "config_toml": config.file.read_text(encoding="utf-8") if config.file.exists() else "",
+            "config_file": config.file.name,
+            "calibration": calibration_to_dict(cam),
+        }
+        self.writer = RecordingWriter(folder, meta)
+        self.poses = _SyncedBinary(folder / "poses.jsonl")
+        self.tlog = _SyncedBinary(folder / "mavlink.tlog")
+        self.started_ns = time.monotonic_ns()
+
+    def close(self) -> None:
+        self.writer.close()
+        self.poses.close()
+        self.tlog.close()
+
+
+def folder_size_bytes(folder: Path) -> int:
+    total = 0
+    for root, _dirs, files in os.walk(folder):
+        for name in files:
+            with contextlib.suppress(OSError):
+                total += os.stat(os.path.join(root, name)).st_size
+    return total
+
+
+def enforce_budget(directory: Path, budget_bytes: int, keep: Path | None) -> list[Path]:
+    """Delete the oldest recording folders under ``directory`` until the total fits; never
+    ``keep`` (the one being written). Returns the folders deleted."""
+    folders = sorted(p for p in directory.iterdir() if p.is_dir() and (p / "metadata.json").exists())
+    sizes = {p: folder_size_bytes(p) for p in folders}
+    total = sum(sizes.values())
+    deleted = []
+    for p in folders:
+        if total <= budget_bytes:
+            break
+        if keep is not None and p == keep:
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        total -= sizes[p]
+        deleted.append(p)
+    return deleted
+
+
+@dataclass(frozen=True)
+class RecorderStats:
+    frames_written: int
+    frames_dropped: int
+    packets_written: int
+    segments: int
+    current: str | None
+    over_budget: bool
+
+
+def default_directory(config: Config) -> Path:
+    if config.recording.directory is not None:
+        return config.recording.directory
+    state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+    if state:
+        return Path(state) / "recordings"
+    return config.file.parent / "recordings"
+
+
+class Recorder(threading.Thread):
+    """Writes what the daemon saw and said; ``enabled`` follows the recording mode."""
+
+    def __init__(self, config: Config, fps: float | None = None) -> None:
+        super().__init__(name="recorder", daemon=True)
+        self._config = config
+        self._fps = fps
+        self.directory = default_directory(config)
+        self._mode = config.recording.mode
+        self._budget_bytes = int(config.recording.budget_mb * 1e6)
+        self._segment_ns = int(config.recording.segment_s * 1e9)
+        self._frames: queue.Queue[tuple[Frame, FrameResult | None, bool]] = queue.Queue(
+            config.recording.queue_frames
+        )
+        self._packets: queue.Queue[tuple[int, bytes]] = queue.Queue(10000)
+        self._stop_event = threading.Event()
+        self._reopen = threading.Event()
+        self._wake = threading.Event()
+        self._active = self._mode == "always"
+        self._lock = threading.Lock()
+        self._segment: Segment | None = None
+        self._counter = 0
+        self._written = 0
+        self._dropped = 0
+        self._packets_written = 0
+        self._segments = 0
+        self._over_budget = False
+        self._last_budget_check_ns = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self._mode != "never"
+
+    def set_active(self, active: bool) -> None:
+        """For mode "active": record only while the service is active."""
+        if self._mode != "active" or active == self._active:
+            return
+        self._active = active
+        if not active:
+            self._reopen.set()  # close the segment; the next activation starts a new one
+            self._wake.set()
+
+    def reopen(self) -> None:
+        """Close the current folder and start a new one with the next frame (SIGHUP)."""
+        self._reopen.set()
+        self._wake.set()
+
+    def add_frame(self, frame: Frame, result: FrameResult | None, sent: bool) -> None:
+        if not self.enabled or not self._active:
+            return
+        try:
+            self._frames.put_nowait((frame, result, sent))
+        except queue.Full:
+            with self._lock:
+                self._dropped += 1
+        self._wake.set()
+
+    def add_packet(self, packet: bytes, outgoing: bool) -> None:
+        """A MAVLink packet sent (``outgoing``) or received; both go into the .tlog."""
+        if not self.enabled or not self._active:
+            return
+        usec = int(time.time() * 1e6)
+        with contextlib.suppress(queue.Full):  # a flood of packets is dropped, never queued without bound
+            self._packets.put_nowait((usec, packet))
+
+    def stats(self) -> RecorderStats:
+        with self._lock:
+            seg = self._segment
+            return RecorderStats(
+                self._written,
+                self._dropped,
+                self._packets_written,
+                self._segments,
+                str(seg.folder) if seg else None,
+                self._over_budget,
+            )
+
+    def stop(self) -> None:
+        self._stop_event.set()
+        self._wake.set()
+
+    def _close_segment(self) -> None:
+        with self._lock:
+            seg, self._segment = self._segment, None
+        if seg is not None:
+            seg.close()
+            log.info("recording closed: %s (%d frames)", seg.folder, seg.writer.frames_written)
+
+    def _open_segment(self, frame: Frame) -> Segment | None:
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+            self._counter += 1
+            folder = self.directory / f"{stamp}-{os.getpid()}-{self._counter:03d}"
+            seg = Segment(folder, self._config, frame, self._fps)
+        except OSError as exc:
+            log.error("cannot start a recording in %s: %s", self.directory, exc)
+            return None
+        with self._lock:
+            self._segment = seg
+            self._segments += 1
+        log.info("recording to %s", seg.folder)
+        self._check_budget(force=True)
+        return seg
+
+    def _check_budget(self, force: bool = False) -> None:
+        now = time.monotonic_ns()
+        if not force and now - self._last_budget_check_ns < _BUDGET_CHECK_NS:
+            return
+        self._last_budget_check_ns = now
+        keep = self._segment.folder if self._segment else None
+        try:
+            for p in enforce_budget(self.directory, self._budget_bytes, keep):
+                log.info("recording budget: deleted %s", p)
+            over = folder_size_bytes(keep) > self._budget_bytes if keep else False
+        except OSError as exc:
+            log.warning("recording budget check failed: %s", exc)
+            return
+        if over and not self._over_budget:
+            log.warning(
+                "recording %s alone exceeds the %.0f MB budget: frames are no longer stored",
+                keep,
+                self._budget_bytes / 1e6,
+            )
+        self._over_budget = over
+
+    def _write_packets(self, seg: Segment | None) -> None:
+        while True:
+            try:
+                usec, packet = self._packets.get_nowait()
+            except queue.Empty:
+                return
+            if seg is None:
+                continue
+            seg.tlog.write(struct.pack(">Q", usec) + packet)
+            with self._lock:
+                self._packets_written += 1
+
+    def _write_frame(self, frame: Frame, result: FrameResult | None, sent: bool) -> None:
+        seg = self._segment
+        if seg is not None and time.monotonic_ns() - seg.started_ns >= self._segment_ns:
+            self._close_segment()
+            seg = None
+        if seg is None:
+            seg = self._open_segment(frame)
+            if seg is None:
+                return
+        self._check_budget()
+        if self._over_budget:
+            with self._lock:
+                self._dropped += 1
+            return
+        seg.writer.write_frame(frame)
+        if result is not None:
+            seg.poses.write(json.dumps(result_to_json(result, sent), separators=(",", ":")).encode() + b"\n")
+        with self._lock:
+            self._written += 1
+
+    def run(self) -> None:
+        try:
+            while True:
+                self._wake.wait(0.5)
+                self._wake.clear()
+                if self._reopen.is_set():
+                    self._reopen.clear()
+                    self._write_packets(self._segment)
+                    self._close_segment()
+                while True:
+                    try:
+                        frame, result, sent = self._frames.get_nowait()
+                    except queue.Empty:
+                        break
+                    try:
+                        self._write_frame(frame, result, sent)
+                    except OSError as exc:
+                        log.error("recording write failed (%s); starting a new folder", exc)
+                        self._close_segment()
+                    self._write_packets(self._segment)
+                try:
+                    self._write_packets(self._segment)
+                except OSError as exc:
+                    log.error("tlog write failed: %s", exc)
+                if self._stop_event.is_set() and self._frames.empty():
+                    break
+        finally:
+            self._close_segment()
