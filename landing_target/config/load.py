@@ -197,9 +197,24 @@ def _pose(t: Table) -> PoseConfig:
 
 
 def _mavlink(t: Table) -> MavlinkConfig:
+    # Imported here: the URL grammar lives with the transport that uses it.
+    from landing_target.mavlink.url import UrlError, parse_url
+
+    url = t.str("url", None)
+    if url is not None:
+        try:
+            parse_url(url)
+        except UrlError as exc:
+            raise t.error("url", str(exc)) from exc
     cfg = MavlinkConfig(
-        url=t.str("url", None),
+        url=url,
         autopilot=t.str("autopilot", "auto", choices=("auto", "ardupilot", "px4")),
+        system_id=t.int("system_id", None, 1, 255),
+        component_id=t.int("component_id", 191, 1, 255),
+        max_frame_age_ms=t.float("max_frame_age_ms", 250.0, 0.0, 5000.0, min_exclusive=True),
+        position_valid=t.bool("position_valid", False),
+        heartbeat_rate_hz=t.float("heartbeat_rate_hz", 1.0, 0.1, 10.0),
+        state_rate_hz=t.float("state_rate_hz", 50.0, 1.0, 200.0),
     )
     t.finish()
     return cfg
@@ -212,7 +227,6 @@ def _service(t: Table) -> ServiceConfig:
     cfg = ServiceConfig(
         activation=t.str("activation", "always", choices=("always", "modes")),
         active_modes=tuple(m.strip().upper() for m in modes),
-        max_frame_age_s=t.float("max_frame_age_s", 0.25, 0.0, 10.0, min_exclusive=True),
         stats_interval_s=t.float("stats_interval_s", 5.0, 0.0, 3600.0, min_exclusive=True),
         status_interval_s=t.float("status_interval_s", 1.0, 0.0, 3600.0, min_exclusive=True),
         camera_retry_max_s=t.float("camera_retry_max_s", 1.0, 0.0, 60.0, min_exclusive=True),

@@ -94,14 +94,38 @@ class PoseConfig:
 
 Activation = Literal["always", "modes"]
 RecordMode = Literal["always", "active", "never"]
+AutopilotChoice = Literal["auto", "ardupilot", "px4"]
 
 
 @dataclass(frozen=True)
 class MavlinkConfig:
-    """``[mavlink]``: where the autopilot is (the connection strings of the link)."""
+    """The MAVLink link and how LANDING_TARGET is sent (see :mod:`landing_target.mavlink`).
+
+    * ``url``: ``serial:/dev/ttyAMA0:921600[:rtscts]``, ``udpout:HOST:PORT``, ``udpin:HOST:PORT``
+      or ``tcp:HOST:PORT``; None means no link is configured (replay can still give one).
+    * ``autopilot``: "auto" picks the encoder from the autopilot's HEARTBEAT.
+    * ``system_id``: None takes the autopilot's system id from its HEARTBEAT.
+    * ``component_id``: 191 (MAV_COMP_ID_ONBOARD_COMPUTER, the conventional companion id).
+    * ``max_frame_age_ms``: frames older than this when they reach the sender are dropped.
+    * ``position_valid``: ArduPilot only. False (the default) sends the angle form
+      (angle_x, angle_y, distance), True adds x, y, z in body FRD with position_valid = 1.
+      ArduPilot lands equally well on both (AC_PrecLand_MAVLink.cpp turns either into the same
+      unit vector), but the angle form survives a MAVLink 1 hop (a router or radio that
+      downgrades): the position form as MAVLink 1 loses its extension fields and ArduPilot then
+      takes the target as straight below, which lands metres off. PX4 always gets the
+      position form (it needs it).
+    * ``heartbeat_rate_hz``: our HEARTBEAT rate (1 Hz is what the MAVLink spec asks for).
+    * ``state_rate_hz``: the rate asked for LOCAL_POSITION_NED and ATTITUDE_QUATERNION (PX4).
+    """
 
     url: str | None = None
-    autopilot: Literal["auto", "ardupilot", "px4"] = "auto"
+    autopilot: AutopilotChoice = "auto"
+    system_id: int | None = None
+    component_id: int = 191
+    max_frame_age_ms: float = 250.0
+    position_valid: bool = False
+    heartbeat_rate_hz: float = 1.0
+    state_rate_hz: float = 50.0
 
 
 @dataclass(frozen=True)
@@ -110,7 +134,7 @@ class ServiceConfig:
 
     ``activation = "modes"`` processes and sends only while the autopilot's flight mode (from
     its HEARTBEAT) is one of ``active_modes`` (names such as "LAND", "RTL", "PRECLAND").
-    ``max_frame_age_s``: a frame older than this when its turn comes is dropped, never sent.
+    Frames older than ``[mavlink] max_frame_age_ms`` when their turn comes are dropped unsent.
     ``camera_retry_max_s``: the longest wait between attempts to reopen a lost camera.
     ``camera_lost_restart_s``: after the camera has been gone this long, the watchdog is no
     longer fed, so systemd restarts the service.
@@ -119,7 +143,6 @@ class ServiceConfig:
 
     activation: Activation = "always"
     active_modes: tuple[str, ...] = ("LAND", "RTL", "PRECLAND")
-    max_frame_age_s: float = 0.25
     stats_interval_s: float = 5.0
     status_interval_s: float = 1.0
     camera_retry_max_s: float = 1.0

@@ -277,7 +277,7 @@ class ProcessingLoop(threading.Thread):
         self._window_start_ns = now_ns
 
     def _process(self, frame: Frame, t_start: int) -> None:
-        max_age_ns = int(self._svc.max_frame_age_s * 1e9)
+        max_age_ns = int(self._cfg.mavlink.max_frame_age_ms * 1e6)
         c = self.counters
         if t_start - frame.t_capture_ns > max_age_ns:
             with self._lock:
