@@ -80,7 +80,9 @@ class MavlinkSink:
     def __init__(self, config: Config, clock: Clock, packet_hook: PacketHook | None = None) -> None:
         url = config.mavlink.url
         if not url:
-            raise ConfigError(str(config.file), "mavlink.url", "is required to run (e.g. serial:/dev/ttyAMA0:921600)")
+            raise ConfigError(
+                str(config.file), "mavlink.url", "is required to run (e.g. serial:/dev/ttyAMA0:921600)"
+            )
         try:
             parsed = parse_url(url)
         except UrlError as exc:

@@ -172,8 +172,9 @@ class ProcessingLoop(threading.Thread):
         p50, p90, _p99, _mx = percentiles_ms(lat)
         mode = self._mode or "?"
         word = "active" if self._active else "idle"
+        latency = f"latency_p50={p50:.1f}ms p90={p90:.1f}ms" if lat else "latency=-"
         return (
-            f"{word} fps={self._fps:.1f} latency_p50={p50:.1f}ms p90={p90:.1f}ms "
+            f"{word} fps={self._fps:.1f} {latency} "
             f"target={self._target_state} camera={self._capture.stats().state} link={self._link_word()} "
             f"mode={mode} sent={self.counters.sent}"
         )
@@ -324,7 +325,7 @@ class ProcessingLoop(threading.Thread):
         self._window_frames += 1
         self._set_target_state(result)
         if self._recorder is not None:
-            self._recorder.add_frame(frame, result, sent)
+            self._recorder.add_frame(frame, result, sent, timing.total_ns if sent else None)
         if self._debug_hook is not None:
             self._debug_hook(frame, result, timing)
 

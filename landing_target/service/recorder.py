@@ -40,12 +40,16 @@ _SYNC_INTERVAL_NS = 1_000_000_000
 _BUDGET_CHECK_NS = 5_000_000_000
 
 
-def result_to_json(result: FrameResult, sent: bool) -> dict[str, Any]:
-    """One frame's outcome as plain JSON (angles in rad, lengths in m, times in ns)."""
+def result_to_json(result: FrameResult, sent: bool, capture_to_send_ns: int | None = None) -> dict[str, Any]:
+    """One frame's outcome as plain JSON (angles in rad, lengths in m, times in ns).
+
+    ``sent``: a LANDING_TARGET went out for it; ``capture_to_send_ns``: capture -> bytes written.
+    """
     out: dict[str, Any] = {
         "frame": result.frame_seq,
         "t_capture_ns": result.t_capture_ns,
         "sent": sent,
+        "capture_to_send_ns": capture_to_send_ns,
         "marker_ids": [d.marker_id for d in result.detections],
         "rejected_reason": result.rejected_reason,
         "detect_ns": result.times.detect_ns,
@@ -179,7 +183,7 @@ class Recorder(threading.Thread):
         self._mode = config.recording.mode
         self._budget_bytes = int(config.recording.budget_mb * 1e6)
         self._segment_ns = int(config.recording.segment_s * 1e9)
-        self._frames: queue.Queue[tuple[Frame, FrameResult | None, bool]] = queue.Queue(
+        self._frames: queue.Queue[tuple[Frame, FrameResult | None, bool, int | None]] = queue.Queue(
             config.recording.queue_frames
         )
         self._packets: queue.Queue[tuple[int, bytes]] = queue.Queue(10000)
@@ -215,11 +219,13 @@ class Recorder(threading.Thread):
         self._reopen.set()
         self._wake.set()
 
-    def add_frame(self, frame: Frame, result: FrameResult | None, sent: bool) -> None:
+    def add_frame(
+        self, frame: Frame, result: FrameResult | None, sent: bool, capture_to_send_ns: int | None = None
+    ) -> None:
         if not self.enabled or not self._active:
             return
         try:
-            self._frames.put_nowait((frame, result, sent))
+            self._frames.put_nowait((frame, result, sent, capture_to_send_ns))
         except queue.Full:
             with self._lock:
                 self._dropped += 1
@@ -306,7 +312,9 @@ class Recorder(threading.Thread):
             with self._lock:
                 self._packets_written += 1
 
-    def _write_frame(self, frame: Frame, result: FrameResult | None, sent: bool) -> None:
+    def _write_frame(
+        self, frame: Frame, result: FrameResult | None, sent: bool, latency_ns: int | None
+    ) -> None:
         seg = self._segment
         if seg is not None and time.monotonic_ns() - seg.started_ns >= self._segment_ns:
             self._close_segment()
@@ -322,7 +330,9 @@ class Recorder(threading.Thread):
             return
         seg.writer.write_frame(frame)
         if result is not None:
-            seg.poses.write(json.dumps(result_to_json(result, sent), separators=(",", ":")).encode() + b"\n")
+            seg.poses.write(
+                json.dumps(result_to_json(result, sent, latency_ns), separators=(",", ":")).encode() + b"\n"
+            )
         with self._lock:
             self._written += 1
 
@@ -337,11 +347,11 @@ class Recorder(threading.Thread):
                     self._close_segment()
                 while True:
                     try:
-                        frame, result, sent = self._frames.get_nowait()
+                        frame, result, sent, latency_ns = self._frames.get_nowait()
                     except queue.Empty:
                         break
                     try:
-                        self._write_frame(frame, result, sent)
+                        self._write_frame(frame, result, sent, latency_ns)
                     except OSError as exc:
                         log.error("recording write failed (%s); starting a new folder", exc)
                         self._close_segment()
