@@ -4,6 +4,7 @@ daemon as a real subprocess."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -12,30 +13,52 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
+
+from landing_target.camera import recording
+from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
 from landing_target.synth.descent import DescentSpec, write_descent
+from landing_target.types import Frame
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 
 
-def make_flight(out: Path, frames: int, fps: float = 30.0, start_alt_m: float = 6.0, end_alt_m: float = 1.2) -> Path:
-    """A synthetic descent at 1280x720 (the shipped calibration) written as a recording."""
+def make_flight(
+    out: Path, frames: int, fps: float = 30.0, start_alt_m: float = 6.0, end_alt_m: float = 1.2, jpeg: bool = True
+) -> Path:
+    """A synthetic descent at 1280x720 (the shipped calibration) written as a recording.
+
+    With ``jpeg`` the frames are stored as JPEG, as an MJPEG USB camera delivers them (and the
+    daemon then records those bytes unchanged).
+    """
     config = load_config(CONFIGS / "nested_pad.toml")
-    write_descent(
-        config,
-        DescentSpec(frames=frames, fps=fps, start_alt_m=start_alt_m, end_alt_m=end_alt_m, seed=3),
-        out,
-        supersample=1,
-    )
+    spec = DescentSpec(frames=frames, fps=fps, start_alt_m=start_alt_m, end_alt_m=end_alt_m, seed=3)
+    if not jpeg:
+        write_descent(config, spec, out, supersample=1)
+        return out
+    png = out.with_name(out.name + "-png")
+    write_descent(config, spec, png, supersample=1)
+    meta = recording.read_metadata(png)
+    meta = {k: v for k, v in meta.items() if k not in ("format", "version", "created_utc")}
+    with recording.RecordingWriter(out, meta) as writer:
+        for frame in RecordingSource(png):
+            ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            assert ok
+            data = buf.tobytes()
+            image = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+            writer.write_frame(Frame(image, frame.t_capture_ns, frame.seq, data, ".jpg"))
+    shutil.rmtree(png)
     return out
 
 
-def write_config(folder: Path, source: Path | str, url: str, extra: str = "") -> Path:
+def write_config(folder: Path, source: Path | str, url: str, extra: str = "", loop: bool = False) -> Path:
     """nested_pad.toml with a camera source, a MAVLink url and extra TOML appended."""
     text = (CONFIGS / "nested_pad.toml").read_text(encoding="utf-8")
     calib = (CONFIGS / "camera_1280x720.yaml").resolve()
-    text = text.replace('calibration = "camera_1280x720.yaml"', f'calibration = "{calib}"\nsource = "{source}"')
+    camera = f'calibration = "{calib}"\nsource = "{source}"\nloop = {"true" if loop else "false"}'
+    text = text.replace('calibration = "camera_1280x720.yaml"', camera)
     text += f'\n[mavlink]\nurl = "{url}"\n' + extra
     path = folder / "config.toml"
     path.write_text(text, encoding="utf-8")

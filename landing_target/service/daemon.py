@@ -101,9 +101,9 @@ class Daemon:
             while not stop.wait(0.1):
                 if hup is not None and hup.is_set():
                     hup.clear()
-                    log.warning("SIGHUP: reopening log and recording files")
                     if on_hup is not None:
                         on_hup()
+                    log.warning("SIGHUP: log reopened; starting a new recording folder")
                     if self.recorder is not None:
                         self.recorder.reopen()
                 if not loop.is_alive():
