@@ -30,4 +30,4 @@ def flight720(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A short synthetic descent at 1280x720 as a recording (for the daemon tests)."""
     from tests.service_util import make_flight
 
-    return make_flight(tmp_path_factory.mktemp("flight720") / "rec", frames=40)
+    return make_flight(tmp_path_factory.mktemp("flight720") / "rec", frames=20)

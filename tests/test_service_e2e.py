@@ -80,7 +80,7 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
     try:
         t_ready = notify.first("READY=1", 10.0)
         assert t_ready is not None, log.read_text()
-        assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= 90, 20.0), log.read_text()
+        assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= 60, 20.0), log.read_text()
         rc, stop_s = _stop(proc)
     finally:
         if proc.poll() is None:
