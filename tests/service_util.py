@@ -26,7 +26,12 @@ CONFIGS = ROOT / "configs"
 
 
 def make_flight(
-    out: Path, frames: int, fps: float = 30.0, start_alt_m: float = 6.0, end_alt_m: float = 1.2, jpeg: bool = True
+    out: Path,
+    frames: int,
+    fps: float = 30.0,
+    start_alt_m: float = 6.0,
+    end_alt_m: float = 1.2,
+    jpeg: bool = True,
 ) -> Path:
     """A synthetic descent at 1280x720 (the shipped calibration) written as a recording.
 
@@ -102,7 +107,9 @@ class NotifyListener:
             self.messages.append((time.monotonic(), data.decode()))
 
     def with_field(self, prefix: str) -> list[tuple[float, str]]:
-        return [(t, m) for t, m in list(self.messages) if any(line.startswith(prefix) for line in m.split("\n"))]
+        return [
+            (t, m) for t, m in list(self.messages) if any(line.startswith(prefix) for line in m.split("\n"))
+        ]
 
     def first(self, prefix: str, timeout_s: float) -> float | None:
         end = time.monotonic() + timeout_s

@@ -4,12 +4,14 @@ real NOTIFY_SOCKET, real signals."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import shutil
 import signal
 import statistics
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -20,8 +22,8 @@ from landing_target.camera import recording
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
 from landing_target.mavlink.sim_autopilot import SimAutopilot
-from landing_target.pipeline import Pipeline
-from tests.service_util import NotifyListener, start_daemon, wait_for, write_config
+from landing_target.replay import replay, result_to_json
+from tests.service_util import ROOT, NotifyListener, start_daemon, wait_for, write_config
 
 
 def sim_on_pty(tmp_path: Path) -> SimAutopilot:
@@ -44,22 +46,30 @@ def _stop(proc: subprocess.Popen[bytes], sig: int = signal.SIGTERM) -> tuple[int
     return rc, time.monotonic() - t0
 
 
-def _assert_replays(folder: Path, config_path: Path) -> int:
-    """The recording reads back and the pipeline finds the same poses in it as it did live."""
-    config = load_config(config_path)
-    live = {p["frame"]: p for p in _poses(folder)}
-    pipeline = Pipeline(config)
-    n = 0
-    for frame in RecordingSource(folder):
-        result = pipeline.process(frame)
-        rec = live.get(frame.seq)
-        assert rec is not None, f"frame {frame.seq} has no poses.jsonl row"
-        assert rec["t_capture_ns"] == frame.t_capture_ns
-        if result.pose is not None and "pose" in rec:
-            assert np.allclose(result.pose.tvec_m, rec["pose"]["tvec_m"], atol=1e-6)  # type: ignore[index]
-        assert (result.pose is None) == ("pose" not in rec)
-        n += 1
-    return n
+def _assert_replays(folder: Path, config_path: Path, cli: bool = False) -> int:
+    """The recording replays (``landing-target replay``, or its function) to the same poses the
+    live run found, frame by frame."""
+    live = _poses(folder)
+    if cli:
+        out = folder.parent / f"{folder.name}.replay.jsonl"
+        proc = subprocess.run(
+            [sys.executable, "-m", "landing_target", "replay", str(folder), "--config", str(config_path),
+             "--json-out", str(out)],
+            cwd=ROOT, capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        replayed = [json.loads(line) for line in out.read_text().splitlines()]
+    else:
+        config = load_config(config_path)
+        replayed = [result_to_json(r) for r in replay(config, RecordingSource(folder))]
+    assert len(replayed) == len(live)
+    for got, rec in zip(replayed, live, strict=True):
+        assert got["frame"] == rec["frame"] and got["markers"] == rec["markers"]
+        assert (got["target"] is None) == (rec["target"] is None), (got, rec)
+        if got["target"] is not None:
+            assert np.allclose(got["target"]["camera_xyz_m"], rec["target"]["camera_xyz_m"], atol=1e-5)
+            assert got["target"]["angle_x_rad"] == pytest.approx(rec["target"]["angle_x_rad"], abs=1e-6)
+    return len(live)
 
 
 def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path, flight720: Path) -> None:
@@ -94,7 +104,7 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
 
     lts = sim.messages("LANDING_TARGET")
     usecs = [r.msg.time_usec for r in lts]
-    assert all(b > a for a, b in zip(usecs, usecs[1:], strict=False)), "strictly increasing time_usec"
+    assert all(b > a for a, b in itertools.pairwise(usecs)), "strictly increasing time_usec"
     ages_ms = [(r.t_ns - r.msg.time_usec * 1000) / 1e6 for r in lts]
     assert max(ages_ms) < 250.0, "no stale frame was ever sent"
     assert all(r.msg.frame == 12 and r.msg.distance > 0 for r in lts)
@@ -106,7 +116,9 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
     # one LANDING_TARGET per frame with a pose, once the autopilot is known
     assert sorted(int(p["t_capture_ns"]) // 1000 for p in sent) == usecs
     first_sent = min(int(p["t_capture_ns"]) for p in sent)
-    unsent_with_pose = [p for p in poses if "target" in p and not p["sent"] and int(p["t_capture_ns"]) > first_sent]
+    unsent_with_pose = [
+        p for p in poses if p["target"] and not p["sent"] and int(p["t_capture_ns"]) > first_sent
+    ]
     assert unsent_with_pose == []
     latencies_ms = [int(p["capture_to_send_ns"]) / 1e6 for p in sent]
     median_ms = statistics.median(latencies_ms)
@@ -116,8 +128,13 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
         f"median {statistics.median(ages_ms):.2f} ms, max {max(ages_ms):.1f} ms; stop took {stop_s:.2f} s"
     )
     # What the daemon adds to the pipeline's own detection time, always small.
-    overhead_ms = [(int(p["capture_to_send_ns"]) - int(p["detect_ns"]) - int(p["pose_ns"])) / 1e6 for p in sent]
-    print(f"daemon overhead (capture->bytes written minus detect+pose) median {statistics.median(overhead_ms):.2f} ms")
+    overhead_ms = [
+        int(p["capture_to_send_ns"]) / 1e6 - p["times_ms"]["detect"] - p["times_ms"]["pose"]  # type: ignore[index]
+        for p in sent
+    ]
+    print(
+        f"daemon overhead (capture->bytes written minus detect+pose) median {statistics.median(overhead_ms):.2f} ms"
+    )
     assert statistics.median(overhead_ms) < 3.0
     # The absolute figure is only meaningful on a machine that is not overloaded by other jobs.
     if load_at_start < (os.cpu_count() or 1):
@@ -125,7 +142,7 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
     else:
         print(f"load average {load_at_start:.1f} on {os.cpu_count()} cores: the 10 ms figure is not asserted")
     assert len(sim.messages("HEARTBEAT")) >= 1
-    assert _assert_replays(folders[0], config) == len(poses)
+    assert _assert_replays(folders[0], config, cli=True) == len(poses)
 
 
 def test_faults_in_one_run_camera_gone_serial_gone_then_sigterm(tmp_path: Path, flight720: Path) -> None:
@@ -206,11 +223,11 @@ def test_faults_in_one_run_camera_gone_serial_gone_then_sigterm(tmp_path: Path, 
 
 def test_bad_config_is_one_line_and_exit_2(tmp_path: Path, flight720: Path) -> None:
     cases = {
-        "no_url": write_config(tmp_path, flight720, "serial:/dev/null:57600").read_text().replace(
-            'url = "serial:/dev/null:57600"', ""
-        ),
+        "no_url": write_config(tmp_path, flight720, "serial:/dev/null:57600")
+        .read_text()
+        .replace('url = "serial:/dev/null:57600"', ""),
         "bad_key": write_config(tmp_path, flight720, "serial:/dev/null:57600").read_text()
-        + "[service]\nactivation = \"sometimes\"\n",
+        + '[service]\nactivation = "sometimes"\n',
         "no_camera": write_config(tmp_path, tmp_path / "missing", "serial:/dev/null:57600").read_text(),
     }
     for name, text in cases.items():
@@ -227,7 +244,11 @@ def test_sigkill_loses_at_most_the_last_second_and_sighup_rotates(tmp_path: Path
     sim = sim_on_pty(tmp_path)
     sim.start()
     config = write_config(
-        tmp_path, flight720, sim.url, f'[recording]\nmode = "always"\ndirectory = "{tmp_path / "recs"}"\n', loop=True
+        tmp_path,
+        flight720,
+        sim.url,
+        f'[recording]\nmode = "always"\ndirectory = "{tmp_path / "recs"}"\n',
+        loop=True,
     )
     log = tmp_path / "daemon.log"
     proc = start_daemon(config, {}, log, "--log-file", str(tmp_path / "service.log"))

@@ -3,6 +3,7 @@ capture thread's newest-frame slot, stale drops, corrupt frames and a camera tha
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from pathlib import Path
@@ -151,7 +152,7 @@ def test_capture_thread_drops_stale_frames_and_recovers_the_camera(tmp_path: Pat
             assert f is not None
             seqs.append(f.seq)
             assert time.monotonic_ns() - f.t_capture_ns < 30_000_000, "always the newest frame"
-        assert all(b > a + 1 for a, b in zip(seqs, seqs[1:], strict=False))
+        assert all(b > a + 1 for a, b in itertools.pairwise(seqs))
         assert cap.stats().stale_dropped > 50
         rec.rename(tmp_path / "unplugged")
         assert _wait(lambda: cap.stats().state == "lost", 1.0)

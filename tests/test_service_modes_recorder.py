@@ -85,11 +85,13 @@ def test_recorder_writes_a_replayable_folder_with_tlog(tmp_path: Path, flight: P
     assert len(poses) == len(results)
     for p, r in zip(poses, results, strict=True):
         assert p["t_capture_ns"] == r.t_capture_ns
-        if r.pose is not None:
-            assert np.allclose(p["pose"]["tvec_m"], r.pose.tvec_m)
+        assert p["sent"] == (r.target is not None)
+        if r.target is not None:
+            assert np.allclose(p["target"]["camera_xyz_m"], r.target.camera_xyz_m, atol=1e-6)
     # the same poses again from the recording
     again = [Pipeline(config).process(f) for f in RecordingSource(out)][:1]
-    assert again[0].pose is not None and np.allclose(again[0].pose.tvec_m, poses[0]["pose"]["tvec_m"])
+    assert again[0].target is not None
+    assert np.allclose(again[0].target.camera_xyz_m, poses[0]["target"]["camera_xyz_m"], atol=1e-6)
     tlog = mavutil.mavlink_connection(str(out / "mavlink.tlog"))
     hbs = []
     while (m := tlog.recv_match(type="HEARTBEAT")) is not None:

@@ -40,7 +40,9 @@ def test_systemd_analyze_verify_and_security(tmp_path: Path) -> None:
             "ExecStart=/opt/landing-target/venv/bin/landing-target", "ExecStart=/usr/bin/env landing-target"
         )
     )
-    verify = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
+    verify = subprocess.run(
+        ["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60
+    )
     assert verify.returncode == 0 and verify.stderr.strip() == "", verify.stderr
     sec = subprocess.run(
         ["systemd-analyze", "security", "--offline=true", "--no-pager", str(unit)],

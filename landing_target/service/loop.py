@@ -333,19 +333,20 @@ class ProcessingLoop(threading.Thread):
         try:
             while not self._stop_event.is_set():
                 frame = self._capture.slot.take(0.05)
-                now = self._clock.monotonic_ns()
-                self._handle_camera_events()
-                self._update_link(now)
                 if frame is not None:
+                    # The frame first: servicing the link (reading, heartbeats) waits until the
+                    # LANDING_TARGET is out, so it never adds to the latency.
                     with self._lock:
                         self.counters.frames_in += 1
                     self._fps_frames += 1
                     try:
-                        self._process(frame, now)
+                        self._process(frame, self._clock.monotonic_ns())
                     except Exception:  # one bad frame must not end the flight's service
                         with self._lock:
                             self.counters.errors += 1
                         log.exception("frame %d failed", frame.seq)
+                self._handle_camera_events()
+                self._update_link(self._clock.monotonic_ns())
                 self._tick(self._clock.monotonic_ns())
         finally:
             self._log_window(self._clock.monotonic_ns())

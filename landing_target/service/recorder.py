@@ -2,7 +2,7 @@
 
 Each folder is a recording in the format of :mod:`landing_target.camera.recording` (so
 ``landing-target replay`` and :class:`~landing_target.camera.sources.RecordingSource` read it),
-plus ``poses.jsonl`` (what the pipeline found, one JSON object per frame) and ``mavlink.tlog``
+plus ``poses.jsonl`` (what the pipeline found, one JSON object per frame in the replay format) and ``mavlink.tlog``
 (standard .tlog: each packet preceded by its big-endian uint64 wall-clock time in microseconds).
 The camera's own JPEG bytes are stored as they came (no re-encoding); other frames as PNG.
 
@@ -32,6 +32,7 @@ from typing import Any, BinaryIO
 from landing_target.camera.calibration import calibration_to_dict
 from landing_target.camera.recording import RecordingWriter
 from landing_target.config.model import Config
+from landing_target.replay import result_to_json as replay_json
 from landing_target.types import Frame, FrameResult
 
 log = logging.getLogger(__name__)
@@ -40,40 +41,14 @@ _SYNC_INTERVAL_NS = 1_000_000_000
 _BUDGET_CHECK_NS = 5_000_000_000
 
 
-def result_to_json(result: FrameResult, sent: bool, capture_to_send_ns: int | None = None) -> dict[str, Any]:
-    """One frame's outcome as plain JSON (angles in rad, lengths in m, times in ns).
-
-    ``sent``: a LANDING_TARGET went out for it; ``capture_to_send_ns``: capture -> bytes written.
-    """
-    out: dict[str, Any] = {
-        "frame": result.frame_seq,
-        "t_capture_ns": result.t_capture_ns,
-        "sent": sent,
-        "capture_to_send_ns": capture_to_send_ns,
-        "marker_ids": [d.marker_id for d in result.detections],
-        "rejected_reason": result.rejected_reason,
-        "detect_ns": result.times.detect_ns,
-        "pose_ns": result.times.pose_ns,
-    }
-    if result.pose is not None:
-        out["pose"] = {
-            "rvec": [float(v) for v in result.pose.rvec],
-            "tvec_m": [float(v) for v in result.pose.tvec_m],
-            "reproj_rms_px": float(result.pose.reproj_rms_px),
-            "method": result.pose.method,
-            "marker_ids": list(result.pose.marker_ids),
-        }
-    t = result.target
-    if t is not None:
-        out["target"] = {
-            "angle_x_rad": t.angle_x_rad,
-            "angle_y_rad": t.angle_y_rad,
-            "distance_m": t.distance_m,
-            "body_frd_m": [float(v) for v in t.body_frd_m],
-            "size_x_rad": t.size_x_rad,
-            "size_y_rad": t.size_y_rad,
-            "q_body_board_wxyz": [float(v) for v in t.q_body_board_wxyz],
-        }
+def frame_record(result: FrameResult, sent: bool, capture_to_send_ns: int | None = None) -> dict[str, Any]:
+    """One frame's line in poses.jsonl: the replay format (what ``landing-target replay`` prints
+    for the same frame) plus what only the live run knows: the exact ``t_capture_ns``, whether a
+    LANDING_TARGET was ``sent`` and ``capture_to_send_ns`` (capture -> bytes written)."""
+    out = replay_json(result)
+    out["t_capture_ns"] = result.t_capture_ns
+    out["sent"] = sent
+    out["capture_to_send_ns"] = capture_to_send_ns
     return out
 
 
@@ -331,7 +306,7 @@ class Recorder(threading.Thread):
         seg.writer.write_frame(frame)
         if result is not None:
             seg.poses.write(
-                json.dumps(result_to_json(result, sent, latency_ns), separators=(",", ":")).encode() + b"\n"
+                json.dumps(frame_record(result, sent, latency_ns), separators=(",", ":")).encode() + b"\n"
             )
         with self._lock:
             self._written += 1
