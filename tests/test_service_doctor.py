@@ -1,0 +1,58 @@
+"""``landing-target doctor`` against a recorded flight as the camera and the simulated autopilot."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from landing_target.mavlink.sim_autopilot import SimAutopilot
+from tests.service_util import ROOT, write_config
+
+
+def _doctor(config: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "landing_target", "doctor", "--config", str(config), "--seconds", "1",
+         "--link-timeout", "3"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+
+
+def _rows(out: str) -> dict[str, str]:
+    rows = {}
+    for line in out.splitlines()[2:]:
+        parts = line.split()
+        for verdict in ("PASS", "WARN", "FAIL", "SKIP"):
+            if verdict in parts:
+                i = parts.index(verdict)
+                rows.setdefault(" ".join(parts[:i]), verdict)
+                break
+    return rows
+
+
+def test_doctor_passes_with_camera_board_and_autopilot(tmp_path: Path, flight720: Path) -> None:
+    (tmp_path / "dev").mkdir()
+    with SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev") as sim:
+        sim.start()
+        config = write_config(
+            tmp_path,
+            flight720,
+            sim.url,
+            f'[recording]\nmode = "always"\ndirectory = "{tmp_path / "r"}"\nbudget_mb = 10\n',
+        )
+        proc = _doctor(config)
+    rows = _rows(proc.stdout)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for name in ("camera opens", "camera frame rate", "calibration size", "board in view", "link opens",
+                 "autopilot", "recording disk"):  # fmt: skip
+        assert rows.get(name) == "PASS", (name, proc.stdout)
+    assert "all checks passed" in proc.stdout
+
+
+def test_doctor_fails_without_an_autopilot(tmp_path: Path, flight720: Path) -> None:
+    config = write_config(tmp_path, flight720, f"serial:{tmp_path / 'ttyNone'}:115200")
+    proc = _doctor(config)
+    rows = _rows(proc.stdout)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert rows["camera opens"] == "PASS" and rows["link opens"] == "FAIL" and rows["autopilot"] == "FAIL"
+    assert rows["recording disk"] == "SKIP"
