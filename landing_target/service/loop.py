@@ -130,6 +130,7 @@ class ProcessingLoop(threading.Thread):
         self._ready = False
         self._last_status_ns = 0
         self._last_error = ""
+        self._last_processed_ns: int | None = None
         self.ready_at_ns: int | None = None
 
     # -- called from other threads ------------------------------------------------------------
@@ -290,6 +291,15 @@ class ProcessingLoop(threading.Thread):
             if self._recorder is not None:
                 self._recorder.add_frame(frame, None, False)
             return
+        # The same rule as replay: after a gap (or a clock step back) the previous pose and the
+        # detector's tracking region say nothing about this frame. It also makes a recording
+        # replay to exactly the poses found live.
+        last = self._last_processed_ns
+        if last is not None and (
+            frame.t_capture_ns <= last or frame.t_capture_ns - last > self._cfg.pose.max_prior_age_s * 1e9
+        ):
+            self._pipeline.reset()
+        self._last_processed_ns = frame.t_capture_ns
         try:
             result = self._pipeline.process(frame)
         except InputError as exc:  # a frame of the wrong size, for one
