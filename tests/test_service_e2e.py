@@ -242,6 +242,12 @@ def test_bad_config_is_one_line_and_exit_2(tmp_path: Path, flight720: Path) -> N
         assert proc.wait(20) == 2, (name, log.read_text())
         lines = log.read_text().strip().splitlines()
         assert len(lines) == 1 and "config error" in lines[0] and str(path) in lines[0], (name, lines)
+    good = write_config(tmp_path, flight720, "serial:/dev/null:57600")
+    log = tmp_path / "logfile.log"
+    proc = start_daemon(good, {}, log, "--log-file", str(tmp_path / "no" / "such" / "dir.log"))
+    assert proc.wait(20) == 2
+    lines = log.read_text().strip().splitlines()
+    assert len(lines) == 1 and "--log-file" in lines[0] and "cannot open log file" in lines[0], lines
 
 
 def test_sigkill_loses_at_most_the_last_second_and_sighup_rotates(tmp_path: Path, flight720: Path) -> None:

@@ -12,19 +12,30 @@ from types import FrameType
 from typing import Any
 
 from landing_target.config import load_config
+from landing_target.errors import ConfigError
 
 EXIT_OK = 0
+EXIT_FAILURE = 1
 
 
 class _LogFile:
     """A log file that SIGHUP reopens (after logrotate moved it)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, origin: str) -> None:
         self._path = path
         self._handler: logging.Handler | None = None
-        self.open()
+        try:
+            self._open()
+        except OSError as exc:
+            raise ConfigError(origin, "", f"cannot open log file {path} ({exc.strerror})") from exc
 
     def open(self) -> None:
+        try:
+            self._open()
+        except OSError as exc:  # keep logging to the old file (and the journal)
+            logging.getLogger(__name__).error("cannot reopen log file %s: %s", self._path, exc.strerror)
+
+    def _open(self) -> None:
         root = logging.getLogger()
         handler = logging.FileHandler(self._path, encoding="utf-8")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
@@ -53,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     if root.level > logging.INFO:
         root.setLevel(logging.INFO)
     log_path = args.log_file or config.service.log_file
-    log_file = _LogFile(log_path) if log_path is not None else None
+    origin = "--log-file" if args.log_file else f"{config.file}: service.log_file"
+    log_file = _LogFile(log_path, origin) if log_path is not None else None
 
     stop = threading.Event()
     hup = threading.Event()
@@ -70,5 +82,6 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_stop)
     signal.signal(signal.SIGHUP, on_hup)
     daemon = Daemon(config)
-    daemon.run(stop, hup, on_hup=log_file.open if log_file is not None else None)
-    return EXIT_OK
+    summary = daemon.run(stop, hup, on_hup=log_file.open if log_file is not None else None)
+    # An internal failure exits non-zero, so systemd's Restart=on-failure starts it again.
+    return EXIT_FAILURE if summary.failed else EXIT_OK

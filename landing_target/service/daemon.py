@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from landing_target.camera.live import LiveSource, SourceSpec, check_source, open_live_source
 from landing_target.clock import Clock, SystemClock
 from landing_target.config.model import Config
+from landing_target.errors import ConfigError
 from landing_target.pipeline import Pipeline
 from landing_target.service.capture import CaptureThread
 from landing_target.service.link import open_sink
@@ -35,6 +36,7 @@ class RunSummary:
     camera_corrupt: int
     camera_losses: int
     recorded_frames: int
+    failed: bool = False  # ended by an internal failure, not by a stop request
 
 
 SinkFactory = Callable[[Config, Clock, Callable[[bytes, bool], None] | None], TargetSink]
@@ -73,12 +75,18 @@ class Daemon:
         notifier = Notifier(self._environ)
         pipeline = Pipeline(self.config)
         debug = None
-        if self.config.service.debug_stream_port:
+        svc = self.config.service
+        if svc.debug_stream_port:
             from landing_target.service.debug_stream import DebugStream
 
-            debug = DebugStream(
-                self.config, self.config.service.debug_stream_host, self.config.service.debug_stream_port
-            )
+            try:
+                debug = DebugStream(self.config, svc.debug_stream_host, svc.debug_stream_port)
+            except OSError as exc:
+                raise ConfigError(
+                    str(self.config.file),
+                    "service.debug_stream_port",
+                    f"cannot listen on {svc.debug_stream_host}:{svc.debug_stream_port} ({exc.strerror})",
+                ) from exc
         capture = CaptureThread(
             self._open_camera,
             self.clock,
@@ -97,6 +105,7 @@ class Daemon:
         loop.start()
         capture.start()
         log.info("running: camera %s, link %s", self.config.camera.source, self.config.mavlink.url)
+        failed = False
         try:
             while not stop.wait(0.1):
                 if hup is not None and hup.is_set():
@@ -108,6 +117,7 @@ class Daemon:
                         self.recorder.reopen()
                 if not loop.is_alive():
                     log.error("processing thread ended unexpectedly")
+                    failed = True
                     break
         finally:
             notifier.stopping()
@@ -134,6 +144,7 @@ class Daemon:
             cs.corrupt,
             cs.losses,
             rs.frames_written if rs else 0,
+            failed,
         )
         log.warning(
             "stopped: %d frames, %d with a pose, %d LANDING_TARGET sent, %d stale dropped, %d corrupt, "

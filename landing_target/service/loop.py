@@ -178,6 +178,7 @@ class ProcessingLoop(threading.Thread):
             f"{word} fps={self._fps:.1f} {latency} "
             f"target={self._target_state} camera={self._capture.stats().state} link={self._link_word()} "
             f"mode={mode} sent={self.counters.sent}"
+            + (f" errors={self.counters.errors}" if self.counters.errors else "")
         )
 
     def _handle_camera_events(self) -> None:
