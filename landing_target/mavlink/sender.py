@@ -34,13 +34,14 @@ from typing import cast
 
 from landing_target.clock import Clock, SystemClock
 from landing_target.config.model import AutopilotChoice, MavlinkConfig
+from landing_target.errors import ConfigError
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
 from landing_target.mavlink.encode_ardupilot import encode_ardupilot
 from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
-from landing_target.mavlink.url import UrlError
+from landing_target.mavlink.url import UrlError, parse_url
 from landing_target.types import FrameResult
 
 log = logging.getLogger(__name__)
@@ -60,6 +61,7 @@ DROP_REASONS = (
     "write_failed",
 )
 _LATENCY_SAMPLES_FOR_LAG_CHECK = 60
+_SUMMARY_PERIOD_NS = 10_000_000_000
 
 
 @dataclass(frozen=True)
@@ -88,7 +90,11 @@ class TargetSender:
     ) -> None:
         the_url = url or config.url
         if the_url is None:
-            raise UrlError("no MAVLink url: set [mavlink] url in the config or pass one")
+            raise ConfigError("[mavlink]", "url", "no MAVLink url: set [mavlink] url in the config or pass one")
+        try:
+            parse_url(the_url)
+        except UrlError as exc:
+            raise ConfigError("[mavlink]", "url", str(exc)) from exc
         self.config = config
         self.clock: Clock = clock if clock is not None else SystemClock()
         self.max_age_ns = int(config.max_frame_age_ms * 1e6)
@@ -103,11 +109,16 @@ class TargetSender:
         self._age_ns: deque[int] = deque(maxlen=latency_window)
         self._lag_checked = False
         self.last_fields: LandingTargetFields | None = None
+        self._summary_at_ns: int | None = None
+        self._summarised: Counter[str] = Counter()
+        self._summarised_sent = 0
 
     # -- the two calls of the main loop ----------------------------------------------------------
     def poll(self, now_ns: int | None = None) -> None:
         """Service the link: read, answer, heartbeat, retry. Never raises for link trouble."""
-        self.component.poll(self.clock.monotonic_ns() if now_ns is None else now_ns)
+        now = self.clock.monotonic_ns() if now_ns is None else now_ns
+        self.component.poll(now)
+        self._maybe_summarise(now)
         if (
             not self._lag_checked
             and len(self._age_ns) >= _LATENCY_SAMPLES_FOR_LAG_CHECK
@@ -160,6 +171,24 @@ class TargetSender:
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
+
+    def _maybe_summarise(self, now: int) -> None:
+        """Every 10 s, one line with what was dropped since the last line (if anything was)."""
+        if self._summary_at_ns is None:
+            self._summary_at_ns = now + _SUMMARY_PERIOD_NS
+            return
+        if now < self._summary_at_ns:
+            return
+        self._summary_at_ns = now + _SUMMARY_PERIOD_NS
+        new = self._dropped - self._summarised
+        if new:
+            self._summarised = Counter(self._dropped)
+            log.info(
+                "LANDING_TARGET in the last 10 s: %d sent, dropped %s",
+                self.sent - self._summarised_sent,
+                ", ".join(f"{r}={n}" for r, n in sorted(new.items())),
+            )
+        self._summarised_sent = self.sent
 
     def _drop(self, reason: str, detail: str = "") -> bool:
         self._dropped[reason] += 1
@@ -225,9 +254,6 @@ def open_sender(
     ``autopilot`` raise :class:`~landing_target.errors.ConfigError` naming the argument.
     """
     from dataclasses import replace
-
-    from landing_target.errors import ConfigError
-    from landing_target.mavlink.url import parse_url
 
     if autopilot is not None and autopilot not in ("auto", "ardupilot", "px4"):
         raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of auto, ardupilot, px4")
