@@ -136,3 +136,23 @@ def test_reopen_starts_a_new_folder_and_active_mode_gates(tmp_path: Path, flight
     assert len(folders) == 2, folders
     assert [[e.frame for e in recording.read_frame_entries(f)] for f in folders] == [[1], [2]]
     assert all(os.path.getsize(f / "mavlink.tlog") == 0 for f in folders)
+
+
+def test_an_unwritable_directory_is_logged_once_and_never_raises(
+    tmp_path: Path, flight: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the recordings should go")
+    config = load_config(CONFIGS / "nested_pad.toml")
+    config = replace(config, recording=replace(config.recording, mode="always", directory=blocker / "recs"))
+    rec = Recorder(config, 30.0)
+    rec.start()
+    for frame in RecordingSource(flight):
+        rec.add_frame(frame, None, False)
+        time.sleep(0.02)
+    rec.stop()
+    rec.join(2.0)
+    assert not rec.is_alive()
+    s = rec.stats()
+    assert s.frames_written == 0 and s.frames_dropped >= 5
+    assert len([r for r in caplog.records if "recording write failed" in r.getMessage()]) == 1

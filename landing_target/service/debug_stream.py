@@ -104,7 +104,9 @@ class DebugStream:
         host = str(self.address[0])
         log.warning("debug stream on http://%s:%d/", host, self.address[1])
         if not (host.startswith("127.") or host in ("::1", "localhost")):
-            log.warning("the debug stream listens beyond this machine (%s): anyone on that network sees it", host)
+            log.warning(
+                "the debug stream listens beyond this machine (%s): anyone on that network sees it", host
+            )
 
     def _serve(self, handler: BaseHTTPRequestHandler) -> None:
         with self._cond:

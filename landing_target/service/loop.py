@@ -187,6 +187,9 @@ class ProcessingLoop(threading.Thread):
             if stats.state == "lost":
                 log.warning("camera lost: %s (retrying)", stats.detail)
                 self._sink.statustext("LT: camera lost", MAV_SEVERITY_WARNING)
+                if self._target_state == "found":
+                    log.warning("target lost (camera lost)")
+                self._target_state = "lost"
             elif stats.state == "streaming":
                 if stats.losses:
                     log.warning("camera back: %s", stats.detail)

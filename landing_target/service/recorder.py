@@ -39,6 +39,7 @@ log = logging.getLogger(__name__)
 
 _SYNC_INTERVAL_NS = 1_000_000_000
 _BUDGET_CHECK_NS = 5_000_000_000
+_PAUSE_AFTER_ERROR_NS = 10_000_000_000
 
 
 def frame_record(result: FrameResult, sent: bool, capture_to_send_ns: int | None = None) -> dict[str, Any]:
@@ -175,6 +176,8 @@ class Recorder(threading.Thread):
         self._segments = 0
         self._over_budget = False
         self._last_budget_check_ns = 0
+        self._paused_until_ns = 0
+        self._failing = False
 
     @property
     def enabled(self) -> bool:
@@ -237,16 +240,13 @@ class Recorder(threading.Thread):
             seg.close()
             log.info("recording closed: %s (%d frames)", seg.folder, seg.writer.frames_written)
 
-    def _open_segment(self, frame: Frame) -> Segment | None:
-        try:
-            self.directory.mkdir(parents=True, exist_ok=True)
-            stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-            self._counter += 1
-            folder = self.directory / f"{stamp}-{os.getpid()}-{self._counter:03d}"
-            seg = Segment(folder, self._config, frame, self._fps)
-        except OSError as exc:
-            log.error("cannot start a recording in %s: %s", self.directory, exc)
-            return None
+    def _open_segment(self, frame: Frame) -> Segment:
+        """Start a folder (OSError when the directory cannot be written: the caller pauses)."""
+        self.directory.mkdir(parents=True, exist_ok=True)
+        stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        self._counter += 1
+        folder = self.directory / f"{stamp}-{os.getpid()}-{self._counter:03d}"
+        seg = Segment(folder, self._config, frame, self._fps)
         with self._lock:
             self._segment = seg
             self._segments += 1
@@ -296,8 +296,6 @@ class Recorder(threading.Thread):
             seg = None
         if seg is None:
             seg = self._open_segment(frame)
-            if seg is None:
-                return
         self._check_budget()
         if self._over_budget:
             with self._lock:
@@ -310,6 +308,17 @@ class Recorder(threading.Thread):
             )
         with self._lock:
             self._written += 1
+
+    def _write_failed(self, exc: OSError) -> None:
+        """A full or failing card: pause recording for a while (logged once, not per frame)."""
+        if not self._failing:
+            log.error("recording write failed (%s); retrying every %.0f s", exc, _PAUSE_AFTER_ERROR_NS / 1e9)
+            self._failing = True
+        with contextlib.suppress(OSError):
+            self._close_segment()
+        with self._lock:
+            self._segment = None
+        self._paused_until_ns = time.monotonic_ns() + _PAUSE_AFTER_ERROR_NS
 
     def run(self) -> None:
         try:
@@ -325,17 +334,26 @@ class Recorder(threading.Thread):
                         frame, result, sent, latency_ns = self._frames.get_nowait()
                     except queue.Empty:
                         break
+                    if time.monotonic_ns() < self._paused_until_ns:
+                        with self._lock:
+                            self._dropped += 1
+                        continue
                     try:
                         self._write_frame(frame, result, sent, latency_ns)
+                        self._write_packets(self._segment)
+                        if self._failing:
+                            log.warning("recording works again")
+                            self._failing = False
                     except OSError as exc:
-                        log.error("recording write failed (%s); starting a new folder", exc)
-                        self._close_segment()
-                    self._write_packets(self._segment)
+                        self._write_failed(exc)
                 try:
                     self._write_packets(self._segment)
                 except OSError as exc:
-                    log.error("tlog write failed: %s", exc)
+                    self._write_failed(exc)
                 if self._stop_event.is_set() and self._frames.empty():
                     break
         finally:
-            self._close_segment()
+            try:
+                self._close_segment()
+            except OSError as exc:
+                log.error("closing the recording failed: %s", exc)
