@@ -178,3 +178,14 @@ def _wait(pred: object, timeout_s: float) -> bool:
             return True
         time.sleep(0.005)
     return False
+
+
+def test_picamera2_missing_is_a_config_error_with_the_install_hint() -> None:
+    import importlib.util
+    from dataclasses import replace
+
+    if importlib.util.find_spec("picamera2") is not None:
+        pytest.skip("picamera2 is installed here")
+    config = load_config(CONFIGS / "nested_pad.toml")
+    with pytest.raises(ConfigError, match="apt install python3-picamera2"):
+        check_source(replace(config.camera, source="picamera2"), config.file)

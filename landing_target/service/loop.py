@@ -263,6 +263,11 @@ class ProcessingLoop(threading.Thread):
             self._last_status_ns = now_ns
             if self._ready:
                 self._notifier.status(self._status_line())
+            else:  # systemctl status shows what the start is waiting for
+                cs = self._capture.stats()
+                self._notifier.status(
+                    f"starting: camera={cs.state} link={self._link_word()} {cs.detail}"[:200]
+                )
         if now_ns - self._window_start_ns >= self._svc.stats_interval_s * 1e9:
             self._log_window(now_ns)
 
