@@ -13,6 +13,7 @@ unchanged, LANDING_TARGET age not growing, recordings under their budget, exit 0
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import statistics
@@ -71,6 +72,7 @@ def main() -> int:
     config.write_text(config.read_text().replace("[camera.mount]", f"fps = {args.fps}\n\n[camera.mount]", 1))
     log = work / "daemon.log"
     proc = start_daemon(config, {"NOTIFY_SOCKET": notify.address, "WATCHDOG_USEC": "2000000"}, log)
+    load_start = os.getloadavg()[0]
     t0 = time.monotonic()
     samples: list[tuple[float, float, int, int]] = []
     try:
@@ -112,6 +114,12 @@ def main() -> int:
     rec_mb = folder_size_bytes(work / "recs") / 1e6
     watchdogs = len(notify.with_field("WATCHDOG=1"))
 
+    sent_ms = []
+    for folder in recs:
+        for line in (folder / "poses.jsonl").read_text().splitlines():
+            row = json.loads(line) if line.strip() else {}
+            if row.get("sent") and row.get("capture_to_send_ns") is not None:
+                sent_ms.append(row["capture_to_send_ns"] / 1e6)
     rss_spread = max(rss_after) - min(rss_after)
     print("\n=== soak summary ===")
     print(
@@ -127,6 +135,11 @@ def main() -> int:
               f"max {max(vals):.1f} ms, n={len(vals)}")  # fmt: skip
     print(f"recordings: {len(recs)} folders, {rec_mb:.1f} MB (budget {args.budget_mb:g} MB) -> "
           f"{'PASS' if rec_mb <= args.budget_mb * 1.05 + 35 else 'FAIL'}")  # fmt: skip
+    if sent_ms:
+        q = statistics.quantiles(sent_ms, n=100)
+        print(f"capture -> bytes written (recorded frames): median {statistics.median(sent_ms):.2f} ms, "
+              f"p90 {q[89]:.2f} ms, p99 {q[98]:.2f} ms, n={len(sent_ms)}")  # fmt: skip
+    print(f"load average at start {load_start:.1f}, at end {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
     print(f"watchdog pings: {watchdogs}; SIGTERM -> exit {rc} in {stop_s:.2f} s")
     tail = [line for line in log.read_text().splitlines() if "latency ms" in line or "stopped:" in line][-2:]
     for line in tail:
