@@ -183,6 +183,7 @@ class V4L2Source:
             )
         opts = camera.capture
         self._mjpeg = (opts.fourcc or "").upper() == "MJPG"
+        self._yuyv = (opts.fourcc or "").upper() == "YUYV"
         if opts.fourcc:
             cap.set(cv2.CAP_PROP_FOURCC, cv2.VideoWriter.fourcc(*opts.fourcc.upper()))
         if width and height:
@@ -197,9 +198,12 @@ class V4L2Source:
                 log.warning("%s: the driver refused exposure %g", device, opts.exposure)
         if opts.gain is not None and not cap.set(cv2.CAP_PROP_GAIN, opts.gain):
             log.warning("%s: the driver refused gain %g", device, opts.gain)
-        if self._mjpeg:
+        if self._mjpeg or self._yuyv:
+            # Raw buffers: the JPEG bytes as sent, or YUYV whose luma is the gray image (no
+            # colour conversion pass, which costs as much as detection on a Pi).
             cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
         got = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        self._size = got
         native = cap.get(cv2.CAP_PROP_FPS)
         self.fps: float | None = native if native > 0 else camera.fps
         if width and height and got != (width, height):
