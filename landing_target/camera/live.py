@@ -236,6 +236,9 @@ class V4L2Source:
             gray = cv2.imdecode(np.frombuffer(encoded, np.uint8), cv2.IMREAD_GRAYSCALE)
             if gray is None:
                 raise CorruptFrame(f"{self.name}: corrupt JPEG frame ({len(encoded)} bytes)")
+        elif self._yuyv and data.size == self._size[0] * self._size[1] * 2:
+            w, h = self._size
+            gray = np.ascontiguousarray(data.reshape(h, w * 2)[:, 0::2])
         else:
             gray = _to_gray(data)
         self._seq += 1
