@@ -189,3 +189,12 @@ def test_picamera2_missing_is_a_config_error_with_the_install_hint() -> None:
     config = load_config(CONFIGS / "nested_pad.toml")
     with pytest.raises(ConfigError, match="apt install python3-picamera2"):
         check_source(replace(config.camera, source="picamera2"), config.file)
+
+
+def test_yuyv_luma_matches_opencv() -> None:
+    from landing_target.camera.live import yuyv_luma
+
+    rng = np.random.default_rng(1)
+    raw = rng.integers(0, 255, (48, 64, 2), dtype=np.uint8)
+    expected = cv2.cvtColor(raw, cv2.COLOR_YUV2GRAY_YUYV)
+    assert np.array_equal(yuyv_luma(raw.reshape(1, -1), 64, 48), expected)

@@ -160,6 +160,11 @@ def _to_gray(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
 
 
+def yuyv_luma(raw: np.ndarray, width_px: int, height_px: int) -> np.ndarray:
+    """The gray image of a raw YUYV (Y0 U Y1 V) buffer: every other byte (pure)."""
+    return np.ascontiguousarray(np.asarray(raw, np.uint8).reshape(height_px, width_px * 2)[:, 0::2])
+
+
 class V4L2Source:
     """A V4L2 (USB, CSI through a V4L2 driver) camera through ``cv2.VideoCapture``.
 
@@ -237,8 +242,7 @@ class V4L2Source:
             if gray is None:
                 raise CorruptFrame(f"{self.name}: corrupt JPEG frame ({len(encoded)} bytes)")
         elif self._yuyv and data.size == self._size[0] * self._size[1] * 2:
-            w, h = self._size
-            gray = np.ascontiguousarray(data.reshape(h, w * 2)[:, 0::2])
+            gray = yuyv_luma(data, *self._size)
         else:
             gray = _to_gray(data)
         self._seq += 1
