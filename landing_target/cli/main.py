@@ -44,14 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in SUBCOMMANDS:
-        module_name = f"landing_target.cli.{name.replace('-', '_')}"
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            # A subcommand another branch has not delivered yet must not break the others.
-            if exc.name != module_name:
-                raise
-            continue
+        module = importlib.import_module(f"landing_target.cli.{name.replace('-', '_')}")
         module.add_parser(sub)
     return parser
 
