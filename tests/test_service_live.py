@@ -136,6 +136,8 @@ def test_latest_frame_keeps_only_the_newest() -> None:
 
 def test_capture_thread_drops_stale_frames_and_recovers_the_camera(tmp_path: Path) -> None:
     rec = small_recording(tmp_path / "rec", 20)
+    bad = sorted((rec / "frames").iterdir())[5]
+    bad.write_bytes(bad.read_bytes()[:30])  # one corrupt frame in the loop
     states: list[str] = []
     clock = SystemClock()
 
@@ -154,6 +156,7 @@ def test_capture_thread_drops_stale_frames_and_recovers_the_camera(tmp_path: Pat
             assert time.monotonic_ns() - f.t_capture_ns < 30_000_000, "always the newest frame"
         assert all(b > a + 1 for a, b in itertools.pairwise(seqs))
         assert cap.stats().stale_dropped > 50
+        assert cap.stats().corrupt >= 2, "the corrupt frame is skipped and counted on every loop"
         rec.rename(tmp_path / "unplugged")
         assert _wait(lambda: cap.stats().state == "lost", 1.0)
         time.sleep(0.5)
