@@ -260,6 +260,9 @@ def test_sigkill_loses_at_most_the_last_second_and_sighup_rotates(tmp_path: Path
         f'[recording]\nmode = "always"\ndirectory = "{tmp_path / "recs"}"\n',
         loop=True,
     )
+    # 15 fps: the recorder keeps up even on a loaded machine (when it cannot, it drops frames
+    # on purpose rather than delay a LANDING_TARGET, which this test would take for a loss).
+    config.write_text(config.read_text().replace("[camera.mount]", "fps = 15\n\n[camera.mount]", 1))
     log = tmp_path / "daemon.log"
     proc = start_daemon(config, {}, log, "--log-file", str(tmp_path / "service.log"))
     try:
