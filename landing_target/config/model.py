@@ -62,12 +62,50 @@ class CameraConfig:
     capture: CaptureConfig = field(default_factory=CaptureConfig)
 
 
+NativeRefinement = Literal["lines", "subpix", "none"]
+
+
+@dataclass(frozen=True)
+class NativeConfig:
+    """Settings of the ``native`` backend (``[detector.native]``); see landing_target/vision/native.
+
+    * ``blur_sigma_px``: Gaussian blur before thresholding (0 = off).
+    * ``window_cells``: adaptive-threshold window, in cells of the smallest expected marker.
+    * ``min_border_contrast``: least grey-level step from the quiet zone to the black border.
+    * ``min_side_ratio``: shortest over longest side of a candidate quad.
+    * ``error_correction_rate``: fraction of the dictionary's correction distance used.
+    * ``refine``: corner refinement ("lines": edge line fit, "subpix": cornerSubPix, "none").
+    * ``board_ids_only``: decode against the board's ids only.
+    * ``roi_margin``: the tracking window's margin around the predicted board, as a fraction
+      of its size (plus the board's image motion and 16 px).
+    * ``max_decimation``: the coarsest decimation of a search (a power of two).
+
+    Tracking and decimation are switched by the detector-wide keys (``track_roi``,
+    ``full_search_interval``, ``decimate``, ``decimated_min_side_px``), as for the OpenCV
+    backend: the native backend searches a window around the board predicted from the previous
+    frame, searches a decimated image when every marker expected is at least
+    ``decimated_min_side_px`` after decimation, and its full-frame search is a pyramid (one pass
+    per decimation level) when ``decimate`` is on.
+    """
+
+    blur_sigma_px: float = 0.7
+    window_cells: float = 3.0
+    min_border_contrast: float = 8.0
+    min_side_ratio: float = 0.2
+    error_correction_rate: float = 0.6
+    refine: NativeRefinement = "lines"
+    board_ids_only: bool = True
+    roi_margin: float = 0.2
+    max_decimation: int = 4
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Marker detection settings.
 
     ``backend`` picks the detector ("opencv" is cv2.aruco). ``opencv_params`` are raw
-    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults.
+    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults. ``native``
+    holds the settings of the native backend (``[detector.native]``).
 
     Board-aware speed-ups (a general-purpose detector cannot make them):
     ``track_roi`` searches only around where the board was in the previous frame, with a
@@ -86,6 +124,7 @@ class DetectorConfig:
     full_search_interval: int = 15
     decimate: bool = True
     decimated_min_side_px: float = 24.0
+    native: NativeConfig = field(default_factory=NativeConfig)
 
 
 @dataclass(frozen=True)
