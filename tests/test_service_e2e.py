@@ -90,7 +90,7 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
     try:
         t_ready = notify.first("READY=1", 10.0)
         assert t_ready is not None, log.read_text()
-        assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= 60, 20.0), log.read_text()
+        assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= 100, 20.0), log.read_text()
         rc, stop_s = _stop(proc)
     finally:
         if proc.poll() is None:
@@ -119,8 +119,9 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
         p for p in poses if p["target"] and not p["sent"] and int(p["t_capture_ns"]) > first_sent
     ]
     assert unsent_with_pose == []
-    latencies_ms = [int(p["capture_to_send_ns"]) / 1e6 for p in sent]
-    assert max(latencies_ms) < 250.0, "no stale frame was ever sent (bytes written within max_frame_age_ms)"
+    all_ms = [int(p["capture_to_send_ns"]) / 1e6 for p in sent]
+    assert max(all_ms) < 250.0, "no stale frame was ever sent (bytes written within max_frame_age_ms)"
+    latencies_ms = all_ms[30:]  # steady state: after the detector is built and warm
     median_ms = statistics.median(latencies_ms)
     print(
         f"\nREADY after {ready_s:.2f} s; {len(lts)} LANDING_TARGET; capture->bytes written median "
@@ -131,7 +132,7 @@ def test_streams_one_landing_target_per_pose_fast_and_never_stale(tmp_path: Path
     # sender, the write.
     overhead_ms = [
         int(p["capture_to_send_ns"]) / 1e6 - p["times_ms"]["detect"] - p["times_ms"]["pose"]  # type: ignore[index]
-        for p in sent
+        for p in sent[30:]
     ]
     print(
         f"daemon overhead (capture->bytes written minus detect+pose) median {statistics.median(overhead_ms):.2f} ms"
