@@ -40,7 +40,12 @@ def proc_sample(pid: int) -> tuple[float, int, int]:
             rss_kb = int(line.split()[1])
         elif line.startswith("Threads:"):
             threads = int(line.split()[1])
-    fds = len(os.listdir(f"/proc/{pid}/fd"))
+    # The recorder opens each frame's file for a moment: the least of a few looks is the count
+    # of fds that stay open (a leak raises it; a frame being written does not).
+    fds = 1 << 30
+    for _ in range(5):
+        fds = min(fds, len(os.listdir(f"/proc/{pid}/fd")))
+        time.sleep(0.003)
     return rss_kb / 1024.0, fds, threads
 
 
