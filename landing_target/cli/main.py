@@ -32,6 +32,8 @@ SUBCOMMANDS = (
     "study",
     "design",
     "sim",
+    "run",
+    "doctor",
 )
 
 
