@@ -189,8 +189,7 @@ def test_faults_in_one_run_camera_gone_serial_gone_then_sigterm(tmp_path: Path, 
         # 2. the serial port goes away for 2 s
         time.sleep(0.5)
         t_unplug = time.monotonic()
-        with sim._lock:  # the simulator's own thread must not be mid-write when its port closes
-            sim.go_away(2.0)
+        sim.go_away(2.0)
         t_return = t_unplug + 2.0
         assert wait_for(lambda: lt_after(t_return) is not None, 6.0), log.read_text()
         serial_resume_s = (lt_after(t_return) or 0) - t_return

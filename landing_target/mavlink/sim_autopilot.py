@@ -257,7 +257,8 @@ class SimAutopilot:
         junk = bytearray(self._rng.getrandbits(8) for _ in range(n_bytes))
         for i in range(0, n_bytes, 17):
             junk[i] = 0xFD if i % 2 else 0xFE
-        self._write(bytes(junk), raw=True)
+        with self._lock:
+            self._write(bytes(junk), raw=True)
 
     def drop_bytes(self, duration_s: float, fraction: float = 0.05) -> None:
         """For ``duration_s``, lose each outgoing byte with probability ``fraction`` (truncated packets)."""
@@ -266,12 +267,15 @@ class SimAutopilot:
 
     def go_away(self, duration_s: float) -> None:
         """The port vanishes (USB unplugged / UDP peer silent) for ``duration_s``, then returns."""
-        self._close_port()
-        self._faults.away_until_ns = self.clock.monotonic_ns() + int(duration_s * _S)
+        # Under the lock: the stepping thread must never see a half-closed port.
+        with self._lock:
+            self._close_port()
+            self._faults.away_until_ns = self.clock.monotonic_ns() + int(duration_s * _S)
 
     def reboot(self, duration_s: float = 1.0) -> None:
         """Silent for ``duration_s``, then the boot clock restarts at 0 and stream rates are forgotten."""
-        self._faults.reboot_until_ns = self.clock.monotonic_ns() + int(duration_s * _S)
+        with self._lock:
+            self._faults.reboot_until_ns = self.clock.monotonic_ns() + int(duration_s * _S)
 
     # -- the loop -------------------------------------------------------------------------------
     def start(self, period_s: float = 0.002) -> None:
