@@ -7,7 +7,9 @@ ground truth), every detector's recall of the board markers fully in view at 20 
 false ids (a wrong id, or a right id more than 3 px from the truth), median and 95th
 percentile corner error, and per-frame detection time (wall and CPU; every detector runs on
 the same frame in turn, so load on the machine hits them alike). The native detector runs
-with its speed-ups switched on one by one. Then the real corpus per image (hand-labelled
+with its speed-ups switched on one by one ("+tracking window" searches the predicted window
+every tracked frame; the rows after it first confirm the markers at their predicted corners).
+Then the real corpus per image (hand-labelled
 swatbotics ids, cv2.aruco with the project's settings and with defaults, native), and the
 peak memory of a replay with each backend, each in its own subprocess, measured alike.
 """
@@ -58,6 +60,7 @@ NATIVE_VARIANTS = (
     ("native plain", dict(track_roi=False, decimate=False), dict(board_ids_only=False)),
     ("+board ids", dict(track_roi=False, decimate=False), dict()),
     ("+decimated passes", dict(track_roi=False, decimate=True), dict()),
+    ("+tracking window", dict(track_roi=True, decimate=True), dict(track_corners=False)),
     ("+tracking (no dec.)", dict(track_roi=True, decimate=False), dict()),
     ("native all on", dict(track_roi=True, decimate=True), dict()),
 )

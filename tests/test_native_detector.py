@@ -373,26 +373,32 @@ def test_degenerate_images_give_no_markers(configs: Path) -> None:
 
 def test_tracking_window_costs_less_than_a_full_search(descents: list[tuple[Config, Path]]) -> None:
     """A hovering vehicle (the same view again and again): the window search must be cheaper
-    than the full-frame search, by CPU time of this process (robust to other load)."""
+    than the full-frame search, and confirming the markers at their predicted corners cheaper
+    than the window search, by CPU time of this process (robust to other load)."""
     import time
 
     cfg, folder = descents[0]
     frame = list(RecordingSource(folder))[2].image
-    cost = {}
     variants = (
         ("full", {"track_roi": False}),
         ("window", {"track_roi": True, "full_search_interval": 1000, "track_corners": False}),
         ("corners", {"track_roi": True, "full_search_interval": 1000}),
     )
+    dets = {}
     for label, kw in variants:
-        det = _native(cfg, **kw)
-        det.detect(frame)  # warm up; for tracking this is the full search that finds the board
-        t = time.process_time_ns()
-        for _ in range(8):
-            assert det.detect(frame)
-        cost[label] = time.process_time_ns() - t
-        if label != "full":
-            assert det.last_search.startswith(label)
+        dets[label] = _native(cfg, **kw)
+        dets[label].detect(frame)  # warm up; for tracking this is the full search that finds the board
+    cost = dict.fromkeys(dets, 10**18)
+    # Interleaved rounds, the cheapest of each kept: a burst of load on the shared machine
+    # hits one round, not one variant.
+    for _ in range(3):
+        for label, det in dets.items():
+            t = time.process_time_ns()
+            for _ in range(6):
+                assert det.detect(frame)
+            cost[label] = min(cost[label], time.process_time_ns() - t)
+            if label != "full":
+                assert det.last_search.startswith(label)
     assert cost["window"] < 0.85 * cost["full"], cost
     assert cost["corners"] < 0.85 * cost["window"], cost
 
