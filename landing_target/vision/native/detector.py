@@ -67,6 +67,13 @@ TRACK_REACH_PX = 3.0
 # The edge profiles' sampling step there: a third of a pixel keeps the corners as precise as
 # the search's (quarter-pixel) refinement on the benchmark descents, at three quarters the cost.
 TRACK_STEP_PX = 1.0 / 3.0
+# A first fit moving the corners more than this fraction of its reach is fitted again, and
+# kept only if the second fit moves them at most TRACK_SETTLED_PX.
+TRACK_CONVERGED = 0.4
+TRACK_SETTLED_PX = 0.5
+# A marker predicted this far (px) inside the image must be confirmed for the tracked corners
+# to stand (nearer the edge, the prediction's error may put a cut marker inside).
+CLEAR_OF_EDGES_PX = 6.0
 
 
 class NativeDetector:
@@ -203,11 +210,24 @@ class NativeDetector:
             shift = image_shift(before, image, pred.board_box, guess, TRACK_SEARCH_PX)
             if shift is None or shift[2] < TRACK_MIN_CORRELATION:
                 return None
-            quads = pred.quads_px + np.array([shift[0], shift[1]])
+            start = pred.quads_px + np.array([shift[0], shift[1]])
+            need |= set(_clear_of_edges(ids, start, image.shape[1], image.shape[0]))
             to_ideal, to_pixels = self._maps
             book = self._book
             reach = TRACK_REACH_PX
-            quads, fitted = refine_quads(image, quads, book.cells, to_ideal, to_pixels, reach, reach, TRACK_STEP_PX)
+            quads, fitted = refine_quads(image, start, book.cells, to_ideal, to_pixels, reach, reach, TRACK_STEP_PX)
+            # A fit whose corners moved most of its profiles' reach may have found an edge only
+            # partly (or at their end): fitted again from there, with short profiles that now
+            # cross the edges where they are, it must then hardly move.
+            moved = np.abs(quads - start).max(axis=(1, 2))
+            side = np.linalg.norm(start - start[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+            own_reach = np.clip(0.45 * side / book.cells, 1.0, reach)
+            again = np.flatnonzero(fitted & (moved > TRACK_CONVERGED * own_reach))
+            if len(again):
+                q2, ok2 = refine_quads(image, quads[again], book.cells, to_ideal, to_pixels, 1.5, 1.5, TRACK_STEP_PX)
+                settled = ok2 & (np.abs(q2 - quads[again]).max(axis=(1, 2)) <= TRACK_SETTLED_PX)
+                quads[again] = q2
+                fitted[again] = settled
             max_errors = int(BORDER_ERROR_RATE * book.marker_size**2)
             ok, dist = confirm_markers(
                 image,
@@ -343,6 +363,20 @@ class _Candidates:
     def empty(region: Region, factor: int) -> _Candidates:
         z = np.zeros(0, dtype=np.int64)
         return _Candidates(z, z, z, np.zeros((0, 4, 2)), region, factor)
+
+
+def _clear_of_edges(ids: tuple[int, ...], q: FloatArray, width_px: int, height_px: int) -> list[int]:
+    """The markers ``ids`` predicted at ``q`` (Kx4x2) at least SURE_SIDE_PX across and CLEAR_OF_EDGES_PX inside the
+    image: in view, so a search would find them even if none was found before (one just come
+    into view is then found by the window search, and tracked from the next frame on)."""
+    if len(q) == 0:
+        return []
+    side = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+    m = CLEAR_OF_EDGES_PX
+    lo = q.min(axis=1)
+    hi = q.max(axis=1)
+    clear = (side >= SURE_SIDE_PX) & (lo >= m).all(axis=1) & (hi < np.array([width_px, height_px]) - m).all(axis=1)
+    return [ids[k] for k in np.flatnonzero(clear).tolist()]
 
 
 def _near_edge(quad: FloatArray, region: Region, cells: int, factor: int) -> bool:

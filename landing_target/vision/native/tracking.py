@@ -23,6 +23,9 @@ F32 = npt.NDArray[np.float32]
 # A marker predicted at least this large (and well inside the image) is certain to be found;
 # missing it means the window was wrong. Smaller ones may be lost to blur without that meaning.
 SURE_SIDE_PX = 20.0
+# How far outside the image a marker's homography-predicted corners may lie for it still to be
+# tried at them: lens distortion moves corners near the image's edges by a few pixels.
+NEAR_EDGE_PX = 8.0
 
 
 @dataclass(frozen=True)
@@ -132,7 +135,7 @@ def predict_board(
     min_side: float | None = None
     expected: frozenset[int] = frozenset()
     q = np.zeros((0, 4, 2))
-    inside = np.zeros(0, dtype=bool)
+    near = np.zeros(0, dtype=bool)
     if h is not None:
         k = len(geom.ids)
         xy = geom.corners_xy_m.reshape(-1, 2)
@@ -145,6 +148,9 @@ def predict_board(
         q_hi = q.max(axis=1)
         frame_px = np.array([width_px, height_px], dtype=np.float64)
         inside = front & (q_lo >= 0).all(axis=1) & (q_hi < frame_px).all(axis=1)
+        # To be tried at their predicted corners: markers that may be wholly in view, the
+        # homography (no lens distortion) allowed a few pixels' error at the image's edges.
+        near = front & (q_lo >= -NEAR_EDGE_PX).all(axis=1) & (q_hi < frame_px + NEAR_EDGE_PX).all(axis=1)
         sides = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2).min(axis=1)
         wanted = inside & (sides >= min_side_px)
         if wanted.any():
@@ -185,7 +191,7 @@ def predict_board(
         min_side = min(d.side_px for d in on_board)
     found_ids = tuple(d.marker_id for d in on_board)
     now = found.reshape(-1, 4, 2)
-    quad_ids, quads = predict_shapes(geom, found_ids, now, centre, q, inside, previous)
+    quad_ids, quads = predict_shapes(geom, found_ids, now, centre, q, near, previous)
     f_lo = np.floor(found.min(axis=0)).astype(int)
     f_hi = np.ceil(found.max(axis=0)).astype(int) + 1
     box = Region(max(0, int(f_lo[0])), max(0, int(f_lo[1])), min(width_px, int(f_hi[0])), min(height_px, int(f_hi[1])))
@@ -216,7 +222,7 @@ def predict_shapes(
 
     ``found_px`` (Fx4x2) are the corners of ``found_ids`` this frame, ``centre_px`` the
     board's image centre, ``projected_px`` (Kx4x2, may be empty) every board marker through
-    the board homography and ``inside`` which of those lie wholly in the image.
+    the board homography and ``inside`` which of those may lie wholly in the image.
     """
     quads = np.array(found_px, dtype=np.float64)
     if previous is not None and previous.found_ids:
