@@ -74,6 +74,8 @@ TRACK_SETTLED_PX = 0.5
 # A marker predicted this far (px) inside the image must be confirmed for the tracked corners
 # to stand (nearer the edge, the prediction's error may put a cut marker inside).
 CLEAR_OF_EDGES_PX = 6.0
+# Tracked corners must lie this far (px) inside the image: the edge profiles reach 3 px out.
+IMAGE_MARGIN_PX = 4.0
 
 
 class NativeDetector:
@@ -238,7 +240,13 @@ class NativeDetector:
                 max_errors,
                 self._grid,
             )
-            good = np.flatnonzero(ok & fitted).tolist()
+            # A marker cut by the image's edge can still fit and read (the image is extended
+            # by its border pixels): its corners are not where the marker's are. The search
+            # drops such quads too.
+            h, w = image.shape[:2]
+            m = IMAGE_MARGIN_PX
+            within = (quads.min(axis=1) >= m).all(axis=1) & (quads.max(axis=1) <= [w - 1 - m, h - 1 - m]).all(axis=1)
+            good = np.flatnonzero(ok & fitted & within).tolist()
             if not need.issubset(ids[k] for k in good):
                 return None
             scale = book.max_correction_bits + 1
