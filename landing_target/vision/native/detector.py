@@ -63,10 +63,10 @@ BORDER_ERROR_RATE = 0.35
 # the predicted corners may be off after it (the edge profiles' reach, the largest shift).
 TRACK_SEARCH_PX = 12
 TRACK_MIN_CORRELATION = 0.5
-TRACK_REACH_PX = 3.0
+TRACK_REACH_PX = 5.0
 # The edge profiles' sampling step there: a third of a pixel keeps the corners as precise as
 # the search's (quarter-pixel) refinement on the benchmark descents, at three quarters the cost.
-TRACK_STEP_PX = 1.0 / 3.0
+TRACK_STEP_PX = 0.5
 # A first fit moving the corners more than this fraction of its reach is fitted again, and
 # kept only if the second fit moves them at most TRACK_SETTLED_PX.
 TRACK_CONVERGED = 0.4
@@ -213,7 +213,10 @@ class NativeDetector:
             if shift is None or shift[2] < TRACK_MIN_CORRELATION:
                 return None
             start = pred.quads_px + np.array([shift[0], shift[1]])
-            need |= set(_clear_of_edges(ids, start, image.shape[1], image.shape[0]))
+            # Needed are the markers predicted in view, clear of the image's edges: one at an
+            # edge may be leaving the view (and the search would drop it there too).
+            clear = set(_clear_of_edges(ids, start, image.shape[1], image.shape[0]))
+            need = (need & set(_clear_of_edges(ids, start, image.shape[1], image.shape[0], 0.0))) | clear
             to_ideal, to_pixels = self._maps
             book = self._book
             reach = TRACK_REACH_PX
@@ -226,7 +229,7 @@ class NativeDetector:
             own_reach = np.clip(0.45 * side / book.cells, 1.0, reach)
             again = np.flatnonzero(fitted & (moved > TRACK_CONVERGED * own_reach))
             if len(again):
-                q2, ok2 = refine_quads(image, quads[again], book.cells, to_ideal, to_pixels, 1.5, 1.5, TRACK_STEP_PX)
+                q2, ok2 = refine_quads(image, quads[again], book.cells, to_ideal, to_pixels, 1.5, 1.5, 1.0 / 3.0)
                 settled = ok2 & (np.abs(q2 - quads[again]).max(axis=(1, 2)) <= TRACK_SETTLED_PX)
                 quads[again] = q2
                 fitted[again] = settled
@@ -373,17 +376,20 @@ class _Candidates:
         return _Candidates(z, z, z, np.zeros((0, 4, 2)), region, factor)
 
 
-def _clear_of_edges(ids: tuple[int, ...], q: FloatArray, width_px: int, height_px: int) -> list[int]:
-    """The markers ``ids`` predicted at ``q`` (Kx4x2) at least SURE_SIDE_PX across and CLEAR_OF_EDGES_PX inside the
-    image: in view, so a search would find them even if none was found before (one just come
-    into view is then found by the window search, and tracked from the next frame on)."""
+def _clear_of_edges(
+    ids: tuple[int, ...], q: FloatArray, width_px: int, height_px: int, min_side_px: float = SURE_SIDE_PX
+) -> list[int]:
+    """The markers ``ids`` predicted at ``q`` (Kx4x2) at least ``min_side_px`` across and
+    CLEAR_OF_EDGES_PX inside the image: in view, so a search would find them even if none was
+    found before (one just come into view is then found by the window search, and tracked from
+    the next frame on)."""
     if len(q) == 0:
         return []
     side = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2).min(axis=1)
     m = CLEAR_OF_EDGES_PX
     lo = q.min(axis=1)
     hi = q.max(axis=1)
-    clear = (side >= SURE_SIDE_PX) & (lo >= m).all(axis=1) & (hi < np.array([width_px, height_px]) - m).all(axis=1)
+    clear = (side >= min_side_px) & (lo >= m).all(axis=1) & (hi < np.array([width_px, height_px]) - m).all(axis=1)
     return [ids[k] for k in np.flatnonzero(clear).tolist()]
 
 
