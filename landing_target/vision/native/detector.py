@@ -4,7 +4,10 @@ Per frame it chooses where to look (the whole frame, or a window around the boar
 previous frame), at what resolution (a decimated image when every marker expected is large),
 runs blur -> adaptive threshold -> quads -> warp -> bits -> decode -> duplicate removal ->
 sub-pixel corners, and falls back to a full-resolution full-frame search whenever the window
-loses the board. The only state is that prediction and the frame counter of the schedule.
+loses the board. While tracking (``track_corners``), the window search itself is skipped when
+every marker that should be seen is confirmed at the corners predicted for it (the board's
+measured image translation, then an edge fit and the id read there). The only state is that
+prediction, the previous frame (for the translation) and the frame counter of the schedule.
 """
 
 from __future__ import annotations
@@ -57,16 +60,17 @@ STAGES = ("corners", "blur", "threshold", "quads", "warp", "bits", "decode", "de
 # OpenCV's maxErroneousBitsInBorderRate: white cells tolerated in the border, per bit cell.
 BORDER_ERROR_RATE = 0.35
 # Tracking at the predicted corners: how far (px) the board's translation may differ from the
-# last one (the image-shift search), the least correlation of that match (the board grows and
-# turns between frames, so even the right match is imperfect; the markers' ids read at the
-# fitted corners are the real check), and how far (px)
-# the predicted corners may be off after it (the edge profiles' reach, the largest shift).
+# last one (the image-shift search); the least correlation of that match (the board grows and
+# turns between frames, so even the right match is imperfect: the markers' ids read at the
+# fitted corners are the real check); how far (px) the corners may be off after it (the first
+# edge fit's reach and largest shift) and that fit's sampling step.
 TRACK_SEARCH_PX = 12
 TRACK_MIN_CORRELATION = 0.5
 TRACK_REACH_PX = 5.0
-# The edge profiles' sampling step there: a third of a pixel keeps the corners as precise as
-# the search's (quarter-pixel) refinement on the benchmark descents, at three quarters the cost.
 TRACK_STEP_PX = 0.5
+# The second fit's reach and step: with them the corners are as precise as the search's.
+SETTLE_REACH_PX = 1.5
+SETTLE_STEP_PX = 1.0 / 3.0
 # A first fit moving the corners more than this fraction of its reach is fitted again, and
 # kept only if the second fit moves them at most TRACK_SETTLED_PX.
 TRACK_CONVERGED = 0.4
@@ -191,11 +195,14 @@ class NativeDetector:
         self, image: ImageU8, pred: BoardPrediction, times: dict[str, int]
     ) -> tuple[MarkerDetection, ...] | None:
         """The board markers confirmed where ``pred`` says they will be, or None (then the
-        window is searched) when a marker found last frame or expected is not confirmed.
+        window is searched) when one that should be seen is not confirmed: one expected, one
+        found last frame at 20 px or more, or one predicted wholly in view at that size, each
+        clear of the image's edges.
 
         The board's translation since the last frame is measured (:func:`image_shift`), the
-        predicted corners moved by it, one edge fit made from them and each marker's id read
-        at the fitted corners: no threshold, contours or search.
+        predicted corners moved by it, the edges fitted from them (again, with short profiles,
+        where the first fit moved far) and each marker's id read at the fitted corners: no
+        threshold, contours or search.
         """
         t = time.perf_counter_ns()
         try:
@@ -229,7 +236,16 @@ class NativeDetector:
             own_reach = np.clip(0.45 * side / book.cells, 1.0, reach)
             again = np.flatnonzero(fitted & (moved > TRACK_CONVERGED * own_reach))
             if len(again):
-                q2, ok2 = refine_quads(image, quads[again], book.cells, to_ideal, to_pixels, 1.5, 1.5, 1.0 / 3.0)
+                q2, ok2 = refine_quads(
+                    image,
+                    quads[again],
+                    book.cells,
+                    to_ideal,
+                    to_pixels,
+                    SETTLE_REACH_PX,
+                    SETTLE_REACH_PX,
+                    SETTLE_STEP_PX,
+                )
                 settled = ok2 & (np.abs(q2 - quads[again]).max(axis=(1, 2)) <= TRACK_SETTLED_PX)
                 quads[again] = q2
                 fitted[again] = settled
