@@ -78,7 +78,8 @@ TRACK_SETTLED_PX = 0.5
 # A marker predicted this far (px) inside the image must be confirmed for the tracked corners
 # to stand (nearer the edge, the prediction's error may put a cut marker inside).
 CLEAR_OF_EDGES_PX = 6.0
-# Tracked corners must lie this far (px) inside the image: the edge profiles reach 3 px out.
+# Tracked corners must lie this far (px) inside the image, as a search's quads must (its
+# contours keep off the edge; a marker there may be cut).
 IMAGE_MARGIN_PX = 4.0
 
 
