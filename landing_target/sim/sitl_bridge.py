@@ -82,6 +82,16 @@ SR1_POSITION 0
 """
 
 
+# What a fresh ArduCopter SITL ("--model quad", a + frame) needs to arm when the tree's
+# copter.parm is not at hand: the frame, and calibrations matching the simulated sensors
+# (SIM_MAG*_OFS default to 5, 13, -18 mGauss; the accelerometers only need to look calibrated).
+ARDUPILOT_SITL_VEHICLE = "".join(
+    ["FRAME_CLASS 1\nFRAME_TYPE 0\n"]
+    + [f"COMPASS_OFS{i}_{a} {v}\n" for i in ("", "2", "3") for a, v in zip("XYZ", (5, 13, -18), strict=True)]
+    + [f"INS_ACC{i}OFFS_{a} 0.001\nINS_ACC{i}SCAL_{a} 1.001\n" for i in ("", "2") for a in "XYZ"]
+)
+
+
 def resolve_binary(flag: Path | None, env_var: str) -> Path:
     path = flag if flag is not None else (Path(os.environ[env_var]) if os.environ.get(env_var) else None)
     if path is None:
@@ -181,7 +191,7 @@ class SitlBridge:
             parm.write_text(ARDUPILOT_PARAMS.format(lag=lag), encoding="utf-8")
             home = ",".join(str(v) for v in (*self.home, 0))
             cmd = [str(self.binary), "--model", "quad", "--speedup", "1", "-I0", "--home", home,
-                   "--defaults", str(parm)]  # fmt: skip
+                   "--defaults", ",".join(str(p) for p in (*self._sitl_defaults(work), parm))]  # fmt: skip
             gcs = "tcp:127.0.0.1:5760"
             env = dict(os.environ)
         else:
@@ -203,6 +213,22 @@ class SitlBridge:
         except OSError as exc:
             raise InputError(f"{self.binary}: cannot start: {exc}") from exc
         return gcs
+
+    def _sitl_defaults(self, work: Path) -> list[Path]:
+        """The vehicle defaults ArduPilot's own SITL flights load first (sim_vehicle.py passes
+        Tools/autotest/default_params/copter.parm): without them a fresh SITL refuses to arm
+        ("Motors: Check frame class and type": FRAME_CLASS is 0; then the uncalibrated
+        compass and accelerometers). Found from a binary in its build tree
+        (<tree>/build/sitl/bin/arducopter); else the few values arming needs are written."""
+        parents = self.binary.resolve().parents
+        if len(parents) > 3:
+            tree_parm = parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
+            if tree_parm.is_file():
+                return [tree_parm]
+        fallback = work / "sitl_vehicle.parm"
+        fallback.write_text(ARDUPILOT_SITL_VEHICLE, encoding="utf-8")
+        log.warning("no ArduPilot tree around %s: using the bridge's minimal SITL vehicle defaults", self.binary)
+        return [fallback]
 
     def _stop(self) -> None:
         proc, self._proc = self._proc, None
