@@ -46,6 +46,8 @@ from landing_target.types import FrameResult
 
 log = logging.getLogger(__name__)
 
+_ROUTINE_DROPS = frozenset({"no_target", "rejected", "no_autopilot"})
+
 DROP_REASONS = (
     "rejected",
     "no_target",
@@ -194,7 +196,10 @@ class TargetSender:
         self._dropped[reason] += 1
         if self._dropped[reason] == 1:
             tail = f": {detail}" if detail else ""
-            log.warning("LANDING_TARGET not sent (%s)%s; counted from now on", reason, tail)
+            # No target in view (or no autopilot yet) is the normal state between landings, not
+            # a fault worth a warning; stale frames, bad state or write failures are.
+            level = logging.INFO if reason in _ROUTINE_DROPS else logging.WARNING
+            log.log(level, "LANDING_TARGET not sent (%s)%s; counted from now on", reason, tail)
         return False
 
     # -- reporting ------------------------------------------------------------------------------
