@@ -4,7 +4,10 @@ Per frame it chooses where to look (the whole frame, or a window around the boar
 previous frame), at what resolution (a decimated image when every marker expected is large),
 runs blur -> adaptive threshold -> quads -> warp -> bits -> decode -> duplicate removal ->
 sub-pixel corners, and falls back to a full-resolution full-frame search whenever the window
-loses the board. The only state is that prediction and the frame counter of the schedule.
+loses the board. While tracking (``track_corners``), the window search itself is skipped when
+every marker that should be seen is confirmed at the corners predicted for it (the board's
+measured image translation, then an edge fit and the id read there). The only state is that
+prediction, the previous frame (for the translation) and the frame counter of the schedule.
 """
 
 from __future__ import annotations
@@ -31,27 +34,53 @@ from landing_target.vision.native.stages import (
     adaptive_threshold,
     border_contrast,
     border_errors,
+    confirm_markers,
     find_quads,
     gaussian_blur,
     order_corners,
     read_bits,
     remove_duplicates,
+    sample_grid,
     threshold_window_px,
     warp_cells,
 )
 from landing_target.vision.native.tracking import (
+    SURE_SIDE_PX,
     BoardPrediction,
     Region,
     board_geometry,
     choose_decimation,
+    image_shift,
     predict_board,
 )
 
 log = logging.getLogger(__name__)
 
-STAGES = ("blur", "threshold", "quads", "warp", "bits", "decode", "dedupe", "refine", "track")
+STAGES = ("corners", "blur", "threshold", "quads", "warp", "bits", "decode", "dedupe", "refine", "track")
 # OpenCV's maxErroneousBitsInBorderRate: white cells tolerated in the border, per bit cell.
 BORDER_ERROR_RATE = 0.35
+# Tracking at the predicted corners: how far (px) the board's translation may differ from the
+# last one (the image-shift search); the least correlation of that match (the board grows and
+# turns between frames, so even the right match is imperfect: the markers' ids read at the
+# fitted corners are the real check); how far (px) the corners may be off after it (the first
+# edge fit's reach and largest shift) and that fit's sampling step.
+TRACK_SEARCH_PX = 12
+TRACK_MIN_CORRELATION = 0.5
+TRACK_REACH_PX = 5.0
+TRACK_STEP_PX = 0.5
+# The second fit's reach and step: with them the corners are as precise as the search's.
+SETTLE_REACH_PX = 1.5
+SETTLE_STEP_PX = 1.0 / 3.0
+# A first fit moving the corners more than this fraction of its reach is fitted again, and
+# kept only if the second fit moves them at most TRACK_SETTLED_PX.
+TRACK_CONVERGED = 0.4
+TRACK_SETTLED_PX = 0.5
+# A marker predicted this far (px) inside the image must be confirmed for the tracked corners
+# to stand (nearer the edge, the prediction's error may put a cut marker inside).
+CLEAR_OF_EDGES_PX = 6.0
+# Tracked corners must lie this far (px) inside the image, as a search's quads must (its
+# contours keep off the edge; a marker there may be cut).
+IMAGE_MARGIN_PX = 4.0
 
 
 class NativeDetector:
@@ -74,7 +103,9 @@ class NativeDetector:
         self._book: Codebook = build_codebook(dictionary, ids, self._cfg.error_correction_rate)
         self._maps = lookup_maps(camera) if camera is not None else (None, None)
         self._geometry = board_geometry(board)
+        self._grid = sample_grid(self._book.cells)
         self._prediction: BoardPrediction | None = None
+        self._last_image: ImageU8 | None = None
         self._since_full = 0
         self.last_stage_times_ns: dict[str, int] = dict.fromkeys((*STAGES, "total"), 0)
         self.last_search = ""
@@ -86,6 +117,7 @@ class NativeDetector:
     def reset(self) -> None:
         """Forget the tracked board: the next frame is searched in full."""
         self._prediction = None
+        self._last_image = None
         self._since_full = 0
 
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
@@ -100,7 +132,13 @@ class NativeDetector:
         full_due = pred is None or self._since_full >= det.full_search_interval
         dets: tuple[MarkerDetection, ...] = ()
         kind = "full"
-        if pred is not None and not full_due:
+        tracked = None
+        if pred is not None and not full_due and cfg.track_corners and cfg.refine == "lines":
+            tracked = self._at_predicted_corners(image, pred, times)
+        if tracked is not None:
+            dets = tracked
+            kind = "corners"
+        elif pred is not None and not full_due:
             expected = pred.min_expected_side_px
             factor = 1
             if det.decimate:
@@ -124,6 +162,7 @@ class NativeDetector:
             self._prediction = predict_board(
                 self._geometry, dets, w, h, self._config.min_marker_side_px, cfg.roi_margin, self._prediction
             )
+        self._last_image = image if det.track_roi else None
         times["track"] += time.perf_counter_ns() - t1
         times["total"] = time.perf_counter_ns() - t0
         self.last_stage_times_ns = times
@@ -153,6 +192,90 @@ class NativeDetector:
                 passes.append(self._candidates(image, full, 1, max(3, window), times))
         return self._finish(image, passes, times)
 
+    def _at_predicted_corners(
+        self, image: ImageU8, pred: BoardPrediction, times: dict[str, int]
+    ) -> tuple[MarkerDetection, ...] | None:
+        """The board markers confirmed where ``pred`` says they will be, or None (then the
+        window is searched) when one that should be seen is not confirmed: one expected, one
+        found last frame at 20 px or more, or one predicted wholly in view at that size, each
+        clear of the image's edges.
+
+        The board's translation since the last frame is measured (:func:`image_shift`), the
+        predicted corners moved by it, the edges fitted from them (again, with short profiles,
+        where the first fit moved far) and each marker's id read at the fitted corners: no
+        threshold, contours or search.
+        """
+        t = time.perf_counter_ns()
+        try:
+            before = self._last_image
+            ids = pred.quad_ids
+            # Every marker that should certainly be seen, and every one found last frame at a
+            # size that cannot just fade out (a smaller one may come and go in a search too).
+            sides = np.linalg.norm(pred.found_px - pred.found_px[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+            big = [m for m, side in zip(pred.found_ids, sides.tolist(), strict=True) if side >= SURE_SIDE_PX]
+            need = pred.expected_ids | set(big)
+            if before is None or before.shape != image.shape or not ids or not need.issubset(ids):
+                return None
+            guess = (round(pred.motion_px[0]), round(pred.motion_px[1]))
+            shift = image_shift(before, image, pred.board_box, guess, TRACK_SEARCH_PX)
+            if shift is None or shift[2] < TRACK_MIN_CORRELATION:
+                return None
+            start = pred.quads_px + np.array([shift[0], shift[1]])
+            # Needed are the markers predicted in view, clear of the image's edges: one at an
+            # edge may be leaving the view (and the search would drop it there too).
+            clear = set(_clear_of_edges(ids, start, image.shape[1], image.shape[0]))
+            need = (need & set(_clear_of_edges(ids, start, image.shape[1], image.shape[0], 0.0))) | clear
+            to_ideal, to_pixels = self._maps
+            book = self._book
+            reach = TRACK_REACH_PX
+            quads, fitted = refine_quads(image, start, book.cells, to_ideal, to_pixels, reach, reach, TRACK_STEP_PX)
+            # A fit whose corners moved most of its profiles' reach may have found an edge only
+            # partly (or at their end): fitted again from there, with short profiles that now
+            # cross the edges where they are, it must then hardly move.
+            moved = np.abs(quads - start).max(axis=(1, 2))
+            side = np.linalg.norm(start - start[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+            own_reach = np.clip(0.45 * side / book.cells, 1.0, reach)
+            again = np.flatnonzero(fitted & (moved > TRACK_CONVERGED * own_reach))
+            if len(again):
+                q2, ok2 = refine_quads(
+                    image,
+                    quads[again],
+                    book.cells,
+                    to_ideal,
+                    to_pixels,
+                    SETTLE_REACH_PX,
+                    SETTLE_REACH_PX,
+                    SETTLE_STEP_PX,
+                )
+                settled = ok2 & (np.abs(q2 - quads[again]).max(axis=(1, 2)) <= TRACK_SETTLED_PX)
+                quads[again] = q2
+                fitted[again] = settled
+            max_errors = int(BORDER_ERROR_RATE * book.marker_size**2)
+            ok, dist = confirm_markers(
+                image,
+                quads,
+                np.asarray(ids, dtype=np.int64),
+                book,
+                self._cfg.min_border_contrast,
+                max_errors,
+                self._grid,
+            )
+            # A marker cut by the image's edge can still fit and read (the image is extended
+            # by its border pixels): its corners are not where the marker's are. The search
+            # drops such quads too.
+            h, w = image.shape[:2]
+            m = IMAGE_MARGIN_PX
+            within = (quads.min(axis=1) >= m).all(axis=1) & (quads.max(axis=1) <= [w - 1 - m, h - 1 - m]).all(axis=1)
+            good = np.flatnonzero(ok & fitted & within).tolist()
+            if not need.issubset(ids[k] for k in good):
+                return None
+            scale = book.max_correction_bits + 1
+            out = [MarkerDetection(ids[k], quads[k], 1.0 - float(dist[k]) / scale) for k in good]
+            out.sort(key=lambda d: d.marker_id)
+            return tuple(out)
+        finally:
+            times["corners"] += time.perf_counter_ns() - t
+
     def _has_board_marker(self, dets: tuple[MarkerDetection, ...]) -> bool:
         ids = self._board.ids
         return any(d.marker_id in ids for d in dets)
@@ -170,9 +293,7 @@ class NativeDetector:
             return _Candidates.empty(region, factor)
         t = time.perf_counter_ns()
         if factor > 1:
-            small = cv2.resize(
-                crop, (crop.shape[1] // factor, crop.shape[0] // factor), interpolation=cv2.INTER_AREA
-            )
+            small = cv2.resize(crop, (crop.shape[1] // factor, crop.shape[0] // factor), interpolation=cv2.INTER_AREA)
             crop = np.asarray(small, dtype=np.uint8)
         work = gaussian_blur(crop, cfg.blur_sigma_px)
         t, times["blur"] = _lap(t, times["blur"])
@@ -184,7 +305,7 @@ class NativeDetector:
         qf = QuadFilter(min_side, float(max(crop.shape)), cfg.min_side_ratio, 0.03, border)
         quads = find_quads(binary, qf)
         t, times["quads"] = _lap(t, times["quads"])
-        means = warp_cells(crop, quads, cells)
+        means = warp_cells(crop, quads, cells, grid=self._grid)
         t, times["warp"] = _lap(t, times["warp"])
         bits, valid = read_bits(means)
         ok = valid & (border_contrast(means) >= cfg.min_border_contrast)
@@ -199,9 +320,7 @@ class NativeDetector:
         t, times["decode"] = _lap(t, times["decode"])
         return _Candidates(ids[found], rotation[found], dist[found], quads, region, factor)
 
-    def _finish(
-        self, image: ImageU8, passes: list[_Candidates], times: dict[str, int]
-    ) -> tuple[MarkerDetection, ...]:
+    def _finish(self, image: ImageU8, passes: list[_Candidates], times: dict[str, int]) -> tuple[MarkerDetection, ...]:
         """Merge the passes' candidates: duplicates out, corners refined, marker order."""
         t = time.perf_counter_ns()
         if not passes:  # an image too small for any pass
@@ -272,6 +391,23 @@ class _Candidates:
     def empty(region: Region, factor: int) -> _Candidates:
         z = np.zeros(0, dtype=np.int64)
         return _Candidates(z, z, z, np.zeros((0, 4, 2)), region, factor)
+
+
+def _clear_of_edges(
+    ids: tuple[int, ...], q: FloatArray, width_px: int, height_px: int, min_side_px: float = SURE_SIDE_PX
+) -> list[int]:
+    """The markers ``ids`` predicted at ``q`` (Kx4x2) at least ``min_side_px`` across and
+    CLEAR_OF_EDGES_PX inside the image: in view, so a search would find them even if none was
+    found before (one just come into view is then found by the window search, and tracked from
+    the next frame on)."""
+    if len(q) == 0:
+        return []
+    side = np.linalg.norm(q - q[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+    m = CLEAR_OF_EDGES_PX
+    lo = q.min(axis=1)
+    hi = q.max(axis=1)
+    clear = (side >= min_side_px) & (lo >= m).all(axis=1) & (hi < np.array([width_px, height_px]) - m).all(axis=1)
+    return [ids[k] for k in np.flatnonzero(clear).tolist()]
 
 
 def _near_edge(quad: FloatArray, region: Region, cells: int, factor: int) -> bool:

@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.types import FloatArray, ImageU8
+from landing_target.vision.native.codebook import Codebook, decode
 
 BoolArray = npt.NDArray[np.bool_]
 F32 = npt.NDArray[np.float32]
@@ -53,9 +54,7 @@ def threshold_window_px(expected_side_px: float, cells: int, window_cells: float
 def adaptive_threshold(image: ImageU8, window_px: int, c: float = THRESHOLD_C) -> ImageU8:
     """Binary image, 255 where a pixel is darker than its ``window_px`` box mean by ``c``."""
     return np.asarray(
-        cv2.adaptiveThreshold(
-            image, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, window_px, c
-        ),
+        cv2.adaptiveThreshold(image, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, window_px, c),
         dtype=np.uint8,
     )
 
@@ -154,23 +153,34 @@ def sample_offsets(samples_per_cell: int) -> FloatArray:
     return np.asarray((np.arange(s) + 0.5) / s * 0.6 + 0.2, dtype=np.float64)
 
 
-def warp_cells(image: ImageU8, quads: FloatArray, cells: int, samples_per_cell: int = 3) -> F32:
+def sample_grid(cells: int, samples_per_cell: int = 3) -> FloatArray:
+    """Homogeneous canonical coordinates (3xP, P = ((cells + 2) * samples_per_cell)^2) of
+    every sample :func:`warp_cells` takes, row-major (v rows, u columns); built once per
+    dictionary, the same for every frame."""
+    g = cells + 2
+    off = sample_offsets(samples_per_cell)
+    # Canonical coordinate of every sample: cell index -1..cells, then the offset in the cell.
+    grid = ((np.arange(g)[:, None] - 1.0 + off[None, :]) / cells).reshape(-1)  # g*s values
+    uu, vv = np.meshgrid(grid, grid)  # rows = v, columns = u
+    return np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])
+
+
+def warp_cells(
+    image: ImageU8, quads: FloatArray, cells: int, samples_per_cell: int = 3, grid: FloatArray | None = None
+) -> F32:
     """Perspective warp of every quad to the canonical grid, as cell means.
 
     Returns QxGxG float32 grey levels with G = cells + 2: ring 0 is the quiet zone outside the
     marker, ring 1 its black border, the rest its bits. All candidates are sampled by one
-    ``cv2.remap`` call through their square-to-quad homographies.
+    ``cv2.remap`` call through their square-to-quad homographies. ``grid`` is
+    :func:`sample_grid` of ``cells`` and ``samples_per_cell``, when the caller keeps it.
     """
     q = len(quads)
     g = cells + 2
     s = samples_per_cell
     if q == 0:
         return np.zeros((0, g, g), dtype=np.float32)
-    off = sample_offsets(s)
-    # Canonical coordinate of every sample: cell index -1..cells, then the offset in the cell.
-    grid = ((np.arange(g)[:, None] - 1.0 + off[None, :]) / cells).reshape(-1)  # g*s values
-    uu, vv = np.meshgrid(grid, grid)  # rows = v, columns = u
-    pts = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)])  # 3 x P
+    pts = sample_grid(cells, s) if grid is None else grid
     hm = square_to_quad(quads)
     img = hm @ pts  # Q x 3 x P
     wz = img[:, 2, :]
@@ -188,7 +198,25 @@ def warp_cells(image: ImageU8, quads: FloatArray, cells: int, samples_per_cell: 
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         ).astype(np.float32)
-    return np.asarray(out.reshape(q, g, s, g, s).mean(axis=(2, 4)), dtype=np.float32)
+    # Cell means: each candidate's samples as a (G*s)x(G*s) image, s x s blocks averaged by an
+    # integer-factor area resize (one call, several times cheaper than numpy's mean over two
+    # strided axes). remap's row limit above applies to resize's height too.
+    means = np.empty((q, g, g), dtype=np.float32)
+    rows = 30000 // (g * s)
+    for i in range(0, q, rows):
+        part = out[i : i + rows].reshape(-1, g * s)
+        small = cv2.resize(part, (g, part.shape[0] // s), interpolation=cv2.INTER_AREA)
+        means[i : i + rows] = np.asarray(small, dtype=np.float32).reshape(-1, g, g)
+    return means
+
+
+def _ring_cells(g: int, k: int) -> list[int]:
+    """Flat indices (row-major in a GxG grid) of ring ``k``'s cells, corners left out."""
+    lo, hi = k, g - 1 - k
+    side = range(lo + 1, hi)
+    return [lo * g + i for i in side] + [hi * g + i for i in side] + [i * g + lo for i in side] + [
+        i * g + hi for i in side
+    ]
 
 
 def border_contrast(cell_means: F32) -> FloatArray:
@@ -200,17 +228,10 @@ def border_contrast(cell_means: F32) -> FloatArray:
     g = cell_means.shape[1]
     if len(cell_means) == 0:
         return np.zeros(0)
-
-    def ring(k: int) -> F32:
-        a = cell_means
-        lo, hi = k, g - 1 - k
-        parts = [a[:, lo, lo + 1 : hi], a[:, hi, lo + 1 : hi], a[:, lo + 1 : hi, lo], a[:, lo + 1 : hi, hi]]
-        return np.concatenate(parts, axis=1)
-
-    def median(a: F32) -> FloatArray:
-        return np.asarray(np.sort(a, axis=1)[:, a.shape[1] // 2], dtype=np.float64)
-
-    return median(ring(0)) - median(ring(1))
+    flat = cell_means.reshape(len(cell_means), g * g)
+    quiet = np.sort(flat[:, _ring_cells(g, 0)], axis=1)
+    border = np.sort(flat[:, _ring_cells(g, 1)], axis=1)
+    return np.asarray(quiet[:, quiet.shape[1] // 2] - border[:, border.shape[1] // 2], dtype=np.float64)
 
 
 def otsu_thresholds(values: F32) -> FloatArray:
@@ -254,10 +275,14 @@ def border_errors(bits: BoolArray) -> npt.NDArray[np.int64]:
     return np.asarray(total, dtype=np.int64)
 
 
+# _ROLL[r] reorders 4 corners as np.roll(quad, r, axis=0) does, without its per-call cost.
+_ROLL = tuple((np.arange(4) - r) % 4 for r in range(4))
+
+
 def order_corners(quad: FloatArray, rotation: int) -> FloatArray:
     """Corners in the marker's own order (its top-left first) from a quad whose cells read as
     the marker's bits turned ``rotation`` quarter turns counter-clockwise (``np.rot90``)."""
-    return np.asarray(np.roll(quad, rotation, axis=0), dtype=np.float64)
+    return np.asarray(quad[_ROLL[rotation % 4]], dtype=np.float64)
 
 
 def remove_duplicates(
@@ -293,3 +318,29 @@ def remove_duplicates(
         if not duplicate:
             keep.append(int(i))
     return np.asarray(sorted(keep), dtype=np.int64)
+
+
+def confirm_markers(
+    image: ImageU8,
+    quads: FloatArray,
+    ids: npt.NDArray[np.int64],
+    book: Codebook,
+    min_border_contrast: float,
+    max_border_errors: int,
+    grid: FloatArray | None = None,
+) -> tuple[BoolArray, npt.NDArray[np.int64]]:
+    """Which quads (Qx4x2, each in its marker's own corner order) hold marker ``ids[i]`` the
+    right way round, and the Hamming distance of each read-out.
+
+    The checks a search's candidates get (cell contrast, quiet zone against border, border
+    errors, decoding against the whole codebook), so a quad confirmed here is one a search
+    would have accepted; another marker, or the right one turned, is not confirmed.
+    """
+    if len(quads) == 0:
+        return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.int64)
+    means = warp_cells(image, quads, book.cells, grid=grid)
+    bits, valid = read_bits(means)
+    ok = valid & (border_contrast(means) >= min_border_contrast) & (border_errors(bits) <= max_border_errors)
+    got, rotation, dist = decode(book, bits[:, 1:-1, 1:-1])
+    ok &= (got == ids) & (rotation == 0)
+    return np.asarray(ok, dtype=bool), dist
