@@ -197,3 +197,23 @@ def test_check_autopilot_cli(tmp_path: Path, configs: Path, capsys: pytest.Captu
     assert main(["check-autopilot", "--config", str(cfg), "--mavlink", "udpout:127.0.0.1:9", "--timeout", "0.3"]) == 1
     err = capsys.readouterr().err
     assert "config error" in err and "no autopilot heartbeat" in err and "Traceback" not in err
+
+
+def test_timesync_follows_a_clock_running_slow() -> None:
+    # A PX4 SITL in lockstep keeps simulation time, measured at 0.944x the wall clock on a busy
+    # machine: a constant offset from a 16 s old round trip was 0.7 s off; the fitted rate is not.
+    ts = TimeSyncEstimator()
+    off0 = -7_824_000 * MS
+
+    def remote(t_ns: int) -> int:
+        return int(0.944 * t_ns) + off0
+
+    for k in range(20):
+        t = (5 + k) * 1_000 * MS
+        assert not ts.add_round_trip(t, remote(t + MS // 2), t + MS)  # drift is not a reboot
+    est = ts.to_remote_ns(25_000 * MS)
+    assert est is not None and abs(est - remote(25_000 * MS)) < MS
+    # Newer one-way stamps than the round trips bound the offset from below.
+    ts.add_one_way(remote(26_000 * MS) + 50 * MS, 26_000 * MS)
+    est = ts.to_remote_ns(26_000 * MS)
+    assert est is not None and est >= remote(26_000 * MS) + 50 * MS
