@@ -1,6 +1,6 @@
 """The native detector beside cv2.aruco: synthetic descents, the real corpus, speed and memory.
 
-    /work/venv/bin/python benchmarks/bench_native.py [--frames 100] [--no-corpus] [--no-memory]
+    .venv/bin/python benchmarks/bench_native.py [--frames 100] [--no-corpus] [--no-memory]
 
 Prints, for each synthetic 1280x720 descent (rendered once into benchmarks/out/native/, with
 ground truth), every detector's recall of the board markers fully in view at 20 px or more,

@@ -1,6 +1,6 @@
 """Closed-loop landings: every scenario in sitl/scenarios over several seeds, one table.
 
-    /work/venv/bin/python benchmarks/bench_sim.py [--seeds 5] [--only NAME ...] [--json FILE]
+    .venv/bin/python benchmarks/bench_sim.py [--seeds 5] [--only NAME ...] [--json FILE]
 
 Per scenario: touchdown error median and worst over the seeds, how many landed, time to land,
 frames with a target, message rate, capture-to-autopilot latency, and the oscillation over the
