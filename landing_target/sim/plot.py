@@ -111,10 +111,16 @@ def render_plot(result: SimResult) -> np.ndarray:
         else "did not land"
     )
     out = np.hstack([a, b])
-    cv2.putText(out, text, (_M, _H - 2), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _RED, 1, cv2.LINE_AA)
+    (tw, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+    cv2.putText(out, text, (_W - 10 - tw, 45), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _RED, 1, cv2.LINE_AA)
     legend = [("vehicle", _BLUE), ("pad", _GREEN), ("autopilot's estimate", _ORANGE), ("touchdown", _RED)]
-    for i, (name, col) in enumerate(legend):
-        cv2.putText(out, name, (_W + _M + 10 + 120 * i, 45), cv2.FONT_HERSHEY_SIMPLEX, 0.4, col, 1, cv2.LINE_AA)
+    # Right-aligned along the side panel's top, clear of its axis label on the left.
+    x = 2 * _W - 10
+    for name, col in reversed(legend):
+        (tw, _), _ = cv2.getTextSize(name, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
+        x -= tw
+        cv2.putText(out, name, (x, 45), cv2.FONT_HERSHEY_SIMPLEX, 0.4, col, 1, cv2.LINE_AA)
+        x -= 18
     return out
 
 
