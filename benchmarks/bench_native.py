@@ -35,6 +35,7 @@ from landing_target.camera.recording import read_truth  # noqa: E402
 from landing_target.camera.sources import RecordingSource  # noqa: E402
 from landing_target.config import load_config  # noqa: E402
 from landing_target.config.model import Config, DetectorConfig, NativeConfig  # noqa: E402
+from landing_target.corpus import hand_labels, scene_ids, scene_of  # noqa: E402
 from landing_target.synth.descent import DescentSpec, write_descent  # noqa: E402
 from landing_target.synth.render import Appearance, marker_visibility  # noqa: E402
 from landing_target.vision.board import BoardSpec, MarkerSpec  # noqa: E402
@@ -167,13 +168,6 @@ _PREFIX_DICT = (
     ("duckie", "DICT_APRILTAG_36h11"),
     ("dc", "DICT_4X4_50"),
 )
-_KNOWN_IDS = {
-    "aruco1_chessboard": set(range(0, 72, 4)),
-    "aruco1_hrm4x4": set(range(16)),
-    "swat_tag36h11_clipboard": set(range(30)),
-    "dc_charuco_5x5": set(range(12)),
-    "ocv_charuco_5x7": set(range(17)),
-}
 
 
 def _board_for(corpus: Path, name: str) -> BoardSpec:
@@ -183,25 +177,12 @@ def _board_for(corpus: Path, name: str) -> BoardSpec:
     return BoardSpec(spec, None, (MarkerSpec(0, (0.0, 0.0), 1.0),), "markers")
 
 
-def _family(name: str) -> str:
-    return "_".join(Path(name).name.split("_")[:3])
 
 
 def bench_corpus(corpus: Path) -> None:
     ref = json.loads((corpus / "reference_detections.json").read_text())["files"]
-    labels = {}
-    label_file = corpus / "third_party_reference" / "swat_mapping_feb_2014_groundtruth_ids.txt"
-    for line in label_file.read_text().splitlines():
-        p = line.split()
-        if p:
-            labels[p[0].split(".")[0]] = {int(x) for x in p[1:]}
-    known: dict[str, set[int]] = {}
-    for rel, entry in ref.items():
-        known.setdefault(_family(rel), set()).update(m["id"] for m in entry.get("markers", []))
-    for fam in known:
-        for prefix, ids in _KNOWN_IDS.items():
-            if fam.startswith(prefix):
-                known[fam].update(ids)
+    labels = hand_labels(corpus)
+    known = scene_ids(corpus)
     general = DetectorConfig(track_roi=False, native=NativeConfig(board_ids_only=False))
     totals = {"cv2.aruco project": [0, 0], "cv2.aruco default": [0, 0], "native": [0, 0]}
     false = {k: 0 for k in totals}
@@ -226,10 +207,10 @@ def bench_corpus(corpus: Path) -> None:
         t = time.perf_counter()
         got["native"] = {d.marker_id for d in native.detect(img)}
         times["native"].append(time.perf_counter() - t)
-        fam_ids = known[_family(rel)]
+        fam_ids = known[scene_of(rel)]
         for k in totals:
             false[k] += len(got[k] - fam_ids)
-        lab = labels.get("IMG_" + Path(rel).stem.split("_")[-1]) if "_mapping_" in name else None
+        lab = labels.get(rel) if "_mapping_" in name else None
         if lab is not None:
             n_label += len(lab)
             for k in totals:

@@ -24,20 +24,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from landing_target.sim.runner import run_scenario  # noqa: E402
-from landing_target.sim.scenario import load_scenario  # noqa: E402
+from landing_target.sim.scenario import STANDARD_SCENARIOS, load_scenario  # noqa: E402
 
-ORDER = [
-    "nominal",
-    "gusty",
-    "low_light",
-    "shadowed",
-    "occluded",
-    "latency_matched",
-    "latency_mismatched",
-    "yaw_offset",
-    "moving_pad",
-    "out_of_view",
-]
+ORDER = list(STANDARD_SCENARIOS)
 
 
 def main() -> int:

@@ -89,6 +89,40 @@ def reference_frames(corpus: Path, videos: bool = True) -> Iterator[ReferenceFra
             yield ReferenceFrame(file, None, entry["dictionary"], _markers(entry))
 
 
+# Sheets and boards whose full id sets MANIFEST.md documents (OpenCV's reference does not
+# list them in full), by file-name prefix.
+DOCUMENTED_IDS: dict[str, frozenset[int]] = {
+    "aruco1_chessboard": frozenset(range(0, 72, 4)),
+    "aruco1_hrm4x4": frozenset(range(16)),
+    "swat_tag36h11_clipboard": frozenset(range(30)),
+    "dc_charuco_5x5_4x4_50": frozenset(range(12)),
+    "ocv_charuco_5x7": frozenset(range(17)),
+}
+
+
+def scene_of(file: str) -> str:
+    """The scene a corpus file shows: its name's first three words (``swat_tag36h11_mapping``)."""
+    return "_".join(Path(file).name.split("_")[:3])
+
+
+def scene_ids(corpus: Path) -> dict[str, set[int]]:
+    """Every id known to be in each scene: what the reference found in any of its files, plus
+    the documented sheets and boards. A looser test of "no false ids" than :func:`known_ids`,
+    which is per file."""
+    out: dict[str, set[int]] = {}
+    for file, entry in load_reference(corpus)["files"].items():
+        ids = out.setdefault(scene_of(file), set())
+        if entry.get("kind") == "video":
+            ids.update(int(m["id"]) for fr in entry["frames"] for m in fr.get("markers", []))
+        else:
+            ids.update(int(m["id"]) for m in entry.get("markers", []))
+    for scene, ids in out.items():
+        for prefix, documented in DOCUMENTED_IDS.items():
+            if scene.startswith(prefix) or prefix.startswith(scene):
+                ids.update(documented)
+    return out
+
+
 def known_ids(corpus: Path) -> dict[str, set[int]]:
     """Ids known to be in each file besides OpenCV's detections: hand labels, every id the
     reference found anywhere in the same video, and the ids of the documented boards."""
@@ -97,15 +131,9 @@ def known_ids(corpus: Path) -> dict[str, set[int]]:
     for file, entry in ref["files"].items():
         if entry.get("kind") == "video":
             out[file] = {int(m["id"]) for fr in entry["frames"] for m in fr.get("markers", [])}
-    # Sheets and boards whose full id sets MANIFEST.md documents.
-    documented = {
-        "aruco1_hrm4x4": set(range(16)),
-        "swat_tag36h11_clipboard": set(range(30)),
-        "dc_charuco_5x5_4x4_50": set(range(12)),
-    }
     for file in ref["files"]:
         name = file.split("/", 1)[1]
-        for prefix, ids_known in documented.items():
+        for prefix, ids_known in DOCUMENTED_IDS.items():
             if name.startswith(prefix):
                 out.setdefault(file, set()).update(ids_known)
     for board, prefix in (

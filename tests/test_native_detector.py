@@ -16,6 +16,7 @@ from landing_target.camera.recording import read_truth
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
 from landing_target.config.model import Config, DetectorConfig, NativeConfig
+from landing_target.corpus import hand_labels, scene_ids, scene_of
 from landing_target.errors import ConfigError
 from landing_target.pipeline import Pipeline
 from landing_target.synth.descent import DescentSpec, write_descent
@@ -270,20 +271,11 @@ def test_subpix_and_none_refinement_options(descents: list[tuple[Config, Path]])
 
 # --- the real-photo corpus ------------------------------------------------------------------
 
-_KNOWN_IDS = {  # id sets of scenes whose markers OpenCV's reference does not list in full
-    "aruco1_chessboard": set(range(0, 72, 4)),
-    "aruco1_hrm4x4": set(range(16)),  # the same 16-marker sheet, with and without glare
-    "swat_tag36h11_clipboard": set(range(30)),
-    "dc_charuco_5x5": set(range(12)),
-    "ocv_charuco_5x7": set(range(17)),
-}
 
 
 _PREFIXES = ("ocv_singlemarkers", "ocv_charuco", "aruco1", "ubiq", "swat", "jl", "duckie", "dc")
 
 
-def _family(name: str) -> str:
-    return "_".join(Path(name).name.split("_")[:3])
 
 
 def _corpus_spec(corpus: Path, rel: str) -> BoardSpec:
@@ -311,19 +303,8 @@ def _corpus_spec(corpus: Path, rel: str) -> BoardSpec:
 
 def test_real_corpus_against_cv2_aruco(corpus: Path) -> None:
     ref = json.loads((corpus / "reference_detections.json").read_text())["files"]
-    labels: dict[str, set[int]] = {}
-    label_file = corpus / "third_party_reference" / "swat_mapping_feb_2014_groundtruth_ids.txt"
-    for line in label_file.read_text().splitlines():
-        parts = line.split()
-        if parts:
-            labels[parts[0].split(".")[0]] = {int(x) for x in parts[1:]}
-    known: dict[str, set[int]] = {}
-    for rel, entry in ref.items():
-        known.setdefault(_family(rel), set()).update(m["id"] for m in entry.get("markers", []))
-    for fam in known:
-        for prefix, ids in _KNOWN_IDS.items():
-            if fam.startswith(prefix):
-                known[fam].update(ids)
+    labels = hand_labels(corpus)
+    known = scene_ids(corpus)
     general = DetectorConfig(track_roi=False, native=NativeConfig(board_ids_only=False))
     found_native = found_opencv = 0
     corner_diffs: list[float] = []
@@ -337,10 +318,10 @@ def test_real_corpus_against_cv2_aruco(corpus: Path) -> None:
         nat_ids = {d.marker_id for d in nat}
         ocv_ids = {d.marker_id for d in ocv}
         # No false ids: everything found belongs to the scene.
-        assert nat_ids <= known[_family(rel)], (rel, sorted(nat_ids - known[_family(rel)]))
+        assert nat_ids <= known[scene_of(rel)], (rel, sorted(nat_ids - known[scene_of(rel)]))
         stem = Path(rel).stem
         if "_mapping_" in stem:
-            lab = labels["IMG_" + stem.split("_")[-1]]
+            lab = labels[rel]
             assert nat_ids <= lab and ocv_ids <= lab, rel
             found_native += len(nat_ids & lab)
             found_opencv += len(ocv_ids & lab)

@@ -24,7 +24,7 @@ from landing_target.sim.precland import (
     TargetState,
 )
 from landing_target.sim.runner import run_scenario
-from landing_target.sim.scenario import load_scenario
+from landing_target.sim.scenario import STANDARD_SCENARIOS, load_scenario
 from landing_target.sim.vehicle import (
     AirframeParams,
     AttitudeCommand,
@@ -209,18 +209,7 @@ def test_unsupported_frame_is_dropped_with_one_statustext() -> None:
 
 def test_every_scenario_file_loads() -> None:
     names = {load_scenario(f).name for f in SCENARIOS.glob("*.toml")}
-    assert {
-        "nominal",
-        "gusty",
-        "low_light",
-        "shadowed",
-        "occluded",
-        "latency_matched",
-        "latency_mismatched",
-        "yaw_offset",
-        "moving_pad",
-        "out_of_view",
-    } <= names
+    assert set(STANDARD_SCENARIOS) <= names
 
 
 def test_scenario_errors_name_the_key(tmp_path: Path) -> None:

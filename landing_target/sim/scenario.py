@@ -43,6 +43,20 @@ from landing_target.sim.precland import Mission, PrecLandParams
 from landing_target.sim.vehicle import WindParams
 from landing_target.synth.render import Appearance
 
+# The scenarios the issue asks for, in the order the benchmark table lists them (the files are
+# sitl/scenarios/<name>.toml).
+STANDARD_SCENARIOS = (
+    "nominal",
+    "gusty",
+    "low_light",
+    "shadowed",
+    "occluded",
+    "latency_matched",
+    "latency_mismatched",
+    "yaw_offset",
+    "moving_pad",
+    "out_of_view",
+)
 
 @dataclass(frozen=True)
 class Scenario:
