@@ -19,6 +19,7 @@ in the ideal image) and the intersections distorted back, so corners stay in ima
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import cv2
@@ -30,8 +31,11 @@ from landing_target.types import FloatArray, ImageU8
 PointMap = Callable[[FloatArray], FloatArray]
 
 _STEP_PX = 0.25
-# Edge k-1 for each edge k of a quad.
+# Edge k-1 for each edge k of a quad, and corner k+1 for each corner k.
 _PREVIOUS_EDGE = np.array([3, 0, 1, 2])
+_NEXT_CORNER = np.array([1, 2, 3, 0])
+# (dy, dx) * this = (dy, -dx): an edge direction turned to its outward normal.
+_TURN_LEFT = np.array([1.0, -1.0])
 
 
 def edge_points(
@@ -41,96 +45,99 @@ def edge_points(
     max_reach_px: float = 3.0,
     samples_per_edge: int = 14,
     step_px: float = _STEP_PX,
-) -> tuple[FloatArray, np.ndarray]:
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
     """Sub-pixel points on each quad's four outer edges.
 
     Returns (Mx4xNx2 points, Mx4xN validity). Edge e runs from corner e to corner e+1. Each
     profile crosses the edge along its outward normal, reaching 0.45 cell to either side (so
     it stays within the black border inside and the quiet zone outside) but no more than
-    ``max_reach_px``, which should cover the error of the corners given.
+    ``max_reach_px``, which should cover the error of the corners given. Every profile has the
+    same number of samples, spread over its own marker's reach (at most ``step_px`` apart), so
+    all of them are reduced together without masks. (Written for few numpy calls: on a few
+    markers their fixed cost, not the arithmetic, is what the refinement costs.)
     """
     m = len(quads)
     n = samples_per_edge
-    p0 = quads
-    p1 = quads[:, [1, 2, 3, 0]]
-    vec = p1 - p0  # M x 4 x 2
-    length = np.linalg.norm(vec, axis=2)
-    d = vec / np.maximum(length, 1e-9)[..., None]
-    # Outward normal of a clockwise (image y down) quad: the edge direction turned left.
-    normal = np.stack([d[..., 1], -d[..., 0]], axis=-1)
-    side = length.min(axis=1)  # M
-    reach = np.clip(0.45 * side / cells, 1.0, max(1.0, max_reach_px))  # M
-    k = int(np.ceil(float(reach.max()) / step_px))
-    steps = np.arange(-k, k + 1) * step_px  # 2k+1 offsets, trimmed per marker by `reach`
-    ts = np.linspace(0.1, 0.9, n)
-    base = p0[:, :, None, :] + ts[None, None, :, None] * vec[:, :, None, :]  # M x 4 x N x 2
+    vec = quads[:, _NEXT_CORNER] - quads  # M x 4 x 2
+    length = np.hypot(vec[..., 0], vec[..., 1])  # M x 4
+    reach = np.minimum(np.maximum(length.min(axis=1) * (0.45 / cells), 1.0), max(1.0, max_reach_px))  # M
+    k = max(1, math.ceil(float(reach.max()) / step_px))
+    # Outward normal of a clockwise (image y down) quad, the edge direction turned left, scaled
+    # to the marker's reach: offset j of 2k+1 lies at (j - k) / k of it.
+    along = vec[..., ::-1] * (reach[:, None] / np.maximum(length, 1e-9))[..., None] * _TURN_LEFT  # M x 4 x 2
+    ts = np.linspace(0.1, 0.9, n)[:, None]
+    base = quads[:, :, None, :] + ts * vec[:, :, None, :]  # M x 4 x N x 2
     # Profiles are laid out offset-major (S rows, one column per edge sample, P = M*4*N), so
-    # every reduction across a profile is an element-wise operation between whole rows: far
-    # cheaper than reducing many short rows.
-    st = steps.astype(np.float32)[:, None]
-    start = base.reshape(-1, 2).astype(np.float32)
-    towards = np.broadcast_to(normal[:, :, None, :], base.shape).reshape(-1, 2).astype(np.float32)
-    mapx = start[:, 0] + st * towards[:, 0]  # S x P
-    mapy = start[:, 1] + st * towards[:, 1]
-    p_total = mapx.shape[1]
-    prof = np.empty(mapx.shape, dtype=np.float32)
+    # every reduction across a profile is an element-wise operation between whole rows.
+    unit = np.arange(-k, k + 1, dtype=np.float64)[:, None, None] / k  # S x 1 x 1
+    maps = (base.reshape(1, -1, 2) + unit * np.repeat(along.reshape(-1, 2), n, axis=0)).astype(np.float32)
+    p_total = maps.shape[1]
     cols = 30000  # remap's map size limit is 32767
-    for i in range(0, p_total, cols):
-        prof[:, i : i + cols] = cv2.remap(
-            image,
-            np.ascontiguousarray(mapx[:, i : i + cols]),
-            np.ascontiguousarray(mapy[:, i : i + cols]),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-    # Offsets beyond this marker's reach are left out, so the black and white levels come from
-    # within the border and the quiet zone only.
-    within = np.abs(steps)[:, None] <= reach[None, :] + 1e-9  # S x M
-    inside = np.repeat(within, 4 * n, axis=1)  # S x P
-    big = np.float32(1e6)
-    black = np.where(inside[: k + 1], prof[: k + 1], big).min(axis=0)
-    white = np.where(inside[k:], prof[k:], -big).max(axis=0)
-    mid = 0.5 * (black + white)
+    if p_total <= cols:
+        prof = cv2.remap(image, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+    else:
+        prof = np.empty(maps.shape[:2], dtype=np.float32)
+        for i in range(0, p_total, cols):
+            part = np.ascontiguousarray(maps[:, i : i + cols])
+            prof[:, i : i + cols] = cv2.remap(image, part, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    black = prof[: k + 1].min(axis=0)
+    white = prof[k:].max(axis=0)
+    mid = (black + white) * 0.5
     above = prof >= mid
-    # A crossing between offset j and j + 1, both within reach.
-    cross = ~above[:-1] & above[1:] & inside[:-1] & inside[1:]
-    grad = np.diff(prof, axis=0)
-    # The crossing with the steepest rise is the edge (noise can add spurious crossings).
-    j = np.argmax(np.where(cross, grad, -np.inf), axis=0)
+    # A crossing from below to above halfway between offset j and j + 1; the one with the
+    # steepest rise is the edge (noise can add spurious crossings).
+    cross = above[1:] > above[:-1]
+    grad = prof[1:] - prof[:-1]
+    j = np.where(cross, grad, -np.inf).argmax(axis=0)
     column = np.arange(p_total)
-    a = prof[j, column]
     rise = grad[j, column]
-    frac = np.clip((mid - a) / np.maximum(rise, 1e-6), 0.0, 1.0)
-    offset = (steps[j] + step_px * frac.astype(np.float64)).reshape(m, 4, n)
-    valid = (cross.any(axis=0) & (white - black > 8.0)).reshape(m, 4, n) & (length[..., None] >= 6.0)
-    points = base + offset[..., None] * normal[:, :, None, :]
+    frac = np.minimum(np.maximum((mid - prof[j, column]) / np.maximum(rise, 1e-6), 0.0), 1.0)
+    offset = (j + frac.astype(np.float64) - k) * (1.0 / k)  # in units of the marker's reach
+    valid = (cross[j, column] & (white - black > 8.0)).reshape(m, 4, n) & (length >= 6.0)[..., None]
+    points = base + offset.reshape(m, 4, n, 1) * along[:, :, None, :]
     return points, valid
 
 
-def fit_lines(points: FloatArray, valid: np.ndarray) -> tuple[FloatArray, FloatArray, np.ndarray]:
+def fit_lines(points: FloatArray, valid: npt.NDArray[np.bool_]) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
     """Total-least-squares lines through each edge's valid points, one outlier-rejection pass.
 
     Returns (centroid ...x2, unit direction ...x2, ok ...) over the leading axes of ``points``.
+    The line's direction is that of the points' largest spread, from their weighted second
+    moments (all six sums in one batched product), taken about each edge's first point to
+    keep them well conditioned.
     """
+    lead = points.shape[:-2]
+    n = points.shape[-2]
+    rel = points - points[..., :1, :]
+    x = rel[..., 0]
+    y = rel[..., 1]
+    feats = np.empty(lead + (n, 6))
+    feats[..., 0] = 1.0
+    feats[..., 1:3] = rel
+    feats[..., 3] = x * x
+    feats[..., 4] = y * y
+    feats[..., 5] = x * y
     w = valid.astype(np.float64)
     for rejection in (True, False):
-        sw = np.maximum(w.sum(axis=-1), 1e-9)
-        c = np.einsum("...n,...nk->...k", w, points) / sw[..., None]
-        r = points - c[..., None, :]
-        cov = np.einsum("...n,...ni,...nj->...ij", w, r, r)
-        theta = 0.5 * np.arctan2(2 * cov[..., 0, 1], cov[..., 0, 0] - cov[..., 1, 1])  # largest spread
-        direction = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        mom = np.matmul(w[..., None, :], feats)[..., 0, :]  # ... x 6
+        sw = np.maximum(mom[..., 0], 1e-9)
+        mean = mom[..., 1:] / sw[..., None]
+        cx, cy = mean[..., 0], mean[..., 1]
+        theta = 0.5 * np.arctan2(2.0 * (mean[..., 4] - cx * cy), (mean[..., 2] - cx * cx) - (mean[..., 3] - cy * cy))
+        cos, sin = np.cos(theta), np.sin(theta)
         if not rejection:
             break
         # Points farther from the first line than 3 sigma (robust: from the median absolute
         # residual of the points in use, which sort first) are left out of the second fit.
-        resid = np.abs(r[..., 0] * direction[..., None, 1] - r[..., 1] * direction[..., None, 0])
-        srt = np.sort(np.where(w > 0, resid, np.inf), axis=-1)
-        mid_i = np.minimum((sw // 2).astype(int), resid.shape[-1] - 1)[..., None]
-        med = np.nan_to_num(np.take_along_axis(srt, mid_i, axis=-1), posinf=0.0)
-        w = w * (resid <= np.maximum(3.0 * 1.4826 * med, 0.05))
+        resid = np.abs((x - cx[..., None]) * sin[..., None] - (y - cy[..., None]) * cos[..., None])
+        srt = np.sort(np.where(w > 0, resid, np.inf), axis=-1).reshape(-1, n)
+        mid_i = np.minimum(sw.reshape(-1).astype(np.intp) // 2, n - 1)
+        med = srt[np.arange(len(srt)), mid_i].reshape(lead)
+        limit = np.maximum(np.where(np.isfinite(med), med, 0.0) * (3.0 * 1.4826), 0.05)
+        w = w * (resid <= limit[..., None])
     ok = w.sum(axis=-1) >= 4
-    return c, direction, ok
+    centre = points[..., 0, :] + mean[..., :2]
+    return centre, np.stack([cos, sin], axis=-1), np.asarray(ok, dtype=bool)
 
 
 def refine_quads(
@@ -143,10 +150,13 @@ def refine_quads(
     max_reach_px: float = 3.0,
     step_px: float = _STEP_PX,
     samples_per_edge: int = 14,
+    min_valid_fraction: float = 0.0,
 ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
     """Refined Mx4x2 corners in the same order (each quad clockwise in the image), and which
-    fits succeeded. A quad whose fit fails, or whose corners would move more than
-    ``max_shift_px``, is returned unchanged and flagged False."""
+    fits succeeded. A quad whose fit fails, whose corners would move more than
+    ``max_shift_px``, or one of whose edges crossed fewer than ``min_valid_fraction`` of its
+    profiles (the edge lay partly beyond their reach), is returned unchanged and flagged
+    False."""
     quads = np.asarray(quads_px, dtype=np.float64).reshape(-1, 4, 2)
     if len(quads) == 0:
         return quads.copy(), np.zeros(0, dtype=bool)
@@ -167,4 +177,6 @@ def refine_quads(
     moved = corners - quads
     shift2 = (moved * moved).sum(axis=2).max(axis=1)
     okq = ok.all(axis=1) & good_det.all(axis=1) & (shift2 <= max_shift_px * max_shift_px)
+    if min_valid_fraction > 0.0:
+        okq &= valid.mean(axis=2).min(axis=1) >= min_valid_fraction
     return np.where(okq[:, None, None], corners, quads), np.asarray(okq, dtype=bool)
