@@ -13,6 +13,7 @@ Two ways to describe one:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -61,20 +62,32 @@ class BoardSpec:
     kind: Literal["grid", "markers"]
     grid: GridLayout | None = None
 
-    def marker(self, marker_id: int) -> MarkerSpec | None:
-        for m in self.markers:
-            if m.marker_id == marker_id:
-                return m
-        return None
+    # The board never changes, and pose needs these every frame: each is computed once, on
+    # first use (cached_property writes the instance's __dict__, which a frozen dataclass allows).
+    @cached_property
+    def _by_id(self) -> dict[int, MarkerSpec]:
+        return {m.marker_id: m for m in self.markers}
 
-    @property
+    @cached_property
+    def corners_by_id_m(self) -> dict[int, FloatArray]:
+        """Every marker's :meth:`MarkerSpec.corners_board_m` (4x3), by id; not to be written to."""
+        return {m.marker_id: m.corners_board_m() for m in self.markers}
+
+    def marker(self, marker_id: int) -> MarkerSpec | None:
+        return self._by_id.get(marker_id)
+
+    @cached_property
     def ids(self) -> frozenset[int]:
         return frozenset(m.marker_id for m in self.markers)
 
-    def extent_m(self) -> tuple[float, float, float, float]:
-        """(x_min, x_max, y_min, y_max) of all markers' black squares."""
+    @cached_property
+    def _extent(self) -> tuple[float, float, float, float]:
         c = np.concatenate([m.corners_board_m() for m in self.markers])
         return float(c[:, 0].min()), float(c[:, 0].max()), float(c[:, 1].min()), float(c[:, 1].max())
+
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of all markers' black squares."""
+        return self._extent
 
 
 def grid_markers(layout: GridLayout) -> tuple[MarkerSpec, ...]:

@@ -125,7 +125,8 @@ def estimate_pose(
         best, alt, ratio = _single_marker(d, m.size_m, m.center_m, img, k, config, prior)
         method = "ippe_square"
     else:
-        obj = np.concatenate([m.corners_board_m() for _, m in pairs])
+        by_id = board.corners_by_id_m
+        obj = np.concatenate([by_id[m.marker_id] for _, m in pairs])
         ok, rvec, tvec = cv2.solvePnP(obj, img.reshape(-1, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_SQPNP)
         if not ok:
             return PoseOutcome(None, "solver failed")
