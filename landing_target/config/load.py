@@ -173,6 +173,7 @@ def _detector(t: Table) -> DetectorConfig:
     interval = t.int("full_search_interval", 15, min_value=1, max_value=10000)
     decimate = t.bool("decimate", True)
     dec_side = t.float("decimated_min_side_px", 24.0, 12.0, 1000.0)
+    track_corners = t.bool("track_corners", True)
     p = t.table("opencv")
     params = []
     probe = cv2.aruco.DetectorParameters()
@@ -190,7 +191,8 @@ def _detector(t: Table) -> DetectorConfig:
     native = _native(t.table("native"))
     t.finish()
     return DetectorConfig(
-        backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side, native
+        backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side, native,
+        track_corners=track_corners,
     )
 
 

@@ -117,7 +117,10 @@ class DetectorConfig:
     full-frame search every ``full_search_interval`` frames and whenever the board is lost;
     ``decimate`` searches a downscaled image when the markers seen last were large (the smallest
     stays at least ``decimated_min_side_px`` after scaling). Corners are always refined at full
-    resolution.
+    resolution. ``track_corners`` (OpenCV backend, with ``lines`` refinement; the native backend
+    has its own under ``[detector.native]``): while tracking, first fit and confirm the markers
+    found last frame where they are predicted to be, and search only when one is not confirmed
+    (see :mod:`landing_target.vision.tracked`).
     """
 
     backend: Literal["opencv", "native"] = "opencv"
@@ -130,6 +133,7 @@ class DetectorConfig:
     decimate: bool = True
     decimated_min_side_px: float = 24.0
     native: NativeConfig = field(default_factory=NativeConfig)
+    track_corners: bool = True
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,9 @@ Why the settings differ from OpenCV's defaults:
   the contour's pixel grid. ``lines`` fits a straight line to each edge from sub-pixel edge
   positions and intersects them (:mod:`landing_target.vision.corners`, shared with the native
   backend).
+* While the board is tracked, the markers found last frame are first fitted and confirmed
+  where they are predicted to be (:mod:`landing_target.vision.tracked`): no threshold,
+  contours or decoding at all. Any doubt there sends the frame to the search above.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from landing_target.types import FloatArray, ImageU8, MarkerDetection
 from landing_target.vision.board import BoardSpec
 from landing_target.vision.corners import refine_quads
 from landing_target.vision.dictionaries import load_dictionary
+from landing_target.vision.native.tracking import Region, image_shift
+from landing_target.vision.tracked import confirm_patterns, marker_patterns, predict_quads, within_image
 
 _REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -40,6 +45,30 @@ _REFINE = {
 }
 MAX_DECIMATION = 4
 MAX_REFINE_SHIFT_PX = 1.5
+# Tracked corners: profiles reach this far across each predicted edge, so a prediction may be
+# off by up to TRACK_MAX_SHIFT_PX (a few pixels of unexpected motion at 30 fps)...
+TRACK_REACH_PX = 3.0
+TRACK_MAX_SHIFT_PX = 2.5
+# ... every edge must cross at least this fraction of its profiles, a fit that moved nearly
+# its whole reach is fitted again from where it landed and must then have settled (moved less
+# than TRACK_SETTLED_PX) ...
+TRACK_MIN_VALID = 0.75
+TRACK_SETTLED_PX = 0.3
+# ... and every marker must read as its own pattern, its cells this distinct (grey levels),
+# with at most this many cells wrong of the (bits + 2)^2.
+TRACK_MIN_CONTRAST = 20.0
+TRACK_MAX_WRONG_CELLS = 1
+# Markers this close to the image's edge are not tracked (they may be leaving the view), nor
+# markers smaller than this: with cells of 2-3 px the edges' profiles are too short to absorb
+# a prediction's error, and the search does these well.
+TRACK_EDGE_MARGIN_PX = 4.0
+TRACK_MIN_SIDE_PX = 20.0
+# The board's translation since the last frame is measured (image content matched within this
+# many pixels of the predicted one): a wobbling camera's image accelerates by a few pixels per
+# frame, more than a prediction from motion alone can know.
+TRACK_SEARCH_PX = 8
+TRACK_MIN_CORRELATION = 0.5
+TRACK_PATCH_PX = 256
 
 
 def tuned_parameters(
@@ -88,12 +117,20 @@ class OpenCvDetector:
         self._detector = cv2.aruco.ArucoDetector(self._dictionary, cv2.aruco.DetectorParameters())
         self._params_key: tuple[int, int, float, int | None] | None = None
         self._prev: FloatArray | None = None  # previous board markers' corners, (M, 4, 2)
+        self._prev_ids: tuple[int, ...] = ()
+        self._before: FloatArray | None = None  # the first markers of _prev, a frame earlier
+        self._patterns = marker_patterns(self._dictionary, tuple(sorted(board.ids)))
+        self._last_image: ImageU8 | None = None
         self._confidence: dict[int, float] = {}
         self._since_full = 0
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
+        self.last_path = "full"  # how the last frame was done: "corners", "window" or "full"
 
     def reset(self) -> None:
         self._prev = None
+        self._before = None
+        self._prev_ids = ()
+        self._last_image = None
 
     def _raw(self, image: ImageU8, scale: float, window_px: int | None = None) -> tuple[list[FloatArray], list[int]]:
         key = (image.shape[1], image.shape[0], scale, window_px)
@@ -155,18 +192,140 @@ class OpenCvDetector:
             quads, ids = self._raw(crop, 1.0, win)
         return [q + [x0, y0] for q in quads], ids
 
+    def _tracked(self, image: ImageU8) -> tuple[MarkerDetection, ...] | None:
+        """Last frame's board markers fitted and confirmed at their predicted corners, or None
+        (then the frame is searched) when any of them is not."""
+        prev = self._prev
+        cfg = self._config
+        if (
+            prev is None
+            or not (cfg.track_roi and cfg.track_corners and cfg.corner_refinement == "lines")
+            or self._since_full >= cfg.full_search_interval
+        ):
+            return None
+        h, w = image.shape[:2]
+        start = predict_quads(prev, self._before)
+        before_image = self._last_image
+        if before_image is not None and before_image.shape == image.shape:
+            # The prediction's shape change (growth, rotation) about the board's centre is kept,
+            # its translation replaced by the one measured between the two images.
+            moved = (start - prev).reshape(-1, 2).mean(axis=0)
+            lo = prev.reshape(-1, 2).min(axis=0)
+            hi = prev.reshape(-1, 2).max(axis=0)
+            # At most TRACK_PATCH_PX square about the board's centre: enough texture to match,
+            # and the cost stays flat however large the board has grown.
+            mid = 0.5 * (lo + hi)
+            lo = np.maximum(lo, mid - TRACK_PATCH_PX / 2)
+            hi = np.minimum(hi, mid + TRACK_PATCH_PX / 2)
+            box = Region(int(lo[0]), int(lo[1]), int(hi[0]) + 1, int(hi[1]) + 1)
+            guess = (round(float(moved[0])), round(float(moved[1])))
+            shift = image_shift(before_image, image, box, guess, TRACK_SEARCH_PX)
+            if shift is None or shift[2] < TRACK_MIN_CORRELATION:
+                return None
+            start = start + (np.array(shift[:2]) - moved)
+        patterns = self._patterns.of(self._prev_ids)
+        if patterns is None or not within_image(start, w, h, TRACK_EDGE_MARGIN_PX):
+            return None
+        side = np.hypot(*(start - start[:, [1, 2, 3, 0]]).transpose(2, 0, 1)).min(axis=1)
+        if float(side.min()) < TRACK_MIN_SIDE_PX:
+            return None
+        to_ideal, to_pixels = self._maps
+        # Every edge must have crossed most of its profiles: an edge that lay partly beyond
+        # their reach (a poor prediction) could have been fitted to what it did reach.
+        quads, ok = refine_quads(
+            image,
+            start,
+            self._bits,
+            to_ideal,
+            to_pixels,
+            TRACK_MAX_SHIFT_PX,
+            TRACK_REACH_PX,
+            min_valid_fraction=TRACK_MIN_VALID,
+        )
+        if not ok.all():
+            return None
+        # A marker that moved nearly its profiles' whole reach (shorter than TRACK_REACH_PX on a
+        # small marker) is fitted again from where it landed, and must then hardly move.
+        own_reach = np.clip(0.45 * side / self._bits, 1.0, TRACK_REACH_PX)
+        moved = np.abs(quads - start).max(axis=(1, 2))
+        again = np.flatnonzero(moved > 0.8 * own_reach)
+        if len(again):
+            settled, ok2 = refine_quads(
+                image, quads[again], self._bits, to_ideal, to_pixels, TRACK_SETTLED_PX, TRACK_REACH_PX
+            )
+            if not ok2.all():
+                return None
+            quads[again] = settled
+        if not within_image(quads, w, h, TRACK_EDGE_MARGIN_PX):
+            return None
+        good, wrong = confirm_patterns(
+            image, quads, patterns, TRACK_MIN_CONTRAST, TRACK_MAX_WRONG_CELLS, self._patterns.samples
+        )
+        if not good.all():
+            return None
+        n_cells = float(self._patterns.cells**2)
+        found = (
+            MarkerDetection(i, q, 1.0 - float(e) / n_cells)
+            for i, q, e in zip(self._prev_ids, quads, wrong.tolist(), strict=True)
+        )
+        return tuple(sorted(found, key=lambda d: d.marker_id))
+
+    def _fewer_than_before(self, ids: list[int], width_px: int, height_px: int) -> bool:
+        """Whether a search found fewer board markers than last frame did well inside the image."""
+        prev = self._prev
+        if prev is None:
+            return False
+        m = TRACK_EDGE_MARGIN_PX
+        inside = (prev.min(axis=1) >= m).all(axis=1) & (prev.max(axis=1) <= [width_px - 1 - m, height_px - 1 - m]).all(
+            axis=1
+        )
+        found = {i for i in ids if i in self._board_ids}
+        return any(ok and i not in found for i, ok in zip(self._prev_ids, inside.tolist(), strict=True))
+
+    def _remember(self, board: list[MarkerDetection]) -> None:
+        """Keep this frame's board markers, ordered so that those also seen last frame come
+        first, paired with their corners then (what :func:`predict_quads` needs)."""
+        if not board:
+            self._prev, self._before, self._prev_ids = None, None, ()
+            return
+        last = dict(zip(self._prev_ids, self._prev if self._prev is not None else [], strict=False))
+        board = sorted(board, key=lambda d: (d.marker_id not in last, d.marker_id))
+        common = [last[d.marker_id] for d in board if d.marker_id in last]
+        self._before = np.stack(common) if common else None
+        self._prev = np.stack([d.corners_px for d in board])
+        self._prev_ids = tuple(d.marker_id for d in board)
+
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
+        found = self._detect(image)
+        # Kept for the next frame's shift measurement (frames are not written to once made).
+        self._last_image = image if self._prev is not None else None
+        return found
+
+    def _detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
         h, w = image.shape[:2]
         self._confidence = {}
+        tracked = self._tracked(image)
+        if tracked is not None:
+            self.last_path = "corners"
+            self._since_full += 1
+            self._remember(list(tracked))
+            return tracked
         window = self._search_window(h, w)
         quads, ids = self._detect_in(image, window)
         full = window == (0, 0, w, h, 1, 0)
+        if not full and window[5] and self._fewer_than_before(ids, w, h):
+            # The one threshold window chosen for the markers' size missed some found last
+            # frame (real footage: a chessboard-like layout, uneven light): every configured
+            # window, in the same region.
+            window = (*window[:5], 0)
+            quads, ids = self._detect_in(image, window)
         if not full and not any(i in self._board_ids for i in ids):
             # Lost the board inside the window: look at the whole frame before giving up.
             window = (0, 0, w, h, 1, 0)
             quads, ids = self._detect_in(image, window)
             full = True
         self.last_search = window
+        self.last_path = "full" if full else "window"
         self._since_full = 0 if full else self._since_full + 1
         if quads and self._config.corner_refinement == "lines":
             to_ideal, to_pixels = self._maps
@@ -190,8 +349,7 @@ class OpenCvDetector:
             (MarkerDetection(i, q, self._confidence.get(i, 1.0)) for i, q in zip(ids, quads, strict=True)),
             key=lambda d: d.marker_id,
         )
-        board = [d for d in out if d.marker_id in self._board_ids]
-        self._prev = np.stack([d.corners_px for d in board]) if board else None
+        self._remember([d for d in out if d.marker_id in self._board_ids])
         return tuple(out)
 
 
