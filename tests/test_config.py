@@ -39,6 +39,8 @@ def test_good_config_loads_with_paths_relative_to_the_file(tmp_path: Path) -> No
     assert cfg.camera.model.width_px == 1280
     assert cfg.board.ids == {3}
     assert cfg.detector.backend == "opencv"
+    assert cfg.detector.track_corners
+    assert not load_config(write(tmp_path, GOOD + "[detector]\ntrack_corners = false\n")).detector.track_corners
     assert cfg.board.marker(3) is not None and cfg.board.marker(3).size_m == 0.2  # type: ignore[union-attr]
 
 
@@ -67,6 +69,7 @@ def test_grid_board_ids_and_layout(tmp_path: Path) -> None:
         (("[board]", "[detector]\nbackend = \"cuda\"\n[board]"), "detector.backend", "not one of"),
         (("[board]", "[pose]\nmax_reproj_rms_px = 0\n[board]"), "pose.max_reproj_rms_px", "must be > 0"),
         (("[board]", "[camera.mount]\noffset_frd_m = [0, 0]\n[board]"), "camera.mount.offset_frd_m", "3 finite"),
+        (("[board]", "[detector]\ntrack_corners = 1\n[board]"), "detector.track_corners", "expected"),
     ],
 )
 def test_bad_values_name_file_key_and_value(tmp_path: Path, edit: tuple[str, str], key: str, fragment: str) -> None:
