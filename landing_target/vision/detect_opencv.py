@@ -121,6 +121,7 @@ class OpenCvDetector:
         self._before: FloatArray | None = None  # the first markers of _prev, a frame earlier
         self._patterns = marker_patterns(self._dictionary, tuple(sorted(board.ids)))
         self._last_image: ImageU8 | None = None
+        self._trackable = False  # every marker of the last frame had its edges fitted
         self._confidence: dict[int, float] = {}
         self._since_full = 0
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
@@ -199,6 +200,7 @@ class OpenCvDetector:
         cfg = self._config
         if (
             prev is None
+            or not self._trackable
             or not (cfg.track_roi and cfg.track_corners and cfg.corner_refinement == "lines")
             or self._since_full >= cfg.full_search_interval
         ):
@@ -282,9 +284,16 @@ class OpenCvDetector:
         found = {i for i in ids if i in self._board_ids}
         return any(ok and i not in found for i, ok in zip(self._prev_ids, inside.tolist(), strict=True))
 
-    def _remember(self, board: list[MarkerDetection]) -> None:
+    def _remember(self, board: list[MarkerDetection], unfitted: set[int] | None = None) -> None:
         """Keep this frame's board markers, ordered so that those also seen last frame come
-        first, paired with their corners then (what :func:`predict_quads` needs)."""
+        first, paired with their corners then (what :func:`predict_quads` needs).
+
+        ``unfitted`` are markers the search kept at their contour corners (the edge fit failed
+        or moved them further than it may): the next frame is not tracked then, because a
+        tracked fit has no contour to fall back on and would put those corners somewhere else.
+        (On blurred real footage OpenCV's contour lies 1.5-3 px inside the marker's edge; see
+        MAX_REFINE_SHIFT_PX.)"""
+        self._trackable = not unfitted
         if not board:
             self._prev, self._before, self._prev_ids = None, None, ()
             return
@@ -335,7 +344,7 @@ class OpenCvDetector:
             # a refinement that moves a corner further than MAX_REFINE_SHIFT_PX has locked onto
             # something else (blur, a neighbour, glare) and the contour corner is kept. From a
             # downscaled search the corners are up to ``dec`` px off: the profiles reach further.
-            refined, _ = refine_quads(
+            refined, fitted = refine_quads(
                 image,
                 start,
                 self._bits,
@@ -345,11 +354,14 @@ class OpenCvDetector:
                 max_reach_px=max(3.0, 1.5 * dec),
             )
             quads = list(refined)
+            unfitted = {i for i, ok in zip(ids, fitted.tolist(), strict=True) if not ok}
+        else:
+            unfitted = set(ids)
         out = sorted(
             (MarkerDetection(i, q, self._confidence.get(i, 1.0)) for i, q in zip(ids, quads, strict=True)),
             key=lambda d: d.marker_id,
         )
-        self._remember([d for d in out if d.marker_id in self._board_ids])
+        self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
         return tuple(out)
 
 
