@@ -45,6 +45,7 @@ class BenchResult:
     detect_pose_ratio: float  # ours / baseline, median per-frame detect+pose (wall clock)
     ours_cpu_ms: float  # median per-frame detect+pose CPU time of the process (all threads)
     baseline_cpu_ms: float
+    ours_paths: dict[str, int]  # frames per detection path ("corners", "window", "full"), when the detector says
 
     @property
     def cpu_ratio(self) -> float:
@@ -92,11 +93,15 @@ def run_bench(config: Config, recording: Path) -> BenchResult:
     decode: list[int] = []
     cpu_ours: list[int] = []
     cpu_base: list[int] = []
+    paths: dict[str, int] = {}
 
     def run_ours(frame: Frame) -> None:
         t = time.process_time_ns()
         ours.append(pipe.process(frame))
         cpu_ours.append(time.process_time_ns() - t)
+        path = getattr(pipe.detector, "last_path", None)
+        if isinstance(path, str):
+            paths[path] = paths.get(path, 0) + 1
 
     def run_base(frame: Frame) -> None:
         t = time.process_time_ns()
@@ -130,4 +135,5 @@ def run_bench(config: Config, recording: Path) -> BenchResult:
         detect_pose_ratio=ratio,
         ours_cpu_ms=float(np.median(cpu_ours)) / 1e6,
         baseline_cpu_ms=float(np.median(cpu_base)) / 1e6,
+        ours_paths=paths,
     )

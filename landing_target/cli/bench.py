@@ -43,6 +43,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"ratio ours/baseline (median per-frame detect+pose, wall clock): {r.detect_pose_ratio:.3f}")
     print(f"CPU time per frame (process, all threads): ours {r.ours_cpu_ms:.2f} ms, baseline "
           f"{r.baseline_cpu_ms:.2f} ms, ratio {r.cpu_ratio:.3f}")
+    if r.ours_paths:
+        spread = ", ".join(f"{k} {v}" for k, v in sorted(r.ours_paths.items()))
+        print(f"our frames by detection path: {spread} (corners: confirmed at the tracked corners, no search)")
     for name, acc in (("ours", r.ours_accuracy), ("baseline", r.baseline_accuracy)):
         print(f"\n[{name}]")
         for line in acc.lines():
