@@ -157,16 +157,21 @@ def test_tracked_corners_follow_a_real_photo_moved_by_known_warps(corpus: Path, 
     assert np.percentile(tracked, 95) <= np.percentile(searched, 95) + 0.15
 
 
-def test_markers_kept_at_their_contour_corners_are_not_tracked(corpus: Path) -> None:
-    """On this blurred 2011 photo the edge fit moves some corners more than the search allows
-    from OpenCV's contour (which lies inside the marker's edge), so the search keeps the
-    contour corners there. A tracked frame would put them on the edges instead, a jump of
-    1.5-3 px between search and tracked frames: such a board is searched every frame."""
+def test_tracking_is_as_consistent_on_a_board_the_search_cannot_always_fit(corpus: Path) -> None:
+    """On this blurred 2011 photo the edge fit moves some corners further than the search
+    allows from OpenCV's contour (which lies inside the marker's edge), and the search keeps
+    the contour corners there. A frame after such a search is not tracked (it would put those
+    corners on the edges: a jump); frames after a search that fitted every marker are. Either
+    way the corners must stay as consistent as searching every frame keeps them."""
     photo = image_gray(corpus, "images/aruco1_board_24markers_original.png")
     ids = {d.marker_id for d in _tracker("DICT_ARUCO_ORIGINAL", [], track_roi=False).detect(photo)}
-    _, paths, found = _follow(photo, _tracker("DICT_ARUCO_ORIGINAL", sorted(ids)), 6)
-    assert "corners" not in paths
+    tracked, paths, found = _follow(photo, _tracker("DICT_ARUCO_ORIGINAL", sorted(ids)), 18)
+    searched, _, _ = _follow(photo, _tracker("DICT_ARUCO_ORIGINAL", sorted(ids), track_roi=False), 18)
     assert all(len(f) >= 20 for f in found)
+    assert "corners" in paths and paths[0] == "full"
+    # Measured: median 0.21 / 0.20 px, p95 1.88 / 1.85 px (tracked / searched every frame).
+    assert np.median(tracked) <= np.median(searched) + 0.05
+    assert np.percentile(tracked, 95) <= np.percentile(searched, 95) + 0.15
 
 
 def test_a_jump_between_frames_falls_back_to_the_search(corpus: Path) -> None:

@@ -325,9 +325,15 @@ class OpenCvDetector:
         if not full and window[5] and self._fewer_than_before(ids, w, h):
             # The one threshold window chosen for the markers' size missed some found last
             # frame (real footage: a chessboard-like layout, uneven light): every configured
-            # window, in the same region.
-            window = (*window[:5], 0)
-            quads, ids = self._detect_in(image, window)
+            # window, in the same region at full resolution (from a downscaled image the
+            # smallest windows find contours too coarse for the edge fit to start from).
+            # Only the markers the first pass missed are taken from it: on the others the
+            # smallest windows' contours are coarser than the one chosen.
+            x0, y0, x1, y1 = window[:4]
+            more_quads, more_ids = self._detect_in(image, (x0, y0, x1, y1, 1, 0))
+            extra = [(q, i) for q, i in zip(more_quads, more_ids, strict=True) if i not in ids]
+            quads = quads + [q for q, _ in extra]
+            ids = ids + [i for _, i in extra]
         if not full and not any(i in self._board_ids for i in ids):
             # Lost the board inside the window: look at the whole frame before giving up.
             window = (0, 0, w, h, 1, 0)
