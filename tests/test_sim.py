@@ -12,6 +12,7 @@ import pytest
 
 from landing_target.camera.recording import read_frame_entries, read_metadata, read_truth
 from landing_target.errors import ConfigError
+from landing_target.sim.control import PosControlParams, PositionController
 from landing_target.sim.precland import (
     InertialFrame,
     PosVelEKF,
@@ -94,6 +95,21 @@ def test_touchdown_stops_the_vehicle() -> None:
     for _ in range(400):
         s = step(s, down, np.zeros(3), 0.005, AirframeParams())
     assert s.landed and s.altitude_m == 0.0 and not np.any(s.velocity_ned_m_s)
+
+
+def test_position_controller_integrator_holds_against_steady_wind() -> None:
+    """PSC_VELXY_I learns the wind: in 5 m/s of steady wind the vehicle settles on its target,
+    and the integrator holds the drag the wind exerts (0.25/s * 5 m/s, upwind)."""
+    air = AirframeParams()
+    pc = PositionController(PosControlParams())
+    s = initial_state(np.array([0.0, 0.0, -5.0]))
+    wind = np.array([0.0, 5.0, 0.0])
+    for _ in range(int(40 / 0.005)):
+        cmd = pc.update(s, np.zeros(2), np.zeros(2), 0.0, 0.0, 0.005)
+        s = step(s, cmd, wind, 0.005, air)
+    assert np.linalg.norm(s.position_ned_m[:2]) < 0.01
+    assert pc.integrator_mss[1] == pytest.approx(-air.drag_per_s * 5.0, rel=0.05)
+    assert math.degrees(s.attitude_rad[0]) == pytest.approx(-7.3, abs=0.5)  # leaning into it (west)
 
 
 # --- the autopilot's estimator ------------------------------------------------------------------
