@@ -4,8 +4,9 @@
 
 Per scenario: touchdown error median and worst over the seeds, how many landed, time to land,
 frames with a target, message rate, capture-to-autopilot latency, and the oscillation over the
-pad (horizontal RMS about the pad, RMS error of the autopilot's target estimate and tilt RMS,
-from 3 s after the vehicle is first within 0.5 m of it).
+pad (horizontal RMS about the pad, the same above 5 m where a mismatched PLND_LAG acts, the
+furthest swing from the pad, RMS error of the autopilot's target estimate and tilt RMS, from 3 s
+after the vehicle is first within 0.5 m of it).
 Targets (issue 5): nominal median <= 5 cm, every scenario median <= 10 cm; the mismatched-lag
 scenario oscillates, the matched one does not.
 """
@@ -70,6 +71,8 @@ def main() -> int:
                 med([r.message_rate_hz for r in res]),
                 med([r.latency_ms for r in res]),
                 100 * med([r.settled_rms_m for r in res]),
+                100 * med([r.settled_high_rms_m for r in res]),
+                100 * med([r.swing_max_m for r in res]),
                 100 * med([r.estimate_rms_m for r in res]),
                 med([r.tilt_rms_deg for r in res]),
                 sum(r.retries for r in res),
@@ -77,19 +80,21 @@ def main() -> int:
         )
     head = (
         f"{'scenario':<20}{'landed':>7}{'err med cm':>11}{'worst cm':>9}{'land s':>8}{'tgt %':>7}"
-        f"{'msg Hz':>7}{'lat ms':>7}{'wobble cm':>10}{'est cm':>7}{'tilt deg':>9}{'retries':>8}"
+        f"{'msg Hz':>7}{'lat ms':>7}{'wobble cm':>10}{'>5m cm':>7}{'swing cm':>9}{'est cm':>7}{'tilt deg':>9}"
+        f"{'retries':>8}"
     )
     print(head)
     print("-" * len(head))
-    for name, landed, n, emed, ewst, tland, tgt, hz, lat, wob, est, tilt, retries in rows:
+    for name, landed, n, emed, ewst, tland, tgt, hz, lat, wob, high, swing, est, tilt, retries in rows:
         print(
             f"{name:<20}{f'{landed}/{n}':>7}{emed:>11.1f}{ewst:>9.1f}{tland:>8.1f}{tgt:>7.0f}"
-            f"{hz:>7.1f}{lat:>7.0f}{wob:>10.1f}{est:>7.1f}{tilt:>9.2f}{retries:>8}"
+            f"{hz:>7.1f}{lat:>7.0f}{wob:>10.1f}{high:>7.1f}{swing:>9.1f}{est:>7.1f}{tilt:>9.2f}{retries:>8}"
         )
     print(
         f"({args.seeds} seeds per scenario; {time.perf_counter() - t0:.0f} s wall; wobble = horizontal RMS "
-        "about the pad from 3 s after first arrival within 0.5 m to touchdown; est = RMS error of the "
-        "autopilot's target estimate over the same span; medians over the seeds)"
+        "about the pad from 3 s after first arrival within 0.5 m to touchdown; >5m = the same while above "
+        "5 m; swing = furthest from the pad over that span; est = RMS error of the autopilot's target "
+        "estimate over it; medians over the seeds)"
     )
     if args.json is not None:
         args.json.write_text(json.dumps(runs, indent=1) + "\n", encoding="utf-8")

@@ -74,7 +74,7 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from landing_target.sim.runner import run_scenario
+    from landing_target.sim.runner import OSCILLATION_HIGH_ALT_M, run_scenario
     from landing_target.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -103,7 +103,9 @@ def run(args: argparse.Namespace) -> int:
         print(
             _line(
                 "wobble over the pad",
-                f"{result.settled_rms_m * 100:.1f} cm RMS, tilt {result.tilt_rms_deg:.1f} deg RMS, "
+                f"{result.settled_rms_m * 100:.1f} cm RMS ({(result.settled_high_rms_m or 0.0) * 100:.1f} above "
+                f"{OSCILLATION_HIGH_ALT_M:.0f} m), "
+                f"swinging up to {(result.swing_max_m or 0.0) * 100:.1f} cm, tilt {result.tilt_rms_deg:.1f} deg RMS, "
                 f"target estimate off by {(result.estimate_rms_m or 0.0) * 100:.1f} cm RMS",
             )
         )

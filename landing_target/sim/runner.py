@@ -40,6 +40,10 @@ log = logging.getLogger(__name__)
 
 SAMPLE_PERIOD_S = 0.05
 OSCILLATION_SETTLE_S = 3.0
+# The wobble is also reported above this height on its own: a PLND_LAG shorter than the delay
+# turns an attitude change into an apparent target move of height x angle, so that is where it
+# shows, while the last metres of a landing are quiet either way.
+OSCILLATION_HIGH_ALT_M = 5.0
 
 
 class Companion(Protocol):
@@ -86,6 +90,8 @@ class SimResult:
     pad_in_view_s: float | None
     target_found_s: float | None
     settled_rms_m: float | None  # horizontal RMS about the pad once over it (oscillation)
+    settled_high_rms_m: float | None  # the same, only while above OSCILLATION_HIGH_ALT_M
+    swing_max_m: float | None  # the furthest from the pad over the same span
     estimate_rms_m: float | None  # RMS error of the autopilot's target estimate, same span
     tilt_rms_deg: float | None
     retries: int
@@ -115,6 +121,8 @@ class SimResult:
             "pad_in_view_s": r(self.pad_in_view_s, 3),
             "target_found_s": r(self.target_found_s, 3),
             "settled_rms_m": r(self.settled_rms_m),
+            "settled_high_rms_m": r(self.settled_high_rms_m),
+            "swing_max_m": r(self.swing_max_m),
             "estimate_rms_m": r(self.estimate_rms_m),
             "tilt_rms_deg": r(self.tilt_rms_deg, 2),
             "retries": self.retries,
@@ -317,7 +325,7 @@ def run_scenario(
     touchdown = state.position_ned_m[:2].copy() if state.landed else None
     err = float(np.linalg.norm(touchdown - pad_final[:2])) if touchdown is not None else None
     span_s = (last_msg_ns - first_msg_ns) / 1e9 if first_msg_ns is not None else 0.0
-    settled, tilt, est_rms = _oscillation(samples)
+    osc = _oscillation(samples)
     found = autopilot.status.first("PrecLand: Target Found")
     return SimResult(
         scenario=sc.name,
@@ -336,9 +344,11 @@ def run_scenario(
         pipeline_ms=1e3 * float(np.mean(wall_pipeline)) if wall_pipeline else None,
         pad_in_view_s=pad_in_view_ns / 1e9 if pad_in_view_ns is not None else None,
         target_found_s=found,
-        settled_rms_m=settled,
-        estimate_rms_m=est_rms,
-        tilt_rms_deg=tilt,
+        settled_rms_m=osc.rms_m if osc else None,
+        settled_high_rms_m=osc.high_rms_m if osc else None,
+        swing_max_m=osc.swing_max_m if osc else None,
+        estimate_rms_m=osc.estimate_rms_m if osc else None,
+        tilt_rms_deg=osc.tilt_rms_deg if osc else None,
         retries=autopilot.sm.retry_count,
         wall_s=time.perf_counter() - wall0,
         sim_s=t_ns / 1e9,
@@ -375,22 +385,39 @@ def _collect(
             return got
 
 
-def _oscillation(samples: list[Sample]) -> tuple[float | None, float | None, float | None]:
-    """RMS horizontal distance to the pad and RMS tilt from 3 s after the vehicle first comes
-    within 0.5 m of the pad in LAND (past the overshoot of the move over it) until touchdown:
-    small for a clean landing, large when the vehicle keeps swinging about the pad (the wobble
-    users report with a PLND_LAG too short). The third figure is the RMS error of the autopilot's
-    target estimate over the same span: what drives the swinging, as opposed to wind."""
+@dataclass(frozen=True)
+class Oscillation:
+    """How the vehicle moved about the pad once over it (see :func:`_oscillation`)."""
+
+    rms_m: float  # horizontal RMS distance to the pad
+    high_rms_m: float | None  # the same over the samples above OSCILLATION_HIGH_ALT_M
+    swing_max_m: float  # the largest horizontal distance to the pad
+    tilt_rms_deg: float
+    estimate_rms_m: float | None  # RMS error of the autopilot's target estimate
+
+
+def _oscillation(samples: list[Sample]) -> Oscillation | None:
+    """The motion about the pad from 3 s after the vehicle first comes within 0.5 m of it in LAND
+    (past the overshoot of the move over it) until touchdown: small for a clean landing, large
+    when the vehicle keeps swinging about the pad (the wobble users report with a PLND_LAG too
+    short). The estimate error over the same span is what drives the swinging, as opposed to
+    wind."""
     start = None
     for i, s in enumerate(samples):
         if s.mode == "LAND" and np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) < 0.5:
             start = i + round(OSCILLATION_SETTLE_S / SAMPLE_PERIOD_S)
             break
     if start is None or len(samples) - start < 3:
-        return None, None, None
+        return None
     span = samples[start:]
     d = np.array([np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) for s in span])
+    high = np.array([-float(s.position_ned_m[2]) >= OSCILLATION_HIGH_ALT_M for s in span])
     tilt = np.array([math.degrees(math.hypot(s.attitude_rad[0], s.attitude_rad[1])) for s in span])
     e = np.array([np.linalg.norm(s.estimate_ne_m - s.pad_ned_m[:2]) for s in span if s.estimate_ne_m is not None])
-    est = float(np.sqrt(np.mean(e * e))) if len(e) else None
-    return float(np.sqrt(np.mean(d * d))), float(np.sqrt(np.mean(tilt * tilt))), est
+    return Oscillation(
+        rms_m=float(np.sqrt(np.mean(d * d))),
+        high_rms_m=float(np.sqrt(np.mean(d[high] ** 2))) if high.any() else None,
+        swing_max_m=float(d.max()),
+        tilt_rms_deg=float(np.sqrt(np.mean(tilt * tilt))),
+        estimate_rms_m=float(np.sqrt(np.mean(e * e))) if len(e) else None,
+    )
