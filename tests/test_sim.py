@@ -24,7 +24,7 @@ from landing_target.sim.precland import (
     TargetMessage,
     TargetState,
 )
-from landing_target.sim.runner import run_scenario
+from landing_target.sim.runner import SAMPLE_PERIOD_S, Sample, _oscillation, run_scenario
 from landing_target.sim.scenario import STANDARD_SCENARIOS, load_scenario
 from landing_target.sim.vehicle import (
     AirframeParams,
@@ -218,6 +218,24 @@ def test_unsupported_frame_is_dropped_with_one_statustext() -> None:
     pl.handle_msg(TargetMessage(0.1, 0.1, 5.0, 0), 0)
     pl.handle_msg(TargetMessage(0.1, 0.1, 5.0, 0), 10)
     assert [s for _, s in status.entries] == ["Plnd: Frame not supported "]
+
+
+def test_oscillation_measures_the_swing_high_up_apart_from_the_quiet_end() -> None:
+    """From 3 s after arrival: a 0.3 m swing while above 5 m, 2 cm of wander below it."""
+    samples = []
+    for i in range(int(40 / SAMPLE_PERIOD_S)):
+        t = i * SAMPLE_PERIOD_S
+        alt = 15.0 - 0.5 * t
+        amp = 0.3 if alt >= 5.0 else 0.02
+        n = amp * math.cos(2 * math.pi * t / 4.5)
+        pos = np.array([n, 0.0, -alt])
+        samples.append(Sample(t, pos, np.zeros(3), np.zeros(3), np.array([n, 0.0]), "LAND"))
+    osc = _oscillation(samples)
+    assert osc is not None and osc.high_rms_m is not None and osc.estimate_rms_m is not None
+    assert osc.high_rms_m == pytest.approx(0.3 / math.sqrt(2), rel=0.1)
+    assert osc.swing_max_m == pytest.approx(0.3, abs=0.01)
+    assert osc.rms_m < osc.high_rms_m  # the quiet last metres dilute the whole-span figure
+    assert osc.estimate_rms_m == pytest.approx(osc.rms_m)
 
 
 # --- scenarios ----------------------------------------------------------------------------------
