@@ -217,3 +217,30 @@ def test_timesync_follows_a_clock_running_slow() -> None:
     ts.add_one_way(remote(26_000 * MS) + 50 * MS, 26_000 * MS)
     est = ts.to_remote_ns(26_000 * MS)
     assert est is not None and est >= remote(26_000 * MS) + 50 * MS
+
+
+def test_timesync_follows_a_clock_whose_rate_changes() -> None:
+    # A lockstep SITL on a loaded machine: 0.9x the wall clock, then 0.55x from t = 20 s (both
+    # measured within one flight). Round trips once a second cannot follow the change quickly;
+    # the one-way stamps (100 a second, each 0-20 ms late) can, and hold the estimate.
+    rng = np.random.default_rng(1)
+    ts = TimeSyncEstimator()
+
+    def remote(t_ns: int) -> int:
+        t_s = t_ns / 1e9
+        return round(1e9 * (0.9 * min(t_s, 20.0) + 0.55 * max(t_s - 20.0, 0.0))) + 3_000 * MS
+
+    errors = []
+    for k in range(3_000):  # 10 ms steps over 30 s
+        t = 10 * MS * k
+        stamp = remote(t)
+        ts.add_one_way(stamp - stamp % MS, t + int(rng.uniform(0, 20) * MS))  # time_boot_ms, late
+        if k % 100 == 50:
+            assert not ts.add_round_trip(t, remote(t + 2 * MS), t + 4 * MS)
+        if k > 300 and k % 7 == 0:
+            est = ts.to_remote_ns(t)
+            assert est is not None
+            errors.append(abs(est - remote(t)))
+    # Within the history's 50 ms extrapolation even right after the step; a few ms otherwise.
+    assert max(errors) < 40 * MS, max(errors) / MS
+    assert float(np.median(errors)) < 5 * MS

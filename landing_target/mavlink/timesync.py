@@ -13,10 +13,19 @@ Two kinds of evidence:
   the largest recent bound is the tightest.
 
 The two clocks need not run at the same rate: a PX4 SITL in lockstep keeps simulation time,
-which falls behind the wall clock when the machine is busy (0.94x measured with the SIH
-quadcopter on a loaded 2-core machine, so a 16 s old round trip was 0.7 s off). Once the good
-round trips (short ones) span ``min_rate_span_ns``, the offset is a least-squares line through
-them, offset(t) = a + b t, and :meth:`to_remote_ns` follows it; before that it is constant.
+which falls behind the wall clock when the machine is busy, and by how much changes with the
+load (0.94x on one run; 0.5x-0.97x within one flight on a loaded 2-core machine, changing over
+a few seconds). Once the good round trips (short ones) span ``min_rate_span_ns``, the offset is
+a least-squares line through them, offset(t) = a + b t, and :meth:`to_remote_ns` follows it;
+before that it is constant.
+
+Round trips come once a second, so such a line lags a rate that changes; the one-way stamps
+(LOCAL_POSITION_NED and ATTITUDE_QUATERNION, 100 a second) do not. Their upper envelope - the
+largest recent bound, moved to the query time at the rate fitted through the envelope of the
+last ``rate_window_ns`` - is within the link's shortest one-way delay of the offset. So the
+estimate is the round-trip one held between that envelope and the envelope plus
+``max(one_way_slack_ns, half the best round trip)``: on a steady link the round trips decide (they
+are inside the band), on a drifting clock the envelope does.
 
 A new round-trip offset more than ``jump_ns`` away from the current estimate means the
 autopilot's clock restarted (a reboot); :meth:`add_round_trip` reports it and starts over.
@@ -35,26 +44,37 @@ class _RoundTrip:
     t_local_ns: int  # midpoint of the round trip on our clock
 
 
+@dataclass(frozen=True)
+class _OneWay:
+    t_local_ns: int  # arrival on our clock
+    bound_ns: int  # remote stamp - arrival: the offset is at least this
+
+
 class TimeSyncEstimator:
     def __init__(
         self,
         window: int = 16,
         max_rtt_ns: int = 100_000_000,
         jump_ns: int = 1_000_000_000,
-        one_way_window: int = 200,
+        one_way_window: int = 400,
         min_rate_span_ns: int = 2_000_000_000,
-        max_rate_error: float = 0.2,
+        max_rate_error: float = 0.6,
         rate_trips: int = 6,
-        recent_bounds: int = 20,
+        envelope_ns: int = 100_000_000,
+        rate_window_ns: int = 1_000_000_000,
+        one_way_slack_ns: int = 5_000_000,
     ) -> None:
         self.min_rate_span_ns = min_rate_span_ns
         self.rate_trips = rate_trips
-        self.recent_bounds = recent_bounds
+        # A lockstep SITL on a loaded machine was measured down to 0.5x the wall clock.
         self.max_rate_error = max_rate_error
         self.max_rtt_ns = max_rtt_ns
         self.jump_ns = jump_ns
+        self.envelope_ns = envelope_ns
+        self.rate_window_ns = rate_window_ns
+        self.one_way_slack_ns = one_way_slack_ns
         self._trips: deque[_RoundTrip] = deque(maxlen=window)
-        self._bounds: deque[int] = deque(maxlen=one_way_window)
+        self._bounds: deque[_OneWay] = deque(maxlen=one_way_window)
         self.round_trips = 0
         self.rejected_round_trips = 0
 
@@ -82,7 +102,7 @@ class TimeSyncEstimator:
 
     def add_one_way(self, t_remote_ns: int, t_recv_local_ns: int) -> None:
         """A remote timestamp and when it arrived here (a lower bound on the offset)."""
-        self._bounds.append(t_remote_ns - t_recv_local_ns)
+        self._bounds.append(_OneWay(t_recv_local_ns, t_remote_ns - t_recv_local_ns))
 
     @property
     def has_round_trip(self) -> bool:
@@ -90,13 +110,16 @@ class TimeSyncEstimator:
 
     @property
     def offset_ns(self) -> int | None:
-        """The offset at the newest round trip (or the one-way bound before any)."""
-        return self.offset_at(self._trips[-1].t_local_ns if self._trips else 0)
+        """The offset at the newest evidence (round trip or one-way stamp)."""
+        if self._trips:
+            return self.offset_at(self._trips[-1].t_local_ns)
+        return self.offset_at(self._bounds[-1].t_local_ns if self._bounds else 0)
 
     def offset_at(self, t_local_ns: int) -> int | None:
         """remote - local at our time ``t_local_ns`` (None before any evidence)."""
+        envelope = self._envelope_at(t_local_ns)
         if not self._trips:
-            return max(self._bounds) if self._bounds else None
+            return envelope
         best = min(self._trips, key=lambda s: s.rtt_ns)
         line = self._rate_line(best.rtt_ns)
         if line is None:
@@ -104,10 +127,49 @@ class TimeSyncEstimator:
         else:
             t_ref, a, b = line
             est = round(a + b * (t_local_ns - t_ref))
-        # The newest one-way stamps are a hard lower bound: an estimate below them is wrong
-        # (the rate changed since the round trips); only the newest few, as the offset drifts.
-        recent = list(self._bounds)[-self.recent_bounds :]
-        return max(est, max(recent)) if recent else est
+        if envelope is None:
+            return est
+        # The one-way stamps bound the offset from below, and (the link's delay being short)
+        # nearly from above: a round-trip line that lags a changing rate is held to that band.
+        slack = max(self.one_way_slack_ns, best.rtt_ns // 2)
+        return min(max(est, envelope), envelope + slack)
+
+    def _envelope_at(self, t_local_ns: int) -> int | None:
+        """The largest one-way bound of the last ``envelope_ns`` (before the newest stamp), each
+        moved to ``t_local_ns`` at the envelope's fitted rate; None without stamps."""
+        if not self._bounds:
+            return None
+        newest = self._bounds[-1].t_local_ns
+        rate = self._envelope_rate()
+        return max(
+            round(s.bound_ns + rate * (t_local_ns - s.t_local_ns))
+            for s in self._bounds
+            if s.t_local_ns >= newest - self.envelope_ns
+        )
+
+    def _envelope_rate(self) -> float:
+        """d(offset)/dt through the largest bound of each ``envelope_ns`` slice of the last
+        ``rate_window_ns`` (a slice's largest bound is its least-delayed stamp); 0 when the
+        stamps span too little or the fit is implausible."""
+        newest = self._bounds[-1].t_local_ns
+        tops: dict[int, _OneWay] = {}
+        for s in self._bounds:
+            age = newest - s.t_local_ns
+            if age > self.rate_window_ns:
+                continue
+            k = age // self.envelope_ns
+            if k not in tops or s.bound_ns > tops[k].bound_ns:
+                tops[k] = s
+        if len(tops) < 4:
+            return 0.0
+        ts = [(s.t_local_ns - newest) * 1e-9 for s in tops.values()]
+        os_ = [(s.bound_ns - self._bounds[-1].bound_ns) * 1e-9 for s in tops.values()]
+        tm, om = sum(ts) / len(ts), sum(os_) / len(os_)
+        sxx = sum((t - tm) ** 2 for t in ts)
+        if sxx <= 0.0:
+            return 0.0
+        rate = sum((t - tm) * (o - om) for t, o in zip(ts, os_, strict=True)) / sxx
+        return rate if abs(rate) <= self.max_rate_error else 0.0
 
     def _rate_line(self, best_rtt_ns: int) -> tuple[int, float, float] | None:
         """(t_ref, a, b): least-squares offset = a + b (t - t_ref) through the round trips no
