@@ -86,9 +86,7 @@ def _fly(flag: str, binary: str) -> dict[str, object]:
     return result
 
 
-@pytest.mark.skipif(
-    not os.environ.get(ENV_ARDUPILOT), reason=f"set {ENV_ARDUPILOT} to an ArduCopter SITL binary"
-)
+@pytest.mark.skipif(not os.environ.get(ENV_ARDUPILOT), reason=f"set {ENV_ARDUPILOT} to an ArduCopter SITL binary")
 def test_ardupilot_sitl_lands_on_the_pad() -> None:
     r = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT])
     assert r["landed"] is True
@@ -102,3 +100,34 @@ def test_px4_sitl_lands_on_the_pad() -> None:
     r = _fly("--px4-sitl", os.environ[ENV_PX4])
     assert r["landed"] is True
     assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.15
+
+
+class _QuietLink:
+    def recv_match(self, blocking: bool = False) -> None:
+        return None
+
+
+def test_a_sitl_failsafe_in_its_console_ends_the_flight_at_once(tmp_path: Path) -> None:
+    # PX4 reports precland states and failsafes only on its console (the SITL's stdout, which
+    # the bridge keeps in its work folder); a failsafe while climbing must not be waited out.
+    from landing_target.sim.scenario import load_scenario
+    from landing_target.sim.sitl_bridge import SitlBridge, SitlStartFault
+
+    bridge = SitlBridge("px4", Path(sys.executable), load_scenario(ROOT / "sitl/bridge_nominal.toml"))
+    bridge._log_path = tmp_path / "sitl.log"
+    bridge._log_path.write_text(
+        "INFO  [px4] Startup script returned successfully\n"
+        "INFO  [navigator] Precland: switching to horizontal approach\n"
+        "WARN  [mc_pos_control] Failsafe: blind land\n"
+        "WARN  [failsafe] Failsa"  # a line still being written is not read yet
+    )
+    bridge._armed = True
+    t0 = time.monotonic()
+    with pytest.raises(SitlStartFault, match=r"declared a failsafe while climbing.*Failsafe: blind land"):
+        bridge._wait(_QuietLink(), lambda: False, 60, "climbing", error=SitlStartFault)
+    assert time.monotonic() - t0 < 5
+    texts = [s for _, s in bridge.result.status]
+    assert texts == [
+        "INFO  [navigator] Precland: switching to horizontal approach",
+        "WARN  [mc_pos_control] Failsafe: blind land",
+    ]

@@ -66,6 +66,8 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
     print(_line("messages sent", str(result.messages_sent)))
     found = s["target_found_after_in_view_s"]
     print(_line("target found", f"{found:.2f} s after the pad came into view" if found is not None else "-"))
+    for why in result.sitl_restarts:
+        print(_line("  SITL restarted", why))
     for t, text in result.status:
         print(_line(f"  t={t:6.2f} s", text))
     if args.json:

@@ -63,6 +63,8 @@ MSG_GLOBAL_POSITION_INT = 33
 MSG_HIL_STATE_QUATERNION = 115
 MSG_EXTENDED_SYS_STATE = 245
 MAV_LANDED_STATE_ON_GROUND = 1
+# The console lines worth keeping: the flight's own (commander, navigator), not start-up noise.
+_CONSOLE_KEYS = ("[navigator]", "[commander]", "Failsafe", "failsafe")
 
 ARDUPILOT_PARAMS = """\
 # Precision landing over MAVLink for the landing-target SITL bridge (written by the bridge).
@@ -92,6 +94,15 @@ ARDUPILOT_SITL_VEHICLE = "".join(
 )
 
 
+# What an integrator sets on PX4 for this camera and pad, given to the SITL as PX4_PARAM_<name>
+# (its rcS "param set"s them at boot, in a work folder that is fresh for every flight). Read
+# against navigator/precland.cpp and flight_mode_manager FlightTaskAuto::_prepareLandSetpoints:
+PX4_PARAMS: dict[str, float] = {
+    "EKF2_GYR_NOISE": 0.08,
+    "EKF2_ACC_NOISE": 1.0,
+}
+
+
 def resolve_binary(flag: Path | None, env_var: str) -> Path:
     path = flag if flag is not None else (Path(os.environ[env_var]) if os.environ.get(env_var) else None)
     if path is None:
@@ -114,6 +125,7 @@ class BridgeResult:
     pad_in_view_s: float | None = None
     target_found_s: float | None = None
     status: list[tuple[float, str]] = field(default_factory=list)
+    sitl_restarts: list[str] = field(default_factory=list)  # why each failed start was abandoned
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -131,6 +143,7 @@ class BridgeResult:
             "frames_with_target": self.frames_with_target,
             "messages_sent": self.messages_sent,
             "target_found_after_in_view_s": found,
+            "sitl_restarts": len(self.sitl_restarts),
         }
 
 
@@ -147,6 +160,16 @@ def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, 
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+class SitlStartFault(LandingTargetError):
+    """The SITL failed before the landing began: it never armed, or lost its simulated sensors
+    or declared a failsafe while arming or climbing. A lockstep PX4 SITL (SIH) on a loaded
+    machine did that in about half the flights: every interval-scheduled module (the simulated
+    baro, magnetometer, GPS and battery, the CPU load monitor) stopped publishing at once a few
+    seconds after boot ("No valid data from Baro 0", then "Failsafe: blind land"), also with
+    the bridge rendering no frames at all. Not the landing under test, so the flight is started
+    again (``SitlBridge.attempts``), and the restarts are reported."""
 
 
 class SitlBridge:
@@ -167,18 +190,27 @@ class SitlBridge:
         self.pad_ne = np.array(pad_ne_m)
         self.alt = altitude_m
         self.timeout_s = timeout_s
+        self.attempts = 3
+        self._reset()
+
+    def _reset(self) -> None:
+        """The state of one attempt (a SITL that failed before the landing is started afresh)."""
         self.home = HOME
         self._home_set = False
         self._proc: subprocess.Popen[bytes] | None = None
         self._log_path: Path | None = None
         self._t0 = time.monotonic()
-        self.result = BridgeResult(kind)
+        self.result = BridgeResult(self.kind)
         self._pos_ned = np.zeros(3)
         self._att = np.zeros(3)
         self._est_ne: FloatArray | None = None
         self._pose_t_ns = 0
         self._landed_state = 0
         self._armed = False
+        self._console_pos = 0
+        self._console_next_s = 0.0
+        self._console_tail = ""
+        self._failsafe: str | None = None  # the SITL's console line when it declared a failsafe
 
     # -- process --------------------------------------------------------------------------------
     def _start(self, work: Path) -> str:
@@ -206,6 +238,7 @@ class SitlBridge:
                 PX4_HOME_LAT=str(self.home[0]),
                 PX4_HOME_LON=str(self.home[1]),
                 PX4_HOME_ALT=str(self.home[2]),
+                **{f"PX4_PARAM_{name}": f"{value:g}" for name, value in PX4_PARAMS.items()},
             )  # PX4_HOME_* is read by Gazebo classic; SIH has its own origin (see _handle)
         log.info("starting %s in %s", " ".join(cmd), work)
         try:
@@ -305,17 +338,62 @@ class SitlBridge:
                 return
             self._handle(m)
 
+    def _read_console(self) -> None:
+        """Note the SITL's own console lines about the flight (PX4 reports its precland states
+        only there: "Precland: switching to ...", "Lost landing target ..."), a few times a second."""
+        if self._log_path is None or self.now_s() < self._console_next_s:
+            return
+        self._console_next_s = self.now_s() + 0.25
+        try:
+            with self._log_path.open("rb") as f:
+                f.seek(self._console_pos)
+                data = f.read()
+        except OSError:
+            return
+        end = data.rfind(b"\n") + 1  # whole lines only
+        self._console_pos += end
+        for raw in data[:end].decode(errors="replace").splitlines():
+            line = raw.strip()
+            if any(k in line for k in _CONSOLE_KEYS):
+                if "Failsafe" in line and self._failsafe is None:
+                    self._failsafe = line
+                self._console_tail = line
+                self.result.status.append((self.now_s(), line))
+                log.info("SITL console: %s", line)
+
+    def _console_hint(self) -> str:
+        return f" (its last flight message: {self._console_tail!r})" if self._console_tail else ""
+
     def _command(self, gcs: Any, cmd: int, *params: float) -> None:
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
         gcs.mav.command_long_send(gcs.target_system, gcs.target_component, cmd, 0, *p)
 
-    def _wait(self, gcs: Any, until: Any, timeout_s: float, what: str, tick: Any = None) -> None:
+    def _wait(
+        self,
+        gcs: Any,
+        until: Any,
+        timeout_s: float,
+        what: str,
+        tick: Any = None,
+        fail: Any = None,
+        error: type[LandingTargetError] = LandingTargetError,
+    ) -> None:
+        """Loop until ``until()``; ``fail()`` returning a text ends the flight with that reason
+        (a SITL that disarmed is not waited out)."""
         end = time.monotonic() + timeout_s
         while not until():
             if self._proc is not None and self._proc.poll() is not None:
-                raise LandingTargetError(f"the SITL exited (code {self._proc.returncode}) while {what}")
+                raise error(f"the SITL exited (code {self._proc.returncode}) while {what}")
             if time.monotonic() > end:
-                raise LandingTargetError(f"SITL: timed out after {timeout_s:.0f} s {what}")
+                raise error(f"SITL: timed out after {timeout_s:.0f} s {what}{self._console_hint()}")
+            self._read_console()
+            why = fail() if fail is not None else None
+            if why is None and self._failsafe is not None and self._armed:
+                # A failsafe (e.g. "Failsafe: blind land" when the SITL lost its simulated baro and
+                # compass) ends the flight now, not when a timeout runs out.
+                why = "the autopilot declared a failsafe"
+            if why:
+                raise error(f"SITL: {why} while {what}{self._console_hint()}")
             self._drain(gcs)
             if tick is not None:
                 tick()
@@ -328,12 +406,25 @@ class SitlBridge:
         from landing_target.mavlink.sender import open_sender
 
         check_loopback_only()
-        with tempfile.TemporaryDirectory(prefix=f"lt-{self.kind}-sitl-") as tmp:
-            gcs_url = self._start(Path(tmp))
-            try:
-                return self._fly(mavutil, open_sender, gcs_url)
-            finally:
-                self._stop()
+        restarts: list[str] = []
+        while True:
+            with tempfile.TemporaryDirectory(prefix=f"lt-{self.kind}-sitl-") as tmp:
+                gcs_url = self._start(Path(tmp))
+                try:
+                    result = self._fly(mavutil, open_sender, gcs_url)
+                    result.sitl_restarts = restarts
+                    return result
+                except SitlStartFault as exc:
+                    # Only before the landing began: a landing is never flown twice.
+                    if len(restarts) + 1 >= self.attempts:
+                        raise
+                    log.warning(
+                        "%s; starting the SITL afresh (attempt %d of %d)", exc, len(restarts) + 2, self.attempts
+                    )
+                    restarts.append(str(exc))
+                finally:
+                    self._stop()
+            self._reset()
 
     def _fly(self, mavutil: Any, open_sender: Any, gcs_url: str) -> BridgeResult:
         if gcs_url.startswith("tcp:"):
@@ -383,19 +474,25 @@ class SitlBridge:
                         gcs.set_mode(COPTER_MODE_GUIDED)
                     self._command(gcs, MAV_CMD_COMPONENT_ARM_DISARM, 1)
 
-            self._wait(gcs, lambda: self._armed, 120, "arming", try_arm)
+            self._wait(gcs, lambda: self._armed, 120, "arming", try_arm, error=SitlStartFault)
             self._command(gcs, MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
                           self.alt if self.kind == "ardupilot" else self.home[2] + self.alt)  # fmt: skip
-            self._wait(gcs, lambda: -self._pos_ned[2] > self.alt - 0.5, 60, "climbing", tick)
+            self._wait(gcs, lambda: -self._pos_ned[2] > self.alt - 0.5, 60, "climbing", tick,
+                       lambda: None if self._armed else "the autopilot disarmed", SitlStartFault)  # fmt: skip
             t_land = self.now_s()
             if self.kind == "ardupilot":
                 gcs.set_mode(COPTER_MODE_LAND)
             else:
                 self._command(gcs, MAV_CMD_DO_SET_MODE, 1, 4, 9)  # AUTO, PRECLAND
+
+            # Disarming on the ground ends a landing; disarming in the air is a failure.
+            def down() -> bool:
+                on_ground = -self._pos_ned[2] <= 1.0
+                return self._landed_state == MAV_LANDED_STATE_ON_GROUND or (not self._armed and on_ground)
+
             self._wait(
-                gcs,
-                lambda: self._landed_state == MAV_LANDED_STATE_ON_GROUND or not self._armed,
-                self.timeout_s, "landing", tick,
+                gcs, down, self.timeout_s, "landing", tick,
+                lambda: None if self._armed else f"the autopilot disarmed {-self._pos_ned[2]:.1f} m up",
             )  # fmt: skip
             r = self.result
             r.landed = True
@@ -403,7 +500,10 @@ class SitlBridge:
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
             if self._est_ne is not None:
                 r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
-            found = next((t for t, s in r.status if "Target Found" in s or "Landing target" in s), None)
+            # ArduPilot says "PrecLand: Target Found"; PX4's console "switching to horizontal approach".
+            found = next(
+                (t for t, s in r.status if "Target Found" in s or "switching to horizontal approach" in s), None
+            )
             r.target_found_s = found
         finally:
             sender.close()
