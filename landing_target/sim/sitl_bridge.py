@@ -94,12 +94,20 @@ ARDUPILOT_SITL_VEHICLE = "".join(
 )
 
 
-# What an integrator sets on PX4 for this camera and pad, given to the SITL as PX4_PARAM_<name>
-# (its rcS "param set"s them at boot, in a work folder that is fresh for every flight). Read
-# against navigator/precland.cpp and flight_mode_manager FlightTaskAuto::_prepareLandSetpoints:
+# What an integrator sets on PX4 for this vehicle, given to the SITL as PX4_PARAM_<name> (its rcS
+# "param set"s them at boot, in a work folder that is fresh for every flight).
+#
+# The EKF's IMU noise to match the airframe's: SIH's armed quadcopter adds white noise of 0.14,
+# 0.07, 0.03 rad/s (gyro) and 0.5, 1.7, 1.4 m/s^2 (accel) per 250 Hz sample
+# (simulator_sih/sih.cpp), i.e. 10 ms delta angles and velocities as noisy as 0.09 rad/s and
+# 1.1 m/s^2 at EKF2's prediction rate, where EKF2 assumes 0.015 and 0.35. With the defaults the
+# EKF's roll was 0.6-1.5 degrees off the simulator's for tens of seconds (25-40 cm at 15 m in
+# the target it places, and a position loop chasing a tilt it does not know), and the vehicle
+# stayed 0.2-0.3 m off the target it saw to 3 cm through the last 3 m of the descent. The
+# precland parameters (PLD_*) stay at their defaults: the target is seen down to the ground.
 PX4_PARAMS: dict[str, float] = {
-    "EKF2_GYR_NOISE": 0.08,
-    "EKF2_ACC_NOISE": 1.0,
+    "EKF2_GYR_NOISE": 0.08,  # its maximum is 0.1
+    "EKF2_ACC_NOISE": 1.0,  # its maximum
 }
 
 
