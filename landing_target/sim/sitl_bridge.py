@@ -13,12 +13,16 @@ never downloaded, never built here). The bridge:
    gives each frame to the daemon's own Pipeline and TargetSender on their own link (ArduPilot:
    its SERIAL1 TCP port; PX4: the onboard UDP link), whose LANDING_TARGETs go to the SITL;
 4. measures the touchdown against the pad from the simulator's own position, notes when the
-   pad came into view and when the autopilot said "PrecLand: Target Found".
+   pad came into view and when the autopilot found the target (ArduPilot: "PrecLand: Target
+   Found"; PX4 says it only on its console, which the bridge reads: "Precland: switching to
+   horizontal approach"), and ends the flight with the reason when the SITL disarms or declares
+   a failsafe (a SITL that fails before the landing begins is started again, see
+   :class:`SitlStartFault`).
 
 Frames: local NED around home (the takeoff point); the pad is at ``pad_ne_m``.
 
 Flown against an ArduCopter SITL built from ArduPilot master (landings 1.8-2.9 cm from the pad)
-and a PX4 SITL with SIH (v1.16-era; landings 16-41 cm off: see the README). Without the
+and a PX4 SITL with SIH (v1.16-era; landings 6.8-29 cm off, most within 15 cm: see the README). Without the
 binaries the tests only exercise the namespace isolation and the argument handling.
 """
 
