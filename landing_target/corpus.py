@@ -18,6 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from landing_target.camera.model import CameraModel
 from landing_target.camera.sources import read_gray
 from landing_target.config.model import DetectorConfig
 from landing_target.types import FloatArray, MarkerDetection
@@ -206,3 +207,49 @@ def image_gray(corpus: Path, file: str) -> np.ndarray:
         image, _ = read_gray(corpus / file)
         return image
     return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+
+
+BoardCorners = dict[int, FloatArray]  # marker id -> 4x3 corners, metres
+
+
+# Boards photographed in the corpus, for judging corners by how well they fit a rigid board.
+
+
+def aruco1_board(path: Path) -> BoardCorners:
+    """An ArUco-1 board file (``aruco_bc_markers``: id and four 3-D corners each)."""
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    node = fs.getNode("aruco_bc_markers")
+    out: BoardCorners = {}
+    for k in range(node.size()):
+        item = node.at(k)
+        corners = item.getNode("corners")
+        out[int(item.getNode("id").real())] = np.array(
+            [[corners.at(i).at(j).real() for j in range(3)] for i in range(4)]
+        )
+    return out
+
+
+def charuco_board() -> BoardCorners:
+    """OpenCV's tutorial ChArUco board: 5x7 squares of 40 mm, markers of 20 mm, DICT_6X6_250."""
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)
+    b = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02, d)
+    ids = np.asarray(b.getIds()).ravel()
+    return {int(i): np.asarray(o, dtype=np.float64).reshape(4, 3) for i, o in zip(ids, b.getObjPoints(), strict=True)}
+
+
+def board_rms_px(found: dict[int, np.ndarray], board: BoardCorners, camera: CameraModel) -> float | None:
+    """RMS reprojection error of the best board pose through ``found``'s corners. The board
+    files' corner order may start at another corner than OpenCV's: all four are tried."""
+    ids = [i for i in found if i in board]
+    if len(ids) < 3:
+        return None
+    img = np.concatenate([found[i] for i in ids]).astype(np.float64)
+    best = None
+    for shift in range(4):
+        obj = np.concatenate([np.roll(board[i], shift, axis=0) for i in ids]).astype(np.float64)
+        _, rv, tv = cv2.solvePnP(obj, img, camera.camera_matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_SQPNP)
+        rv, tv = cv2.solvePnPRefineLM(obj, img, camera.camera_matrix, camera.dist_coeffs, rv, tv)
+        proj, _ = cv2.projectPoints(obj, rv, tv, camera.camera_matrix, camera.dist_coeffs)
+        rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img) ** 2, axis=1))))
+        best = rms if best is None else min(best, rms)
+    return best

@@ -70,6 +70,7 @@ def test_grid_board_ids_and_layout(tmp_path: Path) -> None:
         (("[board]", "[pose]\nmax_reproj_rms_px = 0\n[board]"), "pose.max_reproj_rms_px", "must be > 0"),
         (("[board]", "[camera.mount]\noffset_frd_m = [0, 0]\n[board]"), "camera.mount.offset_frd_m", "3 finite"),
         (("[board]", "[detector]\ntrack_corners = 1\n[board]"), "detector.track_corners", "expected"),
+        (("[board]", "[detector]\nmax_refine_shift_px = 0.1\n[board]"), "detector.max_refine_shift_px", "out of range"),
     ],
 )
 def test_bad_values_name_file_key_and_value(tmp_path: Path, edit: tuple[str, str], key: str, fragment: str) -> None:

@@ -74,3 +74,34 @@ def test_hand_labelled_swatbotics_tags_at_least_opencv_default(corpus: Path) -> 
         n_default += len(got_default & ids)
     assert n_default > 40
     assert n_ours >= n_default
+
+
+def test_corners_fit_real_calibrated_boards_better_than_opencv_and_the_shift_limit_matters(corpus: Path) -> None:
+    """Judged without taking any detector's corners as the truth: one board pose through all
+    corners, with the photo's published calibration (benchmarks/corpus_geometry.py)."""
+    from landing_target.camera.calibration import load_calibration
+    from landing_target.corpus import aruco1_board, board_rms_px, charuco_board, reference_frames
+
+    refs = {r.file: r for r in reference_frames(corpus, videos=False)}
+
+    def rms(
+        file: str, dictionary: str, board: dict[int, np.ndarray], calib: str, config: DetectorConfig | None
+    ) -> float:
+        cam = load_calibration(corpus / calib)
+        if config is None:
+            found = {m.marker_id: m.corners_px for m in refs[file].markers}
+        else:
+            found = {d.marker_id: d.corners_px for d in detector_for(corpus, dictionary, config).detect(
+                image_gray(corpus, file))}
+        value = board_rms_px(found, board, cam)
+        assert value is not None
+        return value
+
+    charuco = ("images/ocv_charuco_5x7_6x6_250_calib_00.jpg", "DICT_6X6_250", charuco_board(),
+               "calib/ocv_tutorial_camera_charuco.yml")
+    chess = ("images/aruco1_chessboard_frame_original.png", "DICT_ARUCO_ORIGINAL",
+             aruco1_board(corpus / "boards/aruco1_chessboardinfo_meters.yml"), "calib/aruco1_chessboard_intrinsics.yml")
+    # Measured: ChArUco 0.99 (OpenCV) / 0.39 px (ours); chessboard 1.55 / 1.45 / 0.64 px (limit 3 px).
+    assert rms(*charuco, DetectorConfig()) < 0.6 * rms(*charuco, None)
+    assert rms(*chess, DetectorConfig()) < rms(*chess, None)
+    assert rms(*chess, DetectorConfig(max_refine_shift_px=3.0)) < 0.6 * rms(*chess, DetectorConfig())

@@ -174,6 +174,7 @@ def _detector(t: Table) -> DetectorConfig:
     decimate = t.bool("decimate", True)
     dec_side = t.float("decimated_min_side_px", 24.0, 12.0, 1000.0)
     track_corners = t.bool("track_corners", True)
+    max_shift = t.float("max_refine_shift_px", 1.5, 0.5, 10.0)
     p = t.table("opencv")
     params = []
     probe = cv2.aruco.DetectorParameters()
@@ -193,6 +194,7 @@ def _detector(t: Table) -> DetectorConfig:
     return DetectorConfig(
         backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side, native,
         track_corners=track_corners,
+        max_refine_shift_px=max_shift,
     )
 
 

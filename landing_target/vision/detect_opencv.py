@@ -44,7 +44,6 @@ _REFINE = {
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
 MAX_DECIMATION = 4
-MAX_REFINE_SHIFT_PX = 1.5
 # Tracked corners: profiles reach this far across each predicted edge, so a prediction may be
 # off by up to TRACK_MAX_SHIFT_PX (a few pixels of unexpected motion at 30 fps)...
 TRACK_REACH_PX = 3.0
@@ -292,7 +291,7 @@ class OpenCvDetector:
         or moved them further than it may): the next frame is not tracked then, because a
         tracked fit has no contour to fall back on and would put those corners somewhere else.
         (On blurred real footage OpenCV's contour lies 1.5-3 px inside the marker's edge; see
-        MAX_REFINE_SHIFT_PX.)"""
+        DetectorConfig.max_refine_shift_px.)"""
         self._trackable = not unfitted
         if not board:
             self._prev, self._before, self._prev_ids = None, None, ()
@@ -347,7 +346,7 @@ class OpenCvDetector:
             start = np.stack(quads)
             dec = window[4]
             # At full resolution a contour corner is within about a pixel of the true corner, so
-            # a refinement that moves a corner further than MAX_REFINE_SHIFT_PX has locked onto
+            # a refinement that moves a corner further than max_refine_shift_px has locked onto
             # something else (blur, a neighbour, glare) and the contour corner is kept. From a
             # downscaled search the corners are up to ``dec`` px off: the profiles reach further.
             refined, fitted = refine_quads(
@@ -356,7 +355,7 @@ class OpenCvDetector:
                 self._bits,
                 to_ideal,
                 to_pixels,
-                max_shift_px=MAX_REFINE_SHIFT_PX if dec == 1 else 1.0 + 2.0 * dec,
+                max_shift_px=self._config.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec,
                 max_reach_px=max(3.0, 1.5 * dec),
             )
             quads = list(refined)
