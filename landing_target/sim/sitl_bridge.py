@@ -22,7 +22,7 @@ never downloaded, never built here). The bridge:
 Frames: local NED around home (the takeoff point); the pad is at ``pad_ne_m``.
 
 Flown against an ArduCopter SITL built from ArduPilot master (landings 1.8-2.9 cm from the pad)
-and a PX4 SITL with SIH (v1.16-era; landings 6.8-29 cm off, most within 15 cm: see the README). Without the
+and a PX4 SITL with SIH (v1.16-era; landings 6.8-29 cm off, about half within 15 cm: see the README). Without the
 binaries the tests only exercise the namespace isolation and the argument handling.
 """
 
@@ -109,6 +109,17 @@ ARDUPILOT_SITL_VEHICLE = "".join(
 # the target it places, and a position loop chasing a tilt it does not know), and the vehicle
 # stayed 0.2-0.3 m off the target it saw to 3 cm through the last 3 m of the descent. The
 # precland parameters (PLD_*) stay at their defaults: the target is seen down to the ground.
+#
+# Left at their defaults on purpose, as measured (the README's "PX4 SITL figures"):
+# - LTEST_*: our LANDING_TARGET (MAV_FRAME_LOCAL_NED, position_valid) is published by
+#   mavlink_receiver straight as landing_target_pose (x_abs/y_abs); the landing_target_estimator
+#   is not started on this path, and precland takes each message's x_abs/y_abs as its setpoint.
+# - MPC_XY_P / MPC_XY_VEL_*_ACC: what is left (about 10 cm of the vehicle's own estimate off
+#   its own setpoint in the last 3 m) follows the EKF's roll error with 1-2 s lag (SIH's gyro
+#   noise is twice as large about x as about y); stiffer gains (MPC_XY_P 1.8, MPC_XY_VEL_P_ACC
+#   3.6: 3.2 and 21.5 cm) or a faster integrator (MPC_XY_VEL_I_ACC 2: 23.6 cm) did not help.
+# - EKF2_GPS_P_NOISE / EKF2_GPS_V_NOISE: EKF2 uses the larger of them and the receiver's own
+#   accuracy (SIH reports 0.9 m and 0.4 m/s), so lowering them changes nothing.
 PX4_PARAMS: dict[str, float] = {
     "EKF2_GYR_NOISE": 0.08,  # its maximum is 0.1
     "EKF2_ACC_NOISE": 1.0,  # its maximum
