@@ -36,7 +36,7 @@ from enum import Enum
 
 import numpy as np
 
-from landing_target.sim.control import PosControlParams, PositionController, sqrt_controller
+from landing_target.sim.control import PosControlParams, PositionController, kinematic_limit, sqrt_controller
 from landing_target.sim.vehicle import AttitudeCommand, VehicleState
 from landing_target.synth.descent import r_ned_body
 from landing_target.types import FloatArray
@@ -479,11 +479,11 @@ class SimAutopilot:
         self.precland = PrecLand(params, loop_rate_hz, self.status)
         self.sm = PrecLandStateMachine(self.precland)
         self.pos = PositionController(pos_params or PosControlParams())
+        self.pos.init(start)
         self.mission = mission
         self.rangefinder = rangefinder
         self.yaw_rad = float(start.attitude_rad[2])
         self.mode = "AUTO" if mission.land_at_ne_m is not None else "LAND"
-        self._hold_ne = start.position_ned_m[:2].copy()
         self._prev_vel = start.velocity_ned_m_s.copy()
         self.prec_land_active = False
         if self.mode == "LAND":
@@ -516,7 +516,6 @@ class SimAutopilot:
         cmd = self.pos.update(s, wp, np.zeros(2), 0.0, self.yaw_rad, dt_s, self.mission.speed_m_s)
         if np.linalg.norm(wp - s.position_ned_m[:2]) < 0.5 and np.linalg.norm(s.velocity_ned_m_s[:2]) < 0.5:
             self.mode = "LAND"
-            self._hold_ne = wp.copy()
             self.sm = PrecLandStateMachine(self.precland)
             self.status.send(now_ms, "Mode LAND")
         return cmd
@@ -524,20 +523,27 @@ class SimAutopilot:
     def _goto(self, s: VehicleState, target_ned: FloatArray, dt_s: float) -> AttitudeCommand:
         climb = sqrt_controller(float(s.position_ned_m[2] - target_ned[2]), self.p.pos_z_p, self.p.accel_z_mss)
         climb = min(max(climb, -self.p.land_speed_high_m_s), 2.5)
-        self._hold_ne = np.asarray(target_ned[:2], dtype=np.float64).copy()
-        return self.pos.update(s, target_ned[:2], np.zeros(2), climb, self.yaw_rad, dt_s, 2.0)
+        # input_pos_NEU: the straight line there, as fast as the horizontal (WPNAV_SPEED) and
+        # vertical (up 2.5, down 1.5 m/s) limits allow together.
+        d = np.asarray(target_ned - s.position_ned_m, dtype=np.float64)
+        speed = kinematic_limit(d, self.pos.p.speed_max_m_s, 2.5, self.p.land_speed_high_m_s)
+        vmax = speed * math.hypot(float(d[0]), float(d[1])) / max(float(np.linalg.norm(d)), 1e-9)
+        return self.pos.update(s, target_ned[:2], np.zeros(2), climb, self.yaw_rad, dt_s, vmax)
 
     def _land(self, s: VehicleState, dt_s: float, pause: bool) -> AttitudeCommand:
         pl = self.precland
         target = pl.target_position_ne_m()
         self.prec_land_active = target is not None
         if target is not None:
-            self._hold_ne = target.copy()
-            target_vel = pl.target_velocity_ne_m_s()
+            # land_run_horizontal_control: the target (and, for a moving one, its velocity) is
+            # not flown to directly but shaped into a jerk-limited trajectory the controller follows.
+            self.pos.input_pos_vel(s, target, pl.target_velocity_ne_m_s(), dt_s)
         else:
-            target_vel = np.zeros(2)
+            # No target: the trajectory's velocity is brought to zero and the vehicle holds
+            # where that leaves it.
+            self.pos.input_vel(s, np.zeros(2), dt_s)
         climb = 0.0 if pause else self._land_climb_rate(s, target)
-        return self.pos.update(s, self._hold_ne, target_vel, climb, self.yaw_rad, dt_s)
+        return self.pos.run(s, climb, self.yaw_rad, dt_s)
 
     def _land_climb_rate(self, s: VehicleState, target: FloatArray | None) -> float:
         p = self.p
