@@ -112,6 +112,42 @@ def test_position_controller_integrator_holds_against_steady_wind() -> None:
     assert math.degrees(s.attitude_rad[0]) == pytest.approx(-7.3, abs=0.5)  # leaning into it (west)
 
 
+def test_trajectory_shaping_keeps_the_acceleration_and_jerk_limits() -> None:
+    """A target 4 m off is reached along a path within WPNAV_ACCEL (2.5 m/s/s) and PSC_JERK_XY
+    (5 m/s/s/s), overshooting a little, and a target shaking 20 cm at 2 Hz (what a lag-mismatched
+    estimate does) moves the desired position by a few centimetres only."""
+    p = PosControlParams()
+    dt = 0.005
+    pc = PositionController(p)
+    s = initial_state(np.array([0.0, 0.0, -10.0]))
+    pc.init(s)
+    target = np.array([2.4, 3.2])
+    last = np.zeros(2)
+    furthest = 0.0
+    for _ in range(int(12 / dt)):
+        pc.input_pos_vel(s, target, np.zeros(2), dt)
+        a = pc.accel_desired_ne_mss
+        assert np.linalg.norm(a) <= p.accel_max_mss + 1e-9
+        assert np.linalg.norm(a - last) <= p.jerk_max_msss * dt + 1e-9
+        last = a.copy()
+        assert pc.pos_desired_ne_m is not None
+        furthest = max(furthest, float(pc.pos_desired_ne_m @ target) / float(np.linalg.norm(target)))
+    assert pc.pos_desired_ne_m is not None
+    assert np.linalg.norm(pc.pos_desired_ne_m - target) < 0.01
+    # The shaping's two square-root stages (gains 1 and 2 /s) are a 0.7-damped pair near the end:
+    # a few per cent overshoot of the linear span (13.5 cm measured), not a swing.
+    assert furthest < float(np.linalg.norm(target)) + 0.2
+    pc.init(s)
+    swing = []
+    for i in range(int(10 / dt)):
+        shake = 0.2 * math.copysign(1.0, math.sin(2 * math.pi * 2.0 * i * dt))
+        pc.input_pos_vel(s, np.array([shake, 0.0]), np.zeros(2), dt)
+        assert pc.pos_desired_ne_m is not None
+        if i * dt > 5.0:
+            swing.append(float(pc.pos_desired_ne_m[0]))
+    assert max(swing) - min(swing) < 0.05
+
+
 # --- the autopilot's estimator ------------------------------------------------------------------
 
 
