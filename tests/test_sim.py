@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,10 +16,12 @@ from landing_target.errors import ConfigError
 from landing_target.sim.control import PosControlParams, PositionController
 from landing_target.sim.precland import (
     InertialFrame,
+    Mission,
     PosVelEKF,
     PrecLand,
     PrecLandParams,
     PrecLandStateMachine,
+    SimAutopilot,
     Status,
     StatusLog,
     TargetMessage,
@@ -246,6 +249,15 @@ def test_lost_target_descends_then_retries_from_higher_up() -> None:
     assert retrying and retrying[0] is not None
     assert np.allclose(retrying[0], [1.0, 2.0, -6.5])
     assert sm.retry_count == 1
+
+
+def test_land_holds_its_height_for_hover_s_then_descends() -> None:
+    s = initial_state(np.array([0.0, 0.0, -10.0]))
+    ap = SimAutopilot(PrecLandParams(), 200.0, s, Mission(hover_s=2.0))
+    early = ap.update(replace(s, t_ns=1_900_000_000), 0.005)
+    late = ap.update(replace(s, t_ns=2_100_000_000), 0.005)
+    assert early.climb_rate_m_s == 0.0
+    assert late.climb_rate_m_s < 0.0
 
 
 def test_unsupported_frame_is_dropped_with_one_statustext() -> None:

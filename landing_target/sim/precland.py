@@ -452,10 +452,13 @@ class PrecLandStateMachine:
 @dataclass(frozen=True)
 class Mission:
     """Where the flight goes before it lands: to ``land_at_ne_m`` (a GPS landing point, NED),
-    at its starting altitude, then LAND there. None: LAND where it starts."""
+    at its starting altitude, then LAND there. None: LAND where it starts. ``hover_s``: LAND
+    first holds its height that long (ArduCopter's land pause), flying over the target as it
+    would while descending, which shows how the target estimate's errors move a hovering vehicle."""
 
     land_at_ne_m: tuple[float, float] | None = None
     speed_m_s: float = 5.0
+    hover_s: float = 0.0
 
 
 class SimAutopilot:
@@ -488,6 +491,7 @@ class SimAutopilot:
         self.prec_land_active = False
         if self.mode == "LAND":
             self.status.send(start.t_ns // 1_000_000, "Mode LAND")
+        self._land_start_ms = start.t_ns // 1_000_000
 
     def handle_landing_target(self, m: TargetMessage, t_ns: int) -> None:
         self.precland.handle_msg(m, t_ns // 1_000_000)
@@ -504,6 +508,10 @@ class SimAutopilot:
         self.precland.update(now_ms, frame, s.position_ned_m, float(np.linalg.norm(s.rates_rad_s)), rf)
         if self.mode == "AUTO":
             return self._auto(s, dt_s, now_ms)
+        if now_ms - self._land_start_ms < self.mission.hover_s * 1000.0:
+            # land_run_normal_or_precland with the descent paused: no state machine, the
+            # horizontal control (over the target when acquired) as when descending.
+            return self._land(s, dt_s, True)
         status, retry = self.sm.update(s.position_ned_m)
         if status is Status.RETRYING and retry is not None:
             return self._goto(s, retry, dt_s)
@@ -518,6 +526,7 @@ class SimAutopilot:
             self.mode = "LAND"
             self.sm = PrecLandStateMachine(self.precland)
             self.status.send(now_ms, "Mode LAND")
+            self._land_start_ms = now_ms
         return cmd
 
     def _goto(self, s: VehicleState, target_ned: FloatArray, dt_s: float) -> AttitudeCommand:

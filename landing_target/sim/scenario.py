@@ -11,7 +11,7 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [start]      offset_ne_m = [2.4, 3.2]  # vehicle start, north/east of the pad (m)
                  altitude_m = 20.0, yaw_deg = 0.0
     [mission]    land_at_ne_m = [n, e]     # fly there first (AUTO), then LAND; absent: LAND at once
-                 speed_m_s = 5.0
+                 speed_m_s = 5.0, hover_s = 0.0  # LAND holds its height this long first
     [pad]        velocity_ne_m_s = [0, 0]  # a slowly moving pad
     [camera]     fps, latency_ms, exposure_ms, processing_ms, supersample, mount_yaw_deg,
                  brightness, brightness_jitter, noise_sigma, blur_sigma_px, gradient,
@@ -113,7 +113,11 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
 
     mi = root.table("mission")
     land_at = mi.floats("land_at_ne_m", 2, None)
-    mission = Mission(land_at, mi.float("speed_m_s", 5.0, 0.1, 20.0, min_exclusive=True))
+    mission = Mission(
+        land_at,
+        mi.float("speed_m_s", 5.0, 0.1, 20.0, min_exclusive=True),
+        mi.float("hover_s", 0.0, 0.0, 600.0),
+    )
     mi.finish()
 
     pad = root.table("pad")
