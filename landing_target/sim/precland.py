@@ -18,7 +18,10 @@ reading them:
 * LAND: hold over the target while more than PLND_XY_DIST_MAX away, else descend
   (WPNAV_SPEED_DN above LAND_ALT_LOW, LAND_SPEED below, slower over the last 2 m when off the
   target); when the target is lost: keep descending PLND_TIMEOUT s, then retry (PLND_STRICT,
-  PLND_RET_MAX, PLND_RET_BEHAVE), climbing 1.5 m above where it was last seen.
+  PLND_RET_MAX, PLND_RET_BEHAVE), climbing 1.5 m above where it was last seen;
+* the target position (and a moving target's velocity) goes to the position controller as
+  land_run_horizontal_control gives it: into the jerk-limited trajectory of
+  :class:`~landing_target.sim.control.PositionController`, not as the controller's setpoint.
 
 Frames: local NED (metres), origin at the pad's starting point on the ground. Times are the
 simulation's monotonic nanoseconds; ArduPilot's millisecond arithmetic is kept where it matters.
