@@ -58,6 +58,7 @@ STANDARD_SCENARIOS = (
     "out_of_view",
 )
 
+
 @dataclass(frozen=True)
 class Scenario:
     file: Path
