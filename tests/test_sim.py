@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,10 +16,12 @@ from landing_target.errors import ConfigError
 from landing_target.sim.control import PosControlParams, PositionController
 from landing_target.sim.precland import (
     InertialFrame,
+    Mission,
     PosVelEKF,
     PrecLand,
     PrecLandParams,
     PrecLandStateMachine,
+    SimAutopilot,
     Status,
     StatusLog,
     TargetMessage,
@@ -110,6 +113,42 @@ def test_position_controller_integrator_holds_against_steady_wind() -> None:
     assert np.linalg.norm(s.position_ned_m[:2]) < 0.01
     assert pc.integrator_mss[1] == pytest.approx(-air.drag_per_s * 5.0, rel=0.05)
     assert math.degrees(s.attitude_rad[0]) == pytest.approx(-7.3, abs=0.5)  # leaning into it (west)
+
+
+def test_trajectory_shaping_keeps_the_acceleration_and_jerk_limits() -> None:
+    """A target 4 m off is reached along a path within WPNAV_ACCEL (2.5 m/s/s) and PSC_JERK_XY
+    (5 m/s/s/s), overshooting a little, and a target shaking 20 cm at 2 Hz (what a lag-mismatched
+    estimate does) moves the desired position by a few centimetres only."""
+    p = PosControlParams()
+    dt = 0.005
+    pc = PositionController(p)
+    s = initial_state(np.array([0.0, 0.0, -10.0]))
+    pc.init(s)
+    target = np.array([2.4, 3.2])
+    last = np.zeros(2)
+    furthest = 0.0
+    for _ in range(int(12 / dt)):
+        pc.input_pos_vel(s, target, np.zeros(2), dt)
+        a = pc.accel_desired_ne_mss
+        assert np.linalg.norm(a) <= p.accel_max_mss + 1e-9
+        assert np.linalg.norm(a - last) <= p.jerk_max_msss * dt + 1e-9
+        last = a.copy()
+        assert pc.pos_desired_ne_m is not None
+        furthest = max(furthest, float(pc.pos_desired_ne_m @ target) / float(np.linalg.norm(target)))
+    assert pc.pos_desired_ne_m is not None
+    assert np.linalg.norm(pc.pos_desired_ne_m - target) < 0.01
+    # The shaping's two square-root stages (gains 1 and 2 /s) are a 0.7-damped pair near the end:
+    # a few per cent overshoot of the linear span (13.5 cm measured), not a swing.
+    assert furthest < float(np.linalg.norm(target)) + 0.2
+    pc.init(s)
+    swing = []
+    for i in range(int(10 / dt)):
+        shake = 0.2 * math.copysign(1.0, math.sin(2 * math.pi * 2.0 * i * dt))
+        pc.input_pos_vel(s, np.array([shake, 0.0]), np.zeros(2), dt)
+        assert pc.pos_desired_ne_m is not None
+        if i * dt > 5.0:
+            swing.append(float(pc.pos_desired_ne_m[0]))
+    assert max(swing) - min(swing) < 0.05
 
 
 # --- the autopilot's estimator ------------------------------------------------------------------
@@ -210,6 +249,15 @@ def test_lost_target_descends_then_retries_from_higher_up() -> None:
     assert retrying and retrying[0] is not None
     assert np.allclose(retrying[0], [1.0, 2.0, -6.5])
     assert sm.retry_count == 1
+
+
+def test_land_holds_its_height_for_hover_s_then_descends() -> None:
+    s = initial_state(np.array([0.0, 0.0, -10.0]))
+    ap = SimAutopilot(PrecLandParams(), 200.0, s, Mission(hover_s=2.0))
+    early = ap.update(replace(s, t_ns=1_900_000_000), 0.005)
+    late = ap.update(replace(s, t_ns=2_100_000_000), 0.005)
+    assert early.climb_rate_m_s == 0.0
+    assert late.climb_rate_m_s < 0.0
 
 
 def test_unsupported_frame_is_dropped_with_one_statustext() -> None:

@@ -18,7 +18,10 @@ reading them:
 * LAND: hold over the target while more than PLND_XY_DIST_MAX away, else descend
   (WPNAV_SPEED_DN above LAND_ALT_LOW, LAND_SPEED below, slower over the last 2 m when off the
   target); when the target is lost: keep descending PLND_TIMEOUT s, then retry (PLND_STRICT,
-  PLND_RET_MAX, PLND_RET_BEHAVE), climbing 1.5 m above where it was last seen.
+  PLND_RET_MAX, PLND_RET_BEHAVE), climbing 1.5 m above where it was last seen;
+* the target position (and a moving target's velocity) goes to the position controller as
+  land_run_horizontal_control gives it: into the jerk-limited trajectory of
+  :class:`~landing_target.sim.control.PositionController`, not as the controller's setpoint.
 
 Frames: local NED (metres), origin at the pad's starting point on the ground. Times are the
 simulation's monotonic nanoseconds; ArduPilot's millisecond arithmetic is kept where it matters.
@@ -36,7 +39,7 @@ from enum import Enum
 
 import numpy as np
 
-from landing_target.sim.control import PosControlParams, PositionController, sqrt_controller
+from landing_target.sim.control import PosControlParams, PositionController, kinematic_limit, sqrt_controller
 from landing_target.sim.vehicle import AttitudeCommand, VehicleState
 from landing_target.synth.descent import r_ned_body
 from landing_target.types import FloatArray
@@ -452,10 +455,13 @@ class PrecLandStateMachine:
 @dataclass(frozen=True)
 class Mission:
     """Where the flight goes before it lands: to ``land_at_ne_m`` (a GPS landing point, NED),
-    at its starting altitude, then LAND there. None: LAND where it starts."""
+    at its starting altitude, then LAND there. None: LAND where it starts. ``hover_s``: LAND
+    first holds its height that long (ArduCopter's land pause), flying over the target as it
+    would while descending, which shows how the target estimate's errors move a hovering vehicle."""
 
     land_at_ne_m: tuple[float, float] | None = None
     speed_m_s: float = 5.0
+    hover_s: float = 0.0
 
 
 class SimAutopilot:
@@ -479,15 +485,16 @@ class SimAutopilot:
         self.precland = PrecLand(params, loop_rate_hz, self.status)
         self.sm = PrecLandStateMachine(self.precland)
         self.pos = PositionController(pos_params or PosControlParams())
+        self.pos.init(start)
         self.mission = mission
         self.rangefinder = rangefinder
         self.yaw_rad = float(start.attitude_rad[2])
         self.mode = "AUTO" if mission.land_at_ne_m is not None else "LAND"
-        self._hold_ne = start.position_ned_m[:2].copy()
         self._prev_vel = start.velocity_ned_m_s.copy()
         self.prec_land_active = False
         if self.mode == "LAND":
             self.status.send(start.t_ns // 1_000_000, "Mode LAND")
+        self._land_start_ms = start.t_ns // 1_000_000
 
     def handle_landing_target(self, m: TargetMessage, t_ns: int) -> None:
         self.precland.handle_msg(m, t_ns // 1_000_000)
@@ -504,6 +511,10 @@ class SimAutopilot:
         self.precland.update(now_ms, frame, s.position_ned_m, float(np.linalg.norm(s.rates_rad_s)), rf)
         if self.mode == "AUTO":
             return self._auto(s, dt_s, now_ms)
+        if now_ms - self._land_start_ms < self.mission.hover_s * 1000.0:
+            # land_run_normal_or_precland with the descent paused: no state machine, the
+            # horizontal control (over the target when acquired) as when descending.
+            return self._land(s, dt_s, True)
         status, retry = self.sm.update(s.position_ned_m)
         if status is Status.RETRYING and retry is not None:
             return self._goto(s, retry, dt_s)
@@ -516,28 +527,35 @@ class SimAutopilot:
         cmd = self.pos.update(s, wp, np.zeros(2), 0.0, self.yaw_rad, dt_s, self.mission.speed_m_s)
         if np.linalg.norm(wp - s.position_ned_m[:2]) < 0.5 and np.linalg.norm(s.velocity_ned_m_s[:2]) < 0.5:
             self.mode = "LAND"
-            self._hold_ne = wp.copy()
             self.sm = PrecLandStateMachine(self.precland)
             self.status.send(now_ms, "Mode LAND")
+            self._land_start_ms = now_ms
         return cmd
 
     def _goto(self, s: VehicleState, target_ned: FloatArray, dt_s: float) -> AttitudeCommand:
         climb = sqrt_controller(float(s.position_ned_m[2] - target_ned[2]), self.p.pos_z_p, self.p.accel_z_mss)
         climb = min(max(climb, -self.p.land_speed_high_m_s), 2.5)
-        self._hold_ne = np.asarray(target_ned[:2], dtype=np.float64).copy()
-        return self.pos.update(s, target_ned[:2], np.zeros(2), climb, self.yaw_rad, dt_s, 2.0)
+        # input_pos_NEU: the straight line there, as fast as the horizontal (WPNAV_SPEED) and
+        # vertical (up 2.5, down 1.5 m/s) limits allow together.
+        d = np.asarray(target_ned - s.position_ned_m, dtype=np.float64)
+        speed = kinematic_limit(d, self.pos.p.speed_max_m_s, 2.5, self.p.land_speed_high_m_s)
+        vmax = speed * math.hypot(float(d[0]), float(d[1])) / max(float(np.linalg.norm(d)), 1e-9)
+        return self.pos.update(s, target_ned[:2], np.zeros(2), climb, self.yaw_rad, dt_s, vmax)
 
     def _land(self, s: VehicleState, dt_s: float, pause: bool) -> AttitudeCommand:
         pl = self.precland
         target = pl.target_position_ne_m()
         self.prec_land_active = target is not None
         if target is not None:
-            self._hold_ne = target.copy()
-            target_vel = pl.target_velocity_ne_m_s()
+            # land_run_horizontal_control: the target (and, for a moving one, its velocity) is
+            # not flown to directly but shaped into a jerk-limited trajectory the controller follows.
+            self.pos.input_pos_vel(s, target, pl.target_velocity_ne_m_s(), dt_s)
         else:
-            target_vel = np.zeros(2)
+            # No target: the trajectory's velocity is brought to zero and the vehicle holds
+            # where that leaves it.
+            self.pos.input_vel(s, np.zeros(2), dt_s)
         climb = 0.0 if pause else self._land_climb_rate(s, target)
-        return self.pos.update(s, self._hold_ne, target_vel, climb, self.yaw_rad, dt_s)
+        return self.pos.run(s, climb, self.yaw_rad, dt_s)
 
     def _land_climb_rate(self, s: VehicleState, target: FloatArray | None) -> float:
         p = self.p
