@@ -2,8 +2,13 @@
 
 Baseline = ``cv2.aruco.ArucoDetector`` with default parameters plus ``cv2.solvePnP`` (default
 iterative solver, distortion passed in) over every detected board corner - what most scripts
-found online do. Both run over the same decoded frames, in the same process, alternating per
-frame so that machine load affects both alike.
+found online do. Both run over the same decoded frames, in the same process, taking turns in
+blocks of ``block_frames`` frames (decoded first, then ours over the block, then the
+baseline, which goes first in the next block), so that machine load affects both alike on a
+sub-second scale. Within a block each runs frame after frame as it would in a replay or the
+daemon. ``block_frames=1`` alternates every frame: each frame of ours then follows a
+full-image baseline run (and a decode), which leaves the caches cold for a pipeline of many
+small steps; that figure is printed too, as the cold-cache case.
 """
 
 from __future__ import annotations
@@ -83,7 +88,7 @@ def _baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_
                        StageTimes(detect_ns=t1 - t0, pose_ns=t2 - t1))
 
 
-def run_bench(config: Config, recording: Path) -> BenchResult:
+def run_bench(config: Config, recording: Path, block_frames: int = 20) -> BenchResult:
     source = RecordingSource(recording)
     truth = read_truth(recording)
     pipe = Pipeline(config)
@@ -108,12 +113,26 @@ def run_bench(config: Config, recording: Path) -> BenchResult:
         theirs.append(_baseline_frame(base, config, frame.image, frame.seq, frame.t_capture_ns))
         cpu_base.append(time.process_time_ns() - t)
 
+    block: list[Frame] = []
+    turn = 0
+
+    def run_block() -> None:
+        nonlocal turn
+        # Which runs first alternates from block to block.
+        first, second = (run_base, run_ours) if turn % 2 else (run_ours, run_base)
+        for fn in (first, second):
+            for f in block:
+                fn(f)
+        block.clear()
+        turn += 1
+
     for frame in source:
         decode.append(source.decode_ns)
-        # Alternate which runs first so cache and load effects fall on both alike.
-        first, second = (run_base, run_ours) if frame.seq % 2 else (run_ours, run_base)
-        first(frame)
-        second(frame)
+        block.append(frame)
+        if len(block) >= max(1, block_frames):
+            run_block()
+    if block:
+        run_block()
 
     def med(rs: list[FrameResult]) -> StageMedians:
         return StageMedians(

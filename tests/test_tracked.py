@@ -195,3 +195,14 @@ def test_a_jump_between_frames_falls_back_to_the_search(corpus: Path) -> None:
     for _ in range(3):
         off.detect(photo)
         assert off.last_path != "corners"
+
+
+def test_unit_square_homographies_match_opencv() -> None:
+    from landing_target.vision.tracked import unit_square_homographies
+
+    quads = np.array([[[210.3, 140.8], [372.6, 152.1], [365.2, 301.7], [201.9, 288.4]],
+                      [[10.0, 10.0], [50.0, 10.0], [50.0, 50.0], [10.0, 50.0]]])
+    got = unit_square_homographies(quads)
+    for q, h in zip(quads, got, strict=True):
+        ref = cv2.getPerspectiveTransform(SQUARE.astype(np.float32), q.astype(np.float32))
+        np.testing.assert_allclose(h / h[2, 2], ref / ref[2, 2], rtol=1e-5, atol=1e-6)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 from pathlib import Path
 
@@ -18,10 +19,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--recording", type=Path, help="use this recording instead of rendering a descent")
     p.add_argument("--frames", type=int, default=120)
     p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--block", type=int, default=20, metavar="N",
+                   help="ours and the baseline take turns every N frames (1: every frame, the cold-cache case)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.block < 1 or args.frames < 2:
+        print("landing-target bench: --block must be at least 1 and --frames at least 2", file=sys.stderr)
+        return 2
     config = load_config(args.config)
     with tempfile.TemporaryDirectory(prefix="lt-bench-") as tmp:
         rec = args.recording
@@ -31,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
             spec = DescentSpec(start_alt_m=15.0, end_alt_m=0.7, frames=args.frames, seed=args.seed, look=look)
             print(f"rendering a {args.frames}-frame descent 15 m -> 0.7 m (noise 3, blur 0.8 px) ...", flush=True)
             write_descent(config, spec, rec)
-        r = run_bench(config, rec)
+        r = run_bench(config, rec, args.block)
     cam = config.camera.model
     print(f"\n{r.frames} frames at {cam.width_px}x{cam.height_px}, board {config.board.dictionary} "
           f"with {len(config.board.markers)} markers")
@@ -40,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'detect':<22}{r.ours.detect_ms:>10.2f}{r.baseline.detect_ms:>10.2f}")
     print(f"{'pose':<22}{r.ours.pose_ms:>10.2f}{r.baseline.pose_ms:>10.2f}")
     print(f"{'detect+pose':<22}{r.ours.detect_pose_ms:>10.2f}{r.baseline.detect_pose_ms:>10.2f}")
-    print(f"ratio ours/baseline (median per-frame detect+pose, wall clock): {r.detect_pose_ratio:.3f}")
+    print(f"ratio ours/baseline (median per-frame detect+pose, wall clock; turns every {args.block} frames): "
+          f"{r.detect_pose_ratio:.3f}")
     print(f"CPU time per frame (process, all threads): ours {r.ours_cpu_ms:.2f} ms, baseline "
           f"{r.baseline_cpu_ms:.2f} ms, ratio {r.cpu_ratio:.3f}")
     if r.ours_paths:

@@ -296,6 +296,11 @@ class OpenCvDetector:
         if not board:
             self._prev, self._before, self._prev_ids = None, None, ()
             return
+        ids = tuple(d.marker_id for d in board)
+        if ids == self._prev_ids:  # the same markers as last frame (every tracked frame): in order
+            self._before = self._prev
+            self._prev = np.stack([d.corners_px for d in board])
+            return
         last = dict(zip(self._prev_ids, self._prev if self._prev is not None else [], strict=False))
         board = sorted(board, key=lambda d: (d.marker_id not in last, d.marker_id))
         common = [last[d.marker_id] for d in board if d.marker_id in last]

@@ -28,7 +28,6 @@ from landing_target.types import FloatArray, ImageU8
 
 BoolArray = npt.NDArray[np.bool_]
 
-_UNIT_SQUARE = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float32)
 # Where in each cell the samples are taken (0..1 across the cell): four per cell, clear of the
 # cell's edges, where blur mixes neighbouring cells.
 _CELL_OFFSETS = (0.3, 0.7)
@@ -113,14 +112,37 @@ def sample_points(cells: int) -> FloatArray:
     return np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
 
 
+def unit_square_homographies(quads_px: FloatArray) -> FloatArray:
+    """Mx3x3 homographies taking the unit square's (0,0), (1,0), (1,1), (0,1) to each quad's
+    corners 0..3, in closed form for all quads at once (Heckbert's square-to-quad mapping)."""
+    x = quads_px[:, :, 0]
+    y = quads_px[:, :, 1]
+    dx1, dx2, dx3 = x[:, 1] - x[:, 2], x[:, 3] - x[:, 2], x[:, 0] - x[:, 1] + x[:, 2] - x[:, 3]
+    dy1, dy2, dy3 = y[:, 1] - y[:, 2], y[:, 3] - y[:, 2], y[:, 0] - y[:, 1] + y[:, 2] - y[:, 3]
+    den = dx1 * dy2 - dx2 * dy1
+    den = np.where(np.abs(den) < 1e-12, 1e-12, den)  # a degenerate quad reads as garbage, and fails
+    g = (dx3 * dy2 - dx2 * dy3) / den
+    h = (dx1 * dy3 - dx3 * dy1) / den
+    out = np.empty((len(quads_px), 3, 3))
+    out[:, 0, 0] = x[:, 1] - x[:, 0] + g * x[:, 1]
+    out[:, 0, 1] = x[:, 3] - x[:, 0] + h * x[:, 3]
+    out[:, 0, 2] = x[:, 0]
+    out[:, 1, 0] = y[:, 1] - y[:, 0] + g * y[:, 1]
+    out[:, 1, 1] = y[:, 3] - y[:, 0] + h * y[:, 3]
+    out[:, 1, 2] = y[:, 0]
+    out[:, 2, 0] = g
+    out[:, 2, 1] = h
+    out[:, 2, 2] = 1.0
+    return out
+
+
 def cell_means(image: ImageU8, quads_px: FloatArray, cells: int, samples: FloatArray | None = None) -> FloatArray:
     """MxCxC mean grey level of every cell of every quad (C = ``cells``, the quad spanning all
     of them), sampled through each quad's homography by one ``cv2.remap``. ``samples`` is
     :func:`sample_points` of ``cells``, when the caller keeps it."""
     m = len(quads_px)
     pts = sample_points(cells) if samples is None else samples
-    hm = np.stack([cv2.getPerspectiveTransform(_UNIT_SQUARE, q.astype(np.float32)) for q in quads_px])
-    img = hm @ pts  # M x 3 x P
+    img = unit_square_homographies(np.asarray(quads_px, dtype=np.float64)) @ pts  # M x 3 x P
     w = img[:, 2, :]
     w = np.where(np.abs(w) < 1e-9, 1e-9, w)
     mapx = (img[:, 0, :] / w).astype(np.float32)
