@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from landing_target.types import FloatArray, ImageU8
 from landing_target.vision.native.codebook import Codebook, decode
+from landing_target.vision.tracked import unit_square_homographies as square_to_quad  # one implementation, shared
 
 BoolArray = npt.NDArray[np.bool_]
 F32 = npt.NDArray[np.float32]
@@ -114,36 +115,6 @@ def make_clockwise(quads: FloatArray) -> FloatArray:
     ccw = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0] < 0
     q[ccw] = q[ccw][:, [0, 3, 2, 1]]
     return q
-
-
-def square_to_quad(quads: FloatArray) -> FloatArray:
-    """Homographies (Qx3x3) taking the unit square's (0,0),(1,0),(1,1),(0,1) to each quad.
-
-    The 8x8 direct linear systems of all quads, solved in one batched call.
-    """
-    q = len(quads)
-    x = quads[:, :, 0]
-    y = quads[:, :, 1]
-    u = np.array([0.0, 1.0, 1.0, 0.0])
-    v = np.array([0.0, 0.0, 1.0, 1.0])
-    a = np.zeros((q, 8, 8))
-    # x = (h0 u + h1 v + h2) / (h6 u + h7 v + 1), likewise y with h3..h5.
-    a[:, 0:4, 0] = u
-    a[:, 0:4, 1] = v
-    a[:, 0:4, 2] = 1.0
-    a[:, 0:4, 6] = -u * x
-    a[:, 0:4, 7] = -v * x
-    a[:, 4:8, 3] = u
-    a[:, 4:8, 4] = v
-    a[:, 4:8, 5] = 1.0
-    a[:, 4:8, 6] = -u * y
-    a[:, 4:8, 7] = -v * y
-    b = np.concatenate([x, y], axis=1)
-    try:
-        h = np.linalg.solve(a, b[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        h = np.stack([np.linalg.lstsq(a[i], b[i], rcond=None)[0] for i in range(q)])
-    return np.concatenate([h, np.ones((q, 1))], axis=1).reshape(q, 3, 3)
 
 
 def sample_offsets(samples_per_cell: int) -> FloatArray:
