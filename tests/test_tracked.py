@@ -18,7 +18,13 @@ from landing_target.config.model import DetectorConfig
 from landing_target.corpus import image_gray
 from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.detect_opencv import OpenCvDetector
-from landing_target.vision.tracked import confirm_patterns, marker_patterns, predict_quads, within_image
+from landing_target.vision.tracked import (
+    confirm_patterns,
+    marker_patterns,
+    markers_within_image,
+    predict_quads,
+    within_image,
+)
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
@@ -50,6 +56,8 @@ def test_within_image_keeps_a_margin() -> None:
     assert within_image(q, 640, 480, 4.0)
     assert not within_image(q - 7.0, 640, 480, 4.0)
     assert not within_image(q + [600, 0], 640, 480, 4.0)
+    both = np.concatenate([q, q + [600, 0]])
+    assert markers_within_image(both, 640, 480, 4.0).tolist() == [True, False]
 
 
 def _marker_scene(dictionary: cv2.aruco.Dictionary, marker_id: int) -> tuple[np.ndarray, np.ndarray]:

@@ -34,7 +34,13 @@ from landing_target.vision.board import BoardSpec
 from landing_target.vision.corners import refine_quads
 from landing_target.vision.dictionaries import load_dictionary
 from landing_target.vision.native.tracking import Region, image_shift
-from landing_target.vision.tracked import confirm_patterns, marker_patterns, predict_quads, within_image
+from landing_target.vision.tracked import (
+    confirm_patterns,
+    marker_patterns,
+    markers_within_image,
+    predict_quads,
+    within_image,
+)
 
 _REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
@@ -276,10 +282,7 @@ class OpenCvDetector:
         prev = self._prev
         if prev is None:
             return False
-        m = TRACK_EDGE_MARGIN_PX
-        inside = (prev.min(axis=1) >= m).all(axis=1) & (prev.max(axis=1) <= [width_px - 1 - m, height_px - 1 - m]).all(
-            axis=1
-        )
+        inside = markers_within_image(prev, width_px, height_px, TRACK_EDGE_MARGIN_PX)
         found = {i for i in ids if i in self._board_ids}
         return any(ok and i not in found for i, ok in zip(self._prev_ids, inside.tolist(), strict=True))
 

@@ -92,13 +92,18 @@ def predict_quads(now_px: FloatArray, before_px: FloatArray | None) -> FloatArra
     return np.stack([nxt.real, nxt.imag], axis=-1).reshape(now_px.shape)
 
 
+def markers_within_image(quads_px: FloatArray, width_px: int, height_px: int, margin_px: float) -> BoolArray:
+    """Per quad (Mx4x2): whether all its corners lie ``margin_px`` or more inside the image. A
+    marker at the edge may be leaving the view; its edges' profiles would read the image's
+    replicated border."""
+    lo_ok = (quads_px.min(axis=1) >= margin_px).all(axis=1)
+    hi_ok = (quads_px.max(axis=1) <= [width_px - 1 - margin_px, height_px - 1 - margin_px]).all(axis=1)
+    return np.asarray(lo_ok & hi_ok, dtype=bool)
+
+
 def within_image(quads_px: FloatArray, width_px: int, height_px: int, margin_px: float) -> bool:
-    """Whether every corner lies ``margin_px`` or more inside the image. A marker at the edge
-    may be leaving the view; its edges' profiles would read the image's replicated border."""
-    lo = quads_px.reshape(-1, 2).min(axis=0)
-    hi = quads_px.reshape(-1, 2).max(axis=0)
-    return bool(lo[0] >= margin_px and lo[1] >= margin_px and hi[0] <= width_px - 1 - margin_px
-                and hi[1] <= height_px - 1 - margin_px)
+    """Whether every corner of every quad lies ``margin_px`` or more inside the image."""
+    return bool(markers_within_image(quads_px, width_px, height_px, margin_px).all())
 
 
 def sample_points(cells: int) -> FloatArray:
