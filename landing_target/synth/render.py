@@ -111,9 +111,7 @@ class BoardRenderer:
             # Part of the quad is behind the camera: fall back to the whole image.
             return 0, self.camera.height_px * self.s, 0, self.camera.width_px * self.s
         # Densify the quad's outline: under distortion its edges bow outward past the corners.
-        dense = np.concatenate(
-            [np.linspace(corners_board[i], corners_board[(i + 1) % 4], 9) for i in range(4)]
-        )
+        dense = np.concatenate([np.linspace(corners_board[i], corners_board[(i + 1) % 4], 9) for i in range(4)])
         px = project_points(self.camera, dense @ r.T + t)
         s = self.s
         c0 = int(math.floor((px[:, 0].min() + 0.5) * s)) - 2 * s
@@ -140,12 +138,17 @@ class BoardRenderer:
         """Reflectance image in [black, white] (float32, full resolution, before lighting)."""
         r = np.asarray(cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))[0], dtype=np.float64)
         t = np.asarray(tvec_m, dtype=np.float64).reshape(3)
-        h = np.column_stack([r[:, 0], r[:, 1], t])
-        hinv = np.linalg.inv(h)
         s = self.s
         hh, ww = self.camera.height_px * s, self.camera.width_px * s
         ground = 0.45
         big = np.full((hh, ww), ground, dtype=np.float32)
+        # The camera centre's height over the pad plane: in the plane (a vehicle sitting on the
+        # pad, its camera at the pad's level) the plane-to-image map is singular and the plane
+        # is seen edge-on, as nothing.
+        if abs(float((r.T @ t)[2])) < 1e-6:
+            return big if s == 1 else np.full((self.camera.height_px, self.camera.width_px), ground, np.float32)
+        h = np.column_stack([r[:, 0], r[:, 1], t])
+        hinv = np.linalg.inv(h)
         sx0, sx1, sy0, sy1 = self.sheet_m
         sheet_corners = np.array([[sx0, sy1, 0], [sx1, sy1, 0], [sx1, sy0, 0], [sx0, sy0, 0]], dtype=np.float64)
         box = self._bbox(sheet_corners, r, t)
@@ -175,9 +178,7 @@ class BoardRenderer:
         out = big.reshape(self.camera.height_px, s, self.camera.width_px, s).mean(axis=(1, 3))
         return np.asarray(out, dtype=np.float32)
 
-    def render(
-        self, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator
-    ) -> ImageU8:
+    def render(self, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator) -> ImageU8:
         return self.shade(self.render_linear(rvec, tvec_m), rvec, tvec_m, look, rng)
 
     def shade(
@@ -244,9 +245,12 @@ def marker_visibility(camera: CameraModel, board: BoardSpec, rvec: FloatArray, t
         if np.any(pts[:, 2] <= 0):
             continue
         px = project_points(camera, pts)
-        if (px[:, 0] < 1).any() or (px[:, 1] < 1).any() or (px[:, 0] > camera.width_px - 2).any() or (
-            px[:, 1] > camera.height_px - 2
-        ).any():
+        if (
+            (px[:, 0] < 1).any()
+            or (px[:, 1] < 1).any()
+            or (px[:, 0] > camera.width_px - 2).any()
+            or (px[:, 1] > camera.height_px - 2).any()
+        ):
             continue
         out[m.marker_id] = float(np.linalg.norm(px - np.roll(px, -1, axis=0), axis=1).min())
     return out
