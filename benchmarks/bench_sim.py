@@ -6,9 +6,10 @@ Per scenario: touchdown error median and worst over the seeds, how many landed, 
 frames with a target, message rate, capture-to-autopilot latency, and the oscillation over the
 pad (horizontal RMS about the pad, the same above 5 m where a mismatched PLND_LAG acts, the
 furthest swing from the pad, RMS error of the autopilot's target estimate and tilt RMS, from 3 s
-after the vehicle is first within 0.5 m of it).
+after the vehicle is first within 0.5 m of it), and whether the vehicle rocks: how far its tilt
+swings back each half period (the autocorrelation's dip) and the period of that swing.
 Targets (issue 5): nominal median <= 5 cm, every scenario median <= 10 cm; the mismatched-lag
-scenario oscillates, the matched one does not.
+scenario oscillates (rocking >= ROCKING_ALARM), the matched one does not.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from landing_target.sim.runner import run_scenario  # noqa: E402
+from landing_target.sim.runner import ROCKING_ALARM, run_scenario  # noqa: E402
 from landing_target.sim.scenario import STANDARD_SCENARIOS, load_scenario  # noqa: E402
 
 ORDER = list(STANDARD_SCENARIOS)
@@ -75,26 +76,30 @@ def main() -> int:
                 100 * med([r.swing_max_m for r in res]),
                 100 * med([r.estimate_rms_m for r in res]),
                 med([r.tilt_rms_deg for r in res]),
+                med([r.rocking for r in res]),
+                med([r.rocking_period_s for r in res]),
                 sum(r.retries for r in res),
             )
         )
     head = (
         f"{'scenario':<20}{'landed':>7}{'err med cm':>11}{'worst cm':>9}{'land s':>8}{'tgt %':>7}"
         f"{'msg Hz':>7}{'lat ms':>7}{'wobble cm':>10}{'>5m cm':>7}{'swing cm':>9}{'est cm':>7}{'tilt deg':>9}"
-        f"{'retries':>8}"
+        f"{'rocking':>8}{'period s':>9}{'retries':>8}"
     )
     print(head)
     print("-" * len(head))
-    for name, landed, n, emed, ewst, tland, tgt, hz, lat, wob, high, swing, est, tilt, retries in rows:
+    for name, landed, n, emed, ewst, tland, tgt, hz, lat, wob, high, swing, est, tilt, rock, period, retries in rows:
         print(
             f"{name:<20}{f'{landed}/{n}':>7}{emed:>11.1f}{ewst:>9.1f}{tland:>8.1f}{tgt:>7.0f}"
-            f"{hz:>7.1f}{lat:>7.0f}{wob:>10.1f}{high:>7.1f}{swing:>9.1f}{est:>7.1f}{tilt:>9.2f}{retries:>8}"
+            f"{hz:>7.1f}{lat:>7.0f}{wob:>10.1f}{high:>7.1f}{swing:>9.1f}{est:>7.1f}{tilt:>9.2f}"
+            f"{rock:>8.2f}{period:>9.1f}{retries:>8}"
         )
     print(
         f"({args.seeds} seeds per scenario; {time.perf_counter() - t0:.0f} s wall; wobble = horizontal RMS "
         "about the pad from 3 s after first arrival within 0.5 m to touchdown; >5m = the same while above "
         "5 m; swing = furthest from the pad over that span; est = RMS error of the autopilot's target "
-        "estimate over it; medians over the seeds)"
+        "estimate over it; rocking = how far the tilt swings back each half period over it (0..1; "
+        f"{ROCKING_ALARM} or more: the control loop oscillates), period = its period; medians over the seeds)"
     )
     if args.json is not None:
         args.json.write_text(json.dumps(runs, indent=1) + "\n", encoding="utf-8")

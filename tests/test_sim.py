@@ -13,6 +13,7 @@ import pytest
 
 from landing_target.camera.recording import read_frame_entries, read_metadata, read_truth
 from landing_target.errors import ConfigError
+from landing_target.sim.camera_sim import CameraSim, CameraSimParams
 from landing_target.sim.control import PosControlParams, PositionController
 from landing_target.sim.precland import (
     InertialFrame,
@@ -27,7 +28,7 @@ from landing_target.sim.precland import (
     TargetMessage,
     TargetState,
 )
-from landing_target.sim.runner import SAMPLE_PERIOD_S, Sample, _oscillation, run_scenario
+from landing_target.sim.runner import ROCKING_ALARM, SAMPLE_PERIOD_S, Sample, _oscillation, rocking, run_scenario
 from landing_target.sim.scenario import STANDARD_SCENARIOS, load_scenario
 from landing_target.sim.vehicle import (
     AirframeParams,
@@ -204,6 +205,48 @@ def test_plnd_lag_compensates_only_when_it_matches_the_delay() -> None:
     assert mismatched > 10 * matched and mismatched > 0.05
 
 
+def _hover_rocking(lag_param_s: float, delay_s: float = 0.137, height_m: float = 20.0) -> tuple[float, float]:
+    """Closed loop, no rendering: the simulated ArduCopter holds over the pad at ``height_m``
+    (LAND with its descent paused) on a perfect camera's line of sight arriving ``delay_s``
+    late at 15 Hz, in light turbulence; (rocking, horizontal RMS m) over the last 15 s of 25."""
+    dt = 1 / 200.0
+    rng = np.random.default_rng(1)
+    s = initial_state(np.array([0.3, -0.2, -height_m]))
+    ap = SimAutopilot(PrecLandParams(lag_s=lag_param_s), 200.0, s, Mission(hover_s=30.0))
+    wind_p = WindParams(mean_ned_m_s=(1.0, 0.5, 0.0), gust_sigma_m_s=0.3)
+    wind, air = calm_wind(), AirframeParams()
+    in_flight: list[tuple[int, TargetMessage]] = []
+    tilt, dist = [], []
+    cmd = ap.update(s, dt)
+    for i in range(int(25 / dt)):
+        wind = wind_step(wind, wind_p, dt, rng)
+        s = step(s, cmd, wind.velocity_ned_m_s(wind_p), dt, air)
+        if i % 13 == 0:
+            los_body = s.r_ned_body().T @ -s.position_ned_m
+            ax, ay = los_angles(los_body)
+            msg = TargetMessage(ax, ay, float(np.linalg.norm(los_body)), 12)
+            in_flight.append((s.t_ns + round(delay_s * 1e9), msg))
+        while in_flight and in_flight[0][0] <= s.t_ns:
+            ap.handle_landing_target(in_flight.pop(0)[1], s.t_ns)
+        cmd = ap.update(s, dt)
+        if i * dt >= 10.0 and i % 10 == 0:  # every 50 ms, as the runner samples
+            tilt.append(s.attitude_rad[:2].copy())
+            dist.append(float(np.linalg.norm(s.position_ned_m[:2])))
+    r = rocking(np.array(tilt), SAMPLE_PERIOD_S)
+    assert r is not None
+    return r[0], float(np.sqrt(np.mean(np.square(dist))))
+
+
+def test_plnd_lag_too_long_makes_the_vehicle_rock_and_matched_does_not() -> None:
+    """The latency scenarios' 137 ms delay at 20 m: PLND_LAG 0.25 s rotates each line of sight
+    with an attitude from before the picture, and the loop rocks (tilt coming back most of the
+    way every ~2.5 s, the vehicle tens of centimetres off); matched, it holds within a few cm."""
+    matched_rock, matched_rms = _hover_rocking(0.14)
+    long_rock, long_rms = _hover_rocking(0.25)
+    assert matched_rock < 0.4 < ROCKING_ALARM < long_rock
+    assert matched_rms < 0.06 and long_rms > 3 * matched_rms
+
+
 def test_target_lost_after_two_seconds_without_messages() -> None:
     status = StatusLog()
     pl = PrecLand(PrecLandParams(), 100.0, status)
@@ -284,6 +327,41 @@ def test_oscillation_measures_the_swing_high_up_apart_from_the_quiet_end() -> No
     assert osc.swing_max_m == pytest.approx(0.3, abs=0.01)
     assert osc.rms_m < osc.high_rms_m  # the quiet last metres dilute the whole-span figure
     assert osc.estimate_rms_m == pytest.approx(osc.rms_m)
+
+
+def test_rocking_tells_an_oscillating_tilt_from_tilting_after_noise() -> None:
+    """A tilt swinging at 2.1 s under noise rocks (near 1, its period found); the same noise
+    through a first-order lag (tilting after gusts) does not; too short a span says nothing."""
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 30.0, SAMPLE_PERIOD_S)
+    swing = np.column_stack([0.05 * np.sin(2 * math.pi * t / 2.1), 0.03 * np.cos(2 * math.pi * t / 2.1 + 0.4)])
+    noisy_swing = swing + rng.normal(0.0, 0.01, swing.shape)
+    back, period = rocking(noisy_swing, SAMPLE_PERIOD_S) or (0.0, 0.0)
+    assert back > 0.8 and back > ROCKING_ALARM
+    assert period == pytest.approx(2.1, abs=0.15)
+    lagged = np.zeros_like(swing)
+    white = rng.normal(0.0, 0.02, swing.shape)
+    for i in range(1, len(t)):  # 1 s time constant
+        lagged[i] = lagged[i - 1] + (white[i] - lagged[i - 1]) * SAMPLE_PERIOD_S / 1.0
+    back_lagged, _ = rocking(lagged, SAMPLE_PERIOD_S) or (1.0, 0.0)
+    assert back_lagged < 0.4
+    assert rocking(swing[:100], SAMPLE_PERIOD_S) is None  # 5 s: shorter than two 5 s lags
+    assert rocking(np.zeros((400, 2)), SAMPLE_PERIOD_S) is None  # never tilted
+
+
+def test_camera_at_the_pad_level_sees_no_pad_and_does_not_fail() -> None:
+    """A vehicle sitting on the ground with its camera exactly at the pad's level (as a real
+    SITL's vehicle is on its takeoff point: a PX4 bridge flight failed there): the pad plane is
+    seen edge-on, as nothing, where the plane-to-image map is singular."""
+    sc = load_scenario(SCENARIOS / "nominal.toml")
+    cam = CameraSim(sc.config, CameraSimParams(), np.random.default_rng(0))
+    down_m = float(sc.config.camera.mount.offset_frd_m[2])
+    s = initial_state(np.array([0.0, 0.0, -down_m]))  # the lens on the pad's centre
+    cf = cam.capture(s, np.zeros(3))
+    model = cam.renderer.camera
+    assert cf.frame.image.shape[:2] == (model.height_px, model.width_px)
+    assert not cf.pad_in_view
+    assert int(cf.frame.image.max()) - int(cf.frame.image.min()) < 60  # plain ground and noise
 
 
 # --- scenarios ----------------------------------------------------------------------------------

@@ -76,7 +76,7 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from landing_target.sim.runner import OSCILLATION_HIGH_ALT_M, run_scenario
+    from landing_target.sim.runner import OSCILLATION_HIGH_ALT_M, ROCKING_ALARM, run_scenario
     from landing_target.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
@@ -111,6 +111,12 @@ def run(args: argparse.Namespace) -> int:
                 f"target estimate off by {(result.estimate_rms_m or 0.0) * 100:.1f} cm RMS",
             )
         )
+    if result.rocking is not None and result.rocking_period_s is not None:
+        back = f"{result.rocking:.2f} of the way" + (
+            f" every {result.rocking_period_s:.1f} s" if result.rocking >= 0.1 else ""
+        )
+        verdict = "ROCKING, the control loop oscillates" if result.rocking >= ROCKING_ALARM else "no rocking"
+        print(_line("tilt swings back", f"{back}: {verdict} (from {ROCKING_ALARM:.1f})"))
     print(_line("speed", f"{result.sim_s:.1f} s simulated in {result.wall_s:.1f} s"))
     for t, text in result.status:
         print(_line(f"  t={t:6.2f} s", text))

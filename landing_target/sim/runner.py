@@ -44,6 +44,11 @@ OSCILLATION_SETTLE_S = 3.0
 # turns an attitude change into an apparent target move of height x angle, so that is where it
 # shows, while the last metres of a landing are quiet either way.
 OSCILLATION_HIGH_ALT_M = 5.0
+# Rocking is looked for at periods up to twice this (a copter's position loop swings in 4-10 s).
+ROCKING_MAX_LAG_S = 5.0
+# From here the tilt comes back most of the way it leaned, period after period: the control loop
+# itself oscillates (0.8-0.9 with PLND_LAG 0.11 s longer than the delay; 0-0.4 when matched).
+ROCKING_ALARM = 0.6
 
 
 class Companion(Protocol):
@@ -94,6 +99,8 @@ class SimResult:
     swing_max_m: float | None  # the furthest from the pad over the same span
     estimate_rms_m: float | None  # RMS error of the autopilot's target estimate, same span
     tilt_rms_deg: float | None
+    rocking: float | None  # how far the tilt swings back each half period, 0..1 (see rocking())
+    rocking_period_s: float | None
     retries: int
     wall_s: float
     sim_s: float
@@ -125,6 +132,8 @@ class SimResult:
             "swing_max_m": r(self.swing_max_m),
             "estimate_rms_m": r(self.estimate_rms_m),
             "tilt_rms_deg": r(self.tilt_rms_deg, 2),
+            "rocking": r(self.rocking, 2),
+            "rocking_period_s": r(self.rocking_period_s, 2),
             "retries": self.retries,
             "sim_s": r(self.sim_s, 2),
             "wall_s": r(self.wall_s, 2),
@@ -349,6 +358,8 @@ def run_scenario(
         swing_max_m=osc.swing_max_m if osc else None,
         estimate_rms_m=osc.estimate_rms_m if osc else None,
         tilt_rms_deg=osc.tilt_rms_deg if osc else None,
+        rocking=osc.rocking if osc else None,
+        rocking_period_s=osc.rocking_period_s if osc else None,
         retries=autopilot.sm.retry_count,
         wall_s=time.perf_counter() - wall0,
         sim_s=t_ns / 1e9,
@@ -394,6 +405,8 @@ class Oscillation:
     swing_max_m: float  # the largest horizontal distance to the pad
     tilt_rms_deg: float
     estimate_rms_m: float | None  # RMS error of the autopilot's target estimate
+    rocking: float | None  # see rocking()
+    rocking_period_s: float | None
 
 
 def _oscillation(samples: list[Sample]) -> Oscillation | None:
@@ -414,10 +427,33 @@ def _oscillation(samples: list[Sample]) -> Oscillation | None:
     high = np.array([-float(s.position_ned_m[2]) >= OSCILLATION_HIGH_ALT_M for s in span])
     tilt = np.array([math.degrees(math.hypot(s.attitude_rad[0], s.attitude_rad[1])) for s in span])
     e = np.array([np.linalg.norm(s.estimate_ne_m - s.pad_ned_m[:2]) for s in span if s.estimate_ne_m is not None])
+    rock = rocking(np.array([s.attitude_rad[:2] for s in span]), SAMPLE_PERIOD_S)
     return Oscillation(
         rms_m=float(np.sqrt(np.mean(d * d))),
         high_rms_m=float(np.sqrt(np.mean(d[high] ** 2))) if high.any() else None,
         swing_max_m=float(d.max()),
         tilt_rms_deg=float(np.sqrt(np.mean(tilt * tilt))),
         estimate_rms_m=float(np.sqrt(np.mean(e * e))) if len(e) else None,
+        rocking=rock[0] if rock else None,
+        rocking_period_s=rock[1] if rock else None,
     )
+
+
+def rocking(roll_pitch_rad: FloatArray, sample_period_s: float) -> tuple[float, float] | None:
+    """Whether the vehicle rocks: the deepest dip of the autocorrelation of its roll and pitch
+    (each about its own mean, summed) within ROCKING_MAX_LAG_S, negated, and twice the lag of
+    that dip (the period). A vehicle that rocks back and forth swings back nearly as far as it
+    leaned every half period (near 1: an undamped oscillation); tilting to follow gusts and a
+    target estimate's noise comes back far less (0 to 0.4 in the matched-lag scenarios). None
+    when the span is shorter than two ROCKING_MAX_LAG_S."""
+    n = len(roll_pitch_rad)
+    lags = round(ROCKING_MAX_LAG_S / sample_period_s)
+    if n < 2 * lags:
+        return None
+    x = roll_pitch_rad - roll_pitch_rad.mean(axis=0)
+    ac = np.array([float(np.sum(x[: n - k] * x[k:])) for k in range(lags + 1)])
+    if ac[0] <= 0.0:
+        return None
+    ac /= ac[0]
+    i = int(np.argmin(ac))
+    return max(0.0, -float(ac[i])), 2.0 * i * sample_period_s

@@ -53,6 +53,7 @@ STANDARD_SCENARIOS = (
     "occluded",
     "latency_matched",
     "latency_mismatched",
+    "latency_default_lag",
     "yaw_offset",
     "moving_pad",
     "out_of_view",
