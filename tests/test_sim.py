@@ -15,6 +15,7 @@ from landing_target.camera.recording import read_frame_entries, read_metadata, r
 from landing_target.errors import ConfigError
 from landing_target.sim.camera_sim import CameraSim, CameraSimParams
 from landing_target.sim.control import PosControlParams, PositionController
+from landing_target.sim.late_los import hover_on_late_los
 from landing_target.sim.precland import (
     InertialFrame,
     Mission,
@@ -207,34 +208,12 @@ def test_plnd_lag_compensates_only_when_it_matches_the_delay() -> None:
 
 def _hover_rocking(lag_param_s: float, delay_s: float = 0.137, height_m: float = 20.0) -> tuple[float, float]:
     """Closed loop, no rendering: the simulated ArduCopter holds over the pad at ``height_m``
-    (LAND with its descent paused) on a perfect camera's line of sight arriving ``delay_s``
-    late at 15 Hz, in light turbulence; (rocking, horizontal RMS m) over the last 15 s of 25."""
-    dt = 1 / 200.0
-    rng = np.random.default_rng(1)
-    s = initial_state(np.array([0.3, -0.2, -height_m]))
-    ap = SimAutopilot(PrecLandParams(lag_s=lag_param_s), 200.0, s, Mission(hover_s=30.0))
-    wind_p = WindParams(mean_ned_m_s=(1.0, 0.5, 0.0), gust_sigma_m_s=0.3)
-    wind, air = calm_wind(), AirframeParams()
-    in_flight: list[tuple[int, TargetMessage]] = []
-    tilt, dist = [], []
-    cmd = ap.update(s, dt)
-    for i in range(int(25 / dt)):
-        wind = wind_step(wind, wind_p, dt, rng)
-        s = step(s, cmd, wind.velocity_ned_m_s(wind_p), dt, air)
-        if i % 13 == 0:
-            los_body = s.r_ned_body().T @ -s.position_ned_m
-            ax, ay = los_angles(los_body)
-            msg = TargetMessage(ax, ay, float(np.linalg.norm(los_body)), 12)
-            in_flight.append((s.t_ns + round(delay_s * 1e9), msg))
-        while in_flight and in_flight[0][0] <= s.t_ns:
-            ap.handle_landing_target(in_flight.pop(0)[1], s.t_ns)
-        cmd = ap.update(s, dt)
-        if i * dt >= 10.0 and i % 10 == 0:  # every 50 ms, as the runner samples
-            tilt.append(s.attitude_rad[:2].copy())
-            dist.append(float(np.linalg.norm(s.position_ned_m[:2])))
-    r = rocking(np.array(tilt), SAMPLE_PERIOD_S)
+    on a perfect camera's line of sight arriving ``delay_s`` late, in light turbulence;
+    (rocking, horizontal RMS m) over the last 15 s of 25."""
+    tr = hover_on_late_los(height_m, lag_param_s, delay_s, 1, 25.0, 10.0, start_ne_m=(0.3, -0.2), noise_rad=0.0)
+    r = rocking(tr.roll_pitch_rad, SAMPLE_PERIOD_S)
     assert r is not None
-    return r[0], float(np.sqrt(np.mean(np.square(dist))))
+    return r[0], float(np.sqrt(np.mean(np.square(tr.distance_m))))
 
 
 def test_plnd_lag_too_long_makes_the_vehicle_rock_and_matched_does_not() -> None:
