@@ -40,9 +40,9 @@ log = logging.getLogger(__name__)
 
 SAMPLE_PERIOD_S = 0.05
 OSCILLATION_SETTLE_S = 3.0
-# The wobble is also reported above this height on its own: a PLND_LAG shorter than the delay
-# turns an attitude change into an apparent target move of height x angle, so that is where it
-# shows, while the last metres of a landing are quiet either way.
+# The wobble is also reported above this height on its own: a PLND_LAG that does not match the
+# delay turns an attitude change into an apparent target move of height x angle, so that is
+# where it shows, while the last metres of a landing are quiet either way.
 OSCILLATION_HIGH_ALT_M = 5.0
 # Rocking is looked for at periods up to twice this (a copter's position loop swings in 4-10 s).
 ROCKING_MAX_LAG_S = 5.0
@@ -412,9 +412,9 @@ class Oscillation:
 def _oscillation(samples: list[Sample]) -> Oscillation | None:
     """The motion about the pad from 3 s after the vehicle first comes within 0.5 m of it in LAND
     (past the overshoot of the move over it) until touchdown: small for a clean landing, large
-    when the vehicle keeps swinging about the pad (the wobble users report with a PLND_LAG too
-    short). The estimate error over the same span is what drives the swinging, as opposed to
-    wind."""
+    when the vehicle keeps swinging about the pad (a PLND_LAG that does not match the delay,
+    strong wind). The estimate error over the same span is what drives the swinging, as opposed
+    to wind; the rocking tells a loop that oscillates from one that follows gusts."""
     start = None
     for i, s in enumerate(samples):
         if s.mode == "LAND" and np.linalg.norm(s.position_ned_m[:2] - s.pad_ned_m[:2]) < 0.5:
