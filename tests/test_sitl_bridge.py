@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from landing_target.errors import InputError
-from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, ne_from_latlon, resolve_binary
+from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, hold_error, ne_from_latlon, resolve_binary
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -73,6 +73,40 @@ def test_ne_from_latlon_is_metres() -> None:
     ne = ne_from_latlon(home[0] + 1e-5, home[1] + 1e-5, home)
     assert ne[0] == pytest.approx(1.113, abs=0.002)
     assert ne[1] == pytest.approx(0.908, abs=0.002)
+
+
+def test_hold_error_compares_each_estimate_with_the_setpoint_then_in_force() -> None:
+    """The setpoint steps 1 m north at t = 5 s; the estimate follows with a 3 cm east offset and
+    a 4 cm north swing. Estimates before ``from_s`` or before the first setpoint do not count."""
+    import math
+
+    sp = [(0.0, 0.0, 0.0), (5.0, 1.0, 0.0)]
+    est = [(-1.0, 9.0, 9.0)]  # before any setpoint arrived
+    for i in range(200):
+        t = i * 0.05
+        north = (1.0 if t >= 5.0 else 0.0) + 0.04 * math.sin(2 * math.pi * t / 2.0)
+        est.append((t, north, 0.03))
+    got = hold_error(est, sp, from_s=0.0)
+    assert got is not None
+    rms, (sd_n, sd_e) = got
+    assert rms == pytest.approx(math.hypot(0.04 / math.sqrt(2), 0.03), rel=0.02)
+    assert sd_n == pytest.approx(0.04 / math.sqrt(2), rel=0.02) and sd_e == pytest.approx(0.0, abs=1e-9)
+    late = hold_error(est + [(20.0, 5.0, 5.0)], sp, from_s=19.0)  # one estimate is not a hold
+    assert late is None
+    assert hold_error(est, [], from_s=0.0) is None
+
+
+def test_sitl_hold_without_a_sitl_or_out_of_range_is_one_line() -> None:
+    scenario = str(ROOT / "sitl/scenarios/nominal.toml")
+    for extra, want in (([], "only with --ardupilot-sitl"), (["--px4-sitl", sys.executable], "expected 0 to 600")):
+        hold = "5" if not extra else "-1"
+        out = subprocess.run(
+            [sys.executable, "-m", "landing_target", "sim", "--scenario", scenario, "--sitl-hold", hold, *extra],
+            capture_output=True, text=True, timeout=60, cwd=ROOT,
+        )  # fmt: skip
+        assert out.returncode != 0
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1 and want in lines[0] and "Traceback" not in out.stderr
 
 
 def _fly(flag: str, binary: str) -> dict[str, object]:

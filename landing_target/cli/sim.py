@@ -30,6 +30,11 @@ def add_parser(subparsers: Any) -> None:
     sitl = p.add_mutually_exclusive_group()
     sitl.add_argument("--ardupilot-sitl", type=Path, metavar="PATH", help="fly a real ArduCopter SITL binary")
     sitl.add_argument("--px4-sitl", type=Path, metavar="PATH", help="fly a real PX4 SITL (SIH) binary")
+    p.add_argument(
+        "--sitl-hold", type=float, default=0.0, metavar="S",
+        help="with a SITL: hold S seconds before the landing and report how well the autopilot holds its own "
+        "setpoint (the floor under any precision landing on it)",
+    )  # fmt: skip
     p.set_defaults(run=run)
 
 
@@ -53,7 +58,8 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
         return netns.reexec_in_private_netns(sys.argv[1:])
     netns.bring_up_loopback()
     pad = (-scenario.start_ne_m[0], -scenario.start_ne_m[1])
-    result = SitlBridge(kind, binary, scenario, pad_ne_m=pad, altitude_m=scenario.start_altitude_m).fly()
+    alt = scenario.start_altitude_m
+    result = SitlBridge(kind, binary, scenario, pad_ne_m=pad, altitude_m=alt, hold_s=args.sitl_hold).fly()
     s = result.summary()
     err = result.touchdown_error_m
     print(_line("autopilot", f"{kind} SITL {binary}"))
@@ -62,6 +68,15 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
     est = result.touchdown_estimate_error_m
     if est is not None:
         print(_line("  autopilot's estimate", f"{est * 100:.1f} cm"))
+    if result.hold_rms_m is not None and result.hold_axis_sd_m is not None:
+        n, e = result.hold_axis_sd_m
+        print(
+            _line(
+                "autopilot's own hold",
+                f"{result.hold_rms_m * 100:.1f} cm RMS from its own setpoint before the landing "
+                f"(north {n * 100:.1f}, east {e * 100:.1f} cm SD)",
+            )
+        )
     print(_line("frames with a target", f"{result.frames_with_target} of {result.frames}"))
     print(_line("messages sent", str(result.messages_sent)))
     found = s["target_found_after_in_view_s"]
@@ -81,7 +96,11 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     if args.ardupilot_sitl is not None or args.px4_sitl is not None:
+        if not 0.0 <= args.sitl_hold <= 600.0:
+            raise InputError(f"--sitl-hold {args.sitl_hold:g}: expected 0 to 600 seconds")
         return _run_sitl(args, scenario)
+    if args.sitl_hold:
+        raise InputError("--sitl-hold: only with --ardupilot-sitl or --px4-sitl (the built-in loop has no hold)")
     if args.record is not None and args.record.exists() and any(args.record.iterdir()):
         raise InputError(f"--record {args.record}: folder exists and is not empty")
     result = run_scenario(scenario, seed=args.seed, record_dir=args.record)

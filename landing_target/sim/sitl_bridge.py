@@ -66,6 +66,9 @@ MSG_SIMSTATE = 164
 MSG_GLOBAL_POSITION_INT = 33
 MSG_HIL_STATE_QUATERNION = 115
 MSG_EXTENDED_SYS_STATE = 245
+MSG_LOCAL_POSITION_NED = 32
+MSG_POSITION_TARGET_LOCAL_NED = 85
+HOLD_SETTLE_S = 10.0  # of a hold, what is left of the climb is not counted
 MAV_LANDED_STATE_ON_GROUND = 1
 # The console lines worth keeping: the flight's own (commander, navigator), not start-up noise.
 _CONSOLE_KEYS = ("[navigator]", "[commander]", "Failsafe", "failsafe")
@@ -110,19 +113,28 @@ ARDUPILOT_SITL_VEHICLE = "".join(
 # stayed 0.2-0.3 m off the target it saw to 3 cm through the last 3 m of the descent. The
 # precland parameters (PLD_*) stay at their defaults: the target is seen down to the ground.
 #
+# The position loop at the stiff end of PX4's ranges (MPC_XY_P max 2, MPC_XY_VEL_P_ACC max 5):
+# what is left after the EKF tuning is the vehicle's own estimate wandering off its own setpoint,
+# as the EKF's attitude is 0.6-1 degree off and the thrust goes where it does not know. Measured
+# with `landing-target sim --scenario sitl/bridge_nominal.toml --px4-sitl PATH --sitl-hold 70`
+# in a loiter at 15 m, no vision involved (horizontal RMS, north/east SD): the defaults
+# (0.95, 1.8, I 0.4, D 0.2) 16.1 and 18.3 cm (8/15 cm); MPC_XY_P 1.8, VEL_P 3.6, D 0.4: 10.9 and
+# 10.9 cm; with VEL_I 1.5: 9.5 cm; these values: 8.6 cm (3/8 cm). East is worse than north:
+# SIH's roll gyro noise is twice its pitch noise.
+#
 # Left at their defaults on purpose, as measured (the README's "PX4 SITL figures"):
 # - LTEST_*: our LANDING_TARGET (MAV_FRAME_LOCAL_NED, position_valid) is published by
 #   mavlink_receiver straight as landing_target_pose (x_abs/y_abs); the landing_target_estimator
 #   is not started on this path, and precland takes each message's x_abs/y_abs as its setpoint.
-# - MPC_XY_P / MPC_XY_VEL_*_ACC: what is left (about 10 cm of the vehicle's own estimate off
-#   its own setpoint in the last 3 m) follows the EKF's roll error with 1-2 s lag (SIH's gyro
-#   noise is twice as large about x as about y); stiffer gains (MPC_XY_P 1.8, MPC_XY_VEL_P_ACC
-#   3.6: 3.2 and 21.5 cm) or a faster integrator (MPC_XY_VEL_I_ACC 2: 23.6 cm) did not help.
 # - EKF2_GPS_P_NOISE / EKF2_GPS_V_NOISE: EKF2 uses the larger of them and the receiver's own
 #   accuracy (SIH reports 0.9 m and 0.4 m/s), so lowering them changes nothing.
 PX4_PARAMS: dict[str, float] = {
     "EKF2_GYR_NOISE": 0.08,  # its maximum is 0.1
     "EKF2_ACC_NOISE": 1.0,  # its maximum
+    "MPC_XY_P": 2.0,
+    "MPC_XY_VEL_P_ACC": 5.0,
+    "MPC_XY_VEL_I_ACC": 1.0,
+    "MPC_XY_VEL_D_ACC": 0.5,
 }
 
 
@@ -145,8 +157,15 @@ class BridgeResult:
     frames: int = 0
     frames_with_target: int = 0
     messages_sent: int = 0
+    # The pad's centre first in the picture while the autopilot looks for a target: ArduPilot's
+    # AC_PrecLand runs in every mode once armed ("Target Found" may come during the climb), PX4's
+    # precland only once its mode is on (after a --sitl-hold, say).
     pad_in_view_s: float | None = None
     target_found_s: float | None = None
+    # Before the landing, with --sitl-hold: how far the autopilot's own position estimate stays
+    # from its own setpoint (horizontal RMS), the floor under any precision landing on it.
+    hold_rms_m: float | None = None
+    hold_axis_sd_m: tuple[float, float] | None = None  # north, east standard deviations
     status: list[tuple[float, str]] = field(default_factory=list)
     sitl_restarts: list[str] = field(default_factory=list)  # why each failed start was abandoned
 
@@ -166,6 +185,7 @@ class BridgeResult:
             "frames_with_target": self.frames_with_target,
             "messages_sent": self.messages_sent,
             "target_found_after_in_view_s": found,
+            "hold_rms_m": self.hold_rms_m,
             "sitl_restarts": len(self.sitl_restarts),
         }
 
@@ -183,6 +203,27 @@ def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, 
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def hold_error(
+    estimate: list[tuple[float, float, float]], setpoint: list[tuple[float, float, float]], from_s: float
+) -> tuple[float, tuple[float, float]] | None:
+    """(horizontal RMS, (north, east) standard deviations) of the estimate (t_s, north_m, east_m)
+    minus the setpoint at the same time (the newest setpoint at or before each estimate), over
+    the estimates from ``from_s`` on; None without both."""
+    sp = sorted(setpoint)
+    if not sp:
+        return None
+    t_sp = np.array([t for t, _, _ in sp])
+    xy_sp = np.array([(n, e) for _, n, e in sp])
+    rows = [(t, n, e) for t, n, e in estimate if t >= from_s and t >= t_sp[0]]
+    if len(rows) < 2:
+        return None
+    est = np.array(rows)
+    idx = np.searchsorted(t_sp, est[:, 0], side="right") - 1
+    d = est[:, 1:3] - xy_sp[idx]
+    sd = d.std(axis=0)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), (float(sd[0]), float(sd[1]))
 
 
 class SitlStartFault(LandingTargetError):
@@ -206,8 +247,10 @@ class SitlBridge:
         pad_ne_m: tuple[float, float] = (4.0, 0.0),
         altitude_m: float = 15.0,
         timeout_s: float = 240.0,
+        hold_s: float = 0.0,
     ) -> None:
         self.kind = kind
+        self.hold_s = hold_s
         self.binary = binary
         self.sc = scenario
         self.pad_ne = np.array(pad_ne_m)
@@ -234,6 +277,10 @@ class SitlBridge:
         self._console_next_s = 0.0
         self._console_tail = ""
         self._failsafe: str | None = None  # the SITL's console line when it declared a failsafe
+        self._holding = False
+        self._landing = False
+        self._hold_est: list[tuple[float, float, float]] = []
+        self._hold_sp: list[tuple[float, float, float]] = []
 
     # -- process --------------------------------------------------------------------------------
     def _start(self, work: Path) -> str:
@@ -345,6 +392,10 @@ class SitlBridge:
             self._pose_t_ns = time.monotonic_ns()
         elif t == "LOCAL_POSITION_NED":
             self._est_ne = np.array([m.x, m.y])
+            if self._holding:
+                self._hold_est.append((self.now_s(), m.x, m.y))
+        elif t == "POSITION_TARGET_LOCAL_NED" and self._holding:
+            self._hold_sp.append((self.now_s(), m.x, m.y))
         elif t == "EXTENDED_SYS_STATE":
             self._landed_state = m.landed_state
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
@@ -449,6 +500,24 @@ class SitlBridge:
                     self._stop()
             self._reset()
 
+    def _hold(self, gcs: Any, tick: Any) -> None:
+        """Hold at the landing's start height for ``hold_s`` (the camera and the daemon running as
+        in flight) and measure the autopilot's own estimate against its own setpoint."""
+        for msg_id in (MSG_LOCAL_POSITION_NED, MSG_POSITION_TARGET_LOCAL_NED):
+            self._command(gcs, MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 20.0)
+        t0 = self.now_s()
+        self._holding = True
+        try:
+            self._wait(gcs, lambda: self.now_s() >= t0 + self.hold_s, self.hold_s + 30.0, "holding", tick,
+                       lambda: None if self._armed else "the autopilot disarmed")  # fmt: skip
+        finally:
+            self._holding = False
+        got = hold_error(self._hold_est, self._hold_sp, t0 + min(HOLD_SETTLE_S, self.hold_s / 2))
+        if got is None:
+            log.warning("the autopilot sent no POSITION_TARGET_LOCAL_NED while holding: hold error not measured")
+            return
+        self.result.hold_rms_m, self.result.hold_axis_sd_m = got
+
     def _fly(self, mavutil: Any, open_sender: Any, gcs_url: str) -> BridgeResult:
         if gcs_url.startswith("tcp:"):
             self._wait_port(int(gcs_url.rsplit(":", 1)[1]), 60.0)
@@ -477,7 +546,8 @@ class SitlBridge:
                                  np.zeros(3), np.zeros(3))  # fmt: skip
             cf = camera.capture(state, pad)
             camera.next_capture_ns = now + round(1e9 / self.sc.camera.fps)
-            if cf.pad_in_view and self.result.pad_in_view_s is None and self._armed:
+            looking = self._armed if self.kind == "ardupilot" else self._landing
+            if cf.pad_in_view and self.result.pad_in_view_s is None and looking:
                 self.result.pad_in_view_s = self.now_s()
             result = pipeline.process(cf.frame)
             self.result.frames += 1
@@ -502,7 +572,10 @@ class SitlBridge:
                           self.alt if self.kind == "ardupilot" else self.home[2] + self.alt)  # fmt: skip
             self._wait(gcs, lambda: -self._pos_ned[2] > self.alt - 0.5, 60, "climbing", tick,
                        lambda: None if self._armed else "the autopilot disarmed", SitlStartFault)  # fmt: skip
+            if self.hold_s > 0:
+                self._hold(gcs, tick)
             t_land = self.now_s()
+            self._landing = True
             if self.kind == "ardupilot":
                 gcs.set_mode(COPTER_MODE_LAND)
             else:
