@@ -116,11 +116,11 @@ ARDUPILOT_SITL_VEHICLE = "".join(
 # The position loop at the stiff end of PX4's ranges (MPC_XY_P max 2, MPC_XY_VEL_P_ACC max 5):
 # what is left after the EKF tuning is the vehicle's own estimate wandering off its own setpoint,
 # as the EKF's attitude is 0.6-1 degree off and the thrust goes where it does not know. Measured
-# with `landing-target sim --scenario sitl/bridge_nominal.toml --px4-sitl PATH --sitl-hold 70`
-# in a loiter at 15 m, no vision involved (horizontal RMS, north/east SD): the defaults
-# (0.95, 1.8, I 0.4, D 0.2) 16.1 and 18.3 cm (8/15 cm); MPC_XY_P 1.8, VEL_P 3.6, D 0.4: 10.9 and
-# 10.9 cm; with VEL_I 1.5: 9.5 cm; these values: 8.6 cm (3/8 cm). East is worse than north:
-# SIH's roll gyro noise is twice its pitch noise.
+# in 70 s loiters at 15 m, no vision involved (what `--sitl-hold` prints; horizontal RMS,
+# north/east SD): the defaults (0.95, 1.8, I 0.4, D 0.2) 16.1 and 18.3 cm (8/15 cm); MPC_XY_P
+# 1.8, VEL_P 3.6, D 0.4: 10.9 and 10.9 cm; with VEL_I 1.5: 9.5 cm; these values: 8.6 cm (3/8 cm),
+# and 7.2-9.7 cm in eight `--sitl-hold 40` landings. East is worse than north: SIH's roll gyro
+# noise is twice its pitch noise.
 #
 # Left at their defaults on purpose, as measured (the README's "PX4 SITL figures"):
 # - LTEST_*: our LANDING_TARGET (MAV_FRAME_LOCAL_NED, position_valid) is published by
@@ -186,6 +186,7 @@ class BridgeResult:
             "messages_sent": self.messages_sent,
             "target_found_after_in_view_s": found,
             "hold_rms_m": self.hold_rms_m,
+            "hold_axis_sd_m": list(self.hold_axis_sd_m) if self.hold_axis_sd_m is not None else None,
             "sitl_restarts": len(self.sitl_restarts),
         }
 
