@@ -226,6 +226,21 @@ def test_plnd_lag_too_long_makes_the_vehicle_rock_and_matched_does_not() -> None
     assert matched_rms < 0.06 and long_rms > 3 * matched_rms
 
 
+def test_latency_scenarios_rock_only_when_plnd_lag_is_too_long() -> None:
+    """The scenario files themselves, rendered, through the daemon's pipeline and sender: the
+    mismatched one (PLND_LAG 0.25 s against 137 ms) rocks, the matched one does not, and both
+    still land close (the swing shrinks with height)."""
+    mism = run_scenario(load_scenario(SCENARIOS / "latency_mismatched.toml"), seed=0)
+    match = run_scenario(load_scenario(SCENARIOS / "latency_matched.toml"), seed=0)
+    assert mism.rocking is not None and match.rocking is not None and mism.rocking_period_s is not None
+    assert mism.rocking > ROCKING_ALARM > 0.4 > match.rocking
+    assert 1.5 < mism.rocking_period_s < 3.0
+    assert mism.tilt_rms_deg is not None and match.tilt_rms_deg is not None
+    assert mism.tilt_rms_deg > 1.5 * match.tilt_rms_deg
+    assert mism.landed and match.landed
+    assert mism.touchdown_error_m is not None and mism.touchdown_error_m < 0.10
+
+
 def test_target_lost_after_two_seconds_without_messages() -> None:
     status = StatusLog()
     pl = PrecLand(PrecLandParams(), 100.0, status)
