@@ -22,7 +22,7 @@ never downloaded, never built here). The bridge:
 Frames: local NED around home (the takeoff point); the pad is at ``pad_ne_m``.
 
 Flown against an ArduCopter SITL built from ArduPilot master (landings 0.6-2.9 cm from the pad)
-and a PX4 SITL with SIH (v1.16-era; 2.2-18.8 cm, 10 of 12 within 15 cm, its own hold 7-10 cm:
+and a PX4 SITL with SIH (v1.16-era; 2.2-25.4 cm, 12 of 16 within 15 cm, its own hold 7-10 cm:
 see the README). Without the binaries the tests only exercise the namespace isolation, the
 argument handling and the hold arithmetic.
 """
