@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landing_target.sim.precland import Mission, PrecLandParams, SimAutopilot, TargetMessage
+from landing_target.sim.precland import MAV_FRAME_BODY_FRD, Mission, PrecLandParams, SimAutopilot, TargetMessage
 from landing_target.sim.runner import SAMPLE_PERIOD_S
 from landing_target.sim.vehicle import AirframeParams, WindParams, calm_wind, initial_state, step, wind_step
 from landing_target.types import FloatArray
@@ -21,7 +21,6 @@ from landing_target.vision.geometry import los_angles
 
 LOOP_RATE_HZ = 200.0
 CAMERA_EVERY_STEPS = 13  # 200 Hz / 13: about 15 frames a second
-MAV_FRAME_BODY_FRD = 12
 
 
 @dataclass(frozen=True)

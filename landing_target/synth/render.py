@@ -142,17 +142,15 @@ class BoardRenderer:
         hh, ww = self.camera.height_px * s, self.camera.width_px * s
         ground = 0.45
         big = np.full((hh, ww), ground, dtype=np.float32)
-        # The camera centre's height over the pad plane: in the plane (a vehicle sitting on the
-        # pad, its camera at the pad's level) the plane-to-image map is singular and the plane
-        # is seen edge-on, as nothing.
-        if abs(float((r.T @ t)[2])) < 1e-6:
-            return big if s == 1 else np.full((self.camera.height_px, self.camera.width_px), ground, np.float32)
-        h = np.column_stack([r[:, 0], r[:, 1], t])
-        hinv = np.linalg.inv(h)
         sx0, sx1, sy0, sy1 = self.sheet_m
         sheet_corners = np.array([[sx0, sy1, 0], [sx1, sy1, 0], [sx1, sy0, 0], [sx0, sy0, 0]], dtype=np.float64)
-        box = self._bbox(sheet_corners, r, t)
+        # The camera centre's height over the pad plane: in the plane (a vehicle sitting on the
+        # pad, its camera at the pad's level) the plane-to-image map is singular and the plane
+        # is seen edge-on, as nothing: plain ground.
+        edge_on = abs(float((r.T @ t)[2])) < 1e-6
+        box = None if edge_on else self._bbox(sheet_corners, r, t)
         if box is not None:
+            hinv = np.linalg.inv(np.column_stack([r[:, 0], r[:, 1], t]))
             r0, r1, c0, c1 = box
             u, v, front = self._plane_uv(hinv, r0, r1, c0, c1)
             # Ground: a fixed pattern on the plane so it moves with the scene (texture, not noise).
