@@ -101,8 +101,34 @@ NativeRefinement = Literal["lines", "subpix", "none"]
 
 
 @dataclass(frozen=True)
-class NativeConfig:
-    """Settings of the ``native`` backend (``[detector.native]``); see landing_target/vision/native.
+class OpenCvSettings:
+    """Settings of the ``opencv`` backend (cv2.aruco; landing_target/vision/detect_opencv.py),
+    read from ``[detector]`` and ``[detector.opencv]``; registered with the backend in
+    :data:`landing_target.vision.detect.BACKENDS`.
+
+    * ``corner_refinement``: "lines" (edge-line fit), or one of cv2.aruco's ("subpix",
+      "contour", "apriltag", "none").
+    * ``opencv_params``: raw ``cv2.aruco.DetectorParameters`` overrides (``[detector.opencv]``),
+      applied after the tuned defaults.
+    * ``track_corners`` (with ``lines`` refinement): while tracking, first fit and confirm the
+      markers found last frame where they are predicted to be, and search only when one is not
+      confirmed (see :mod:`landing_target.vision.tracking`).
+    * ``max_refine_shift_px``: how far the edge fit may move a full-resolution contour corner
+      before the contour corner is kept instead (a fit that moves further may have locked onto
+      a neighbour or glare). OpenCV's contour lies inside a blurred marker's edge, by 1.5-3 px
+      on soft lenses: there 3.0 is more accurate (``benchmarks/corpus_geometry.py``).
+    """
+
+    corner_refinement: CornerRefinement = "lines"
+    opencv_params: tuple[tuple[str, float | int | bool], ...] = ()
+    track_corners: bool = True
+    max_refine_shift_px: float = 1.5
+
+
+@dataclass(frozen=True)
+class NativeSettings:
+    """Settings of the ``native`` backend (``[detector.native]``); see landing_target/vision/native;
+    registered with the backend in :data:`landing_target.vision.detect.BACKENDS`.
 
     * ``blur_sigma_px``: Gaussian blur before thresholding (0 = off).
     * ``window_cells``: adaptive-threshold window, in cells of the smallest expected marker.
@@ -139,41 +165,35 @@ class NativeConfig:
     track_corners: bool = True
 
 
+NativeConfig = NativeSettings  # the name it had before each backend had its own settings
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
-    """Marker detection settings.
-
-    ``backend`` picks the detector ("opencv" is cv2.aruco). ``opencv_params`` are raw
-    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults. ``native``
-    holds the settings of the native backend (``[detector.native]``).
+    """Marker detection settings: the backend, what both backends share, and each backend's own
+    settings (``opencv``, ``native``: one dataclass per backend, registered with it in
+    :data:`landing_target.vision.detect.BACKENDS`). Every default is declared here once; the
+    loader reads them from these classes.
 
     Board-aware speed-ups (a general-purpose detector cannot make them):
     ``track_roi`` searches only around where the board was in the previous frame, with a
-    full-frame search every ``full_search_interval`` frames and whenever the board is lost;
+    full-frame search every ``full_search_interval`` frames and whenever the board is lost (or a
+    scan of the whole frame reads a marker the tracked paths did not report);
     ``decimate`` searches a downscaled image when the markers seen last were large (the smallest
     stays at least ``decimated_min_side_px`` after scaling). Corners are always refined at full
-    resolution. ``track_corners`` (OpenCV backend, with ``lines`` refinement; the native backend
-    has its own under ``[detector.native]``): while tracking, first fit and confirm the markers
-    found last frame where they are predicted to be, and search only when one is not confirmed
-    (see :mod:`landing_target.vision.tracked`). ``max_refine_shift_px``: how far the edge fit
-    may move a full-resolution contour corner before the contour corner is kept instead (a fit
-    that moves further may have locked onto a neighbour or glare). OpenCV's contour lies
-    inside a blurred marker's edge, by 1.5-3 px on soft lenses: there 3.0 is more accurate
-    (``benchmarks/corpus_geometry.py``).
+    resolution. ``min_marker_side_px``: smaller candidates are not considered;
+    ``adaptive_window_px``: the thresholding windows of a full-resolution full search.
     """
 
     backend: Literal["opencv", "native"] = "opencv"
-    corner_refinement: CornerRefinement = "lines"
     min_marker_side_px: float = 6.0
     adaptive_window_px: tuple[int, ...] = (3, 13, 23)
-    opencv_params: tuple[tuple[str, float | int | bool], ...] = ()
     track_roi: bool = True
     full_search_interval: int = 15
     decimate: bool = True
     decimated_min_side_px: float = 24.0
-    native: NativeConfig = field(default_factory=NativeConfig)
-    track_corners: bool = True
-    max_refine_shift_px: float = 1.5
+    opencv: OpenCvSettings = field(default_factory=OpenCvSettings)
+    native: NativeSettings = field(default_factory=NativeSettings)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ Why the settings differ from OpenCV's defaults:
   positions and intersects them (:mod:`landing_target.vision.corners`, shared with the native
   backend).
 * While the board is tracked, the markers found last frame are first fitted and confirmed
-  where they are predicted to be (:mod:`landing_target.vision.tracked`): no threshold,
+  where they are predicted to be (:mod:`landing_target.vision.tracking`): no threshold,
   contours or decoding at all. Any doubt there sends the frame to the search above.
 """
 
@@ -31,14 +31,20 @@ from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
 from landing_target.vision.board import BoardSpec
+from landing_target.vision.codebook import build_codebook
 from landing_target.vision.corners import refine_quads
 from landing_target.vision.dictionaries import load_dictionary
-from landing_target.vision.native.tracking import Region, image_shift
-from landing_target.vision.tracked import (
+from landing_target.vision.tracking import (
+    SETTLED_PX,
+    MarkerScan,
+    Region,
     confirm_patterns,
+    image_shift,
     marker_patterns,
     markers_within_image,
     predict_quads,
+    settle_quads,
+    settled_where_searches_end,
     within_image,
 )
 
@@ -74,6 +80,8 @@ TRACK_MIN_SIDE_PX = 20.0
 TRACK_SEARCH_PX = 8
 TRACK_MIN_CORRELATION = 0.5
 TRACK_PATCH_PX = 256
+# How far a search the scan asked for may refit a marker from its contour (see _search).
+REFIT_MAX_SHIFT_PX = 4.0
 
 
 def tuned_parameters(
@@ -94,11 +102,11 @@ def tuned_parameters(
     min_side = max(4.0, config.min_marker_side_px * scale)
     params.minMarkerPerimeterRate = min(4.0, 4.0 * min_side / max(width_px, height_px))
     params.maxMarkerPerimeterRate = 4.0 * 1.5
-    params.cornerRefinementMethod = _REFINE[config.corner_refinement]
+    params.cornerRefinementMethod = _REFINE[config.opencv.corner_refinement]
     params.cornerRefinementWinSize = 5
     params.cornerRefinementMaxIterations = 50
     params.cornerRefinementMinAccuracy = 0.01
-    for name, value in config.opencv_params:
+    for name, value in config.opencv.opencv_params:
         setattr(params, name, value)
     return params
 
@@ -129,6 +137,10 @@ class OpenCvDetector:
         self._trackable = False  # every marker of the last frame had its edges fitted
         self._confidence: dict[int, float] = {}
         self._since_full = 0
+        # Everything a full search would decode: the whole dictionary, at OpenCV's own
+        # error correction rate unless the config sets another.
+        rate = float(dict(config.opencv.opencv_params).get("errorCorrectionRate", 0.6))
+        self._scan = MarkerScan(build_codebook(self._dictionary, None, rate))
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
         self.last_path = "full"  # how the last frame was done: "corners", "window" or "full"
 
@@ -206,7 +218,7 @@ class OpenCvDetector:
         if (
             prev is None
             or not self._trackable
-            or not (cfg.track_roi and cfg.track_corners and cfg.corner_refinement == "lines")
+            or not (cfg.track_roi and cfg.opencv.track_corners and cfg.opencv.corner_refinement == "lines")
             or self._since_full >= cfg.full_search_interval
         ):
             return None
@@ -263,6 +275,10 @@ class OpenCvDetector:
             if not ok2.all():
                 return None
             quads[again] = settled
+        # Where every path's common last fit puts them: they must already be there.
+        quads, fit_ok = settled_where_searches_end(image, quads, self._bits, to_ideal, to_pixels)
+        if not fit_ok.all():
+            return None
         if not within_image(quads, w, h, TRACK_EDGE_MARGIN_PX):
             return None
         good, wrong = confirm_patterns(
@@ -294,7 +310,7 @@ class OpenCvDetector:
         or moved them further than it may): the next frame is not tracked then, because a
         tracked fit has no contour to fall back on and would put those corners somewhere else.
         (On blurred real footage OpenCV's contour lies 1.5-3 px inside the marker's edge; see
-        DetectorConfig.max_refine_shift_px.)"""
+        OpenCvSettings.max_refine_shift_px.)"""
         self._trackable = not unfitted
         if not board:
             self._prev, self._before, self._prev_ids = None, None, ()
@@ -321,15 +337,48 @@ class OpenCvDetector:
         h, w = image.shape[:2]
         self._confidence = {}
         tracked = self._tracked(image)
-        if tracked is not None:
+        if tracked is not None and not self._scan.unreported(image, tracked):
             self.last_path = "corners"
             self._since_full += 1
             self._remember(list(tracked))
             return tracked
+        # The scan read a marker the tracked corners do not account for: search it all.
+        forced = tracked is not None
+        whole = (0, 0, w, h, 1, 0)
         window = self._search_window(h, w)
+        out, unfitted = self._search(image, window)
+        if tracked is not None:
+            # The window's and the tracked path's fitted corners stand where the full search
+            # finds the same markers (see _prefer_fitted).
+            fitted_here = {d.marker_id: d for d in out if d.marker_id not in unfitted}
+            fitted_here.update((d.marker_id, d) for d in tracked)
+            window = whole
+            out, unfitted = _prefer_fitted(*self._search(image, window, refit=True), fitted_here)
+        if window != whole and not any(d.marker_id in self._board_ids for d in out):
+            # Lost the board inside the window: look at the whole frame before giving up.
+            window = whole
+            out, unfitted = self._search(image, window)
+        elif window != whole and self._scan.unreported(image, out):
+            window, forced = whole, True
+            fitted_here = {d.marker_id: d for d in out if d.marker_id not in unfitted}
+            out, unfitted = _prefer_fitted(*self._search(image, window, refit=True), fitted_here)
+        full = window == whole
+        if full:
+            self._scan.searched(out, scheduled=not forced)
+        self.last_search = window
+        self.last_path = "full" if full else "window"
+        self._since_full = 0 if full else self._since_full + 1
+        self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
+        return out
+
+    def _search(
+        self, image: ImageU8, window: tuple[int, int, int, int, int, int], refit: bool = False
+    ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
+        """Search ``window``; the markers found (sorted by id) and the ids kept at their
+        contour corners (the edge fit failed or moved them too far)."""
+        h, w = image.shape[:2]
         quads, ids = self._detect_in(image, window)
-        full = window == (0, 0, w, h, 1, 0)
-        if not full and window[5] and self._fewer_than_before(ids, w, h):
+        if window != (0, 0, w, h, 1, 0) and window[5] and self._fewer_than_before(ids, w, h):
             # The one threshold window chosen for the markers' size missed some found last
             # frame (real footage: a chessboard-like layout, uneven light): every configured
             # window, in the same region at full resolution (from a downscaled image the
@@ -341,15 +390,7 @@ class OpenCvDetector:
             extra = [(q, i) for q, i in zip(more_quads, more_ids, strict=True) if i not in ids]
             quads = quads + [q for q, _ in extra]
             ids = ids + [i for _, i in extra]
-        if not full and not any(i in self._board_ids for i in ids):
-            # Lost the board inside the window: look at the whole frame before giving up.
-            window = (0, 0, w, h, 1, 0)
-            quads, ids = self._detect_in(image, window)
-            full = True
-        self.last_search = window
-        self.last_path = "full" if full else "window"
-        self._since_full = 0 if full else self._since_full + 1
-        if quads and self._config.corner_refinement == "lines":
+        if quads and self._config.opencv.corner_refinement == "lines":
             to_ideal, to_pixels = self._maps
             start = np.stack(quads)
             dec = window[4]
@@ -363,9 +404,29 @@ class OpenCvDetector:
                 self._bits,
                 to_ideal,
                 to_pixels,
-                max_shift_px=self._config.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec,
+                max_shift_px=self._config.opencv.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec,
                 max_reach_px=max(3.0, 1.5 * dec),
             )
+            # The common last fit: whichever path found a marker, it ends where the
+            # edges are (see tracking.settle_quads).
+            max_shift = self._config.opencv.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec
+            first = refined[fitted].copy()
+            settled, ok, _ = settle_quads(image, refined[fitted], self._bits, to_ideal, to_pixels)
+            # No further from the contour than the first fit went: the contour is the check.
+            ok &= np.linalg.norm(settled - start[fitted], axis=2).max(axis=1) <= np.minimum(
+                max_shift, np.linalg.norm(first - start[fitted], axis=2).max(axis=1) + 1e-9
+            )
+            refined[np.flatnonzero(fitted)[ok]] = settled[ok]
+            if refit and not fitted.all():
+                # A search the scan asked for, in a tracked sequence: a marker whose fit moved too
+                # far from its contour is fitted again from where that fit went, and kept fitted
+                # if the common last fit then settles there (a tracked path would have fitted it).
+                idx = np.flatnonzero(~fitted)
+                again, ok1 = refine_quads(image, start[idx], self._bits, to_ideal, to_pixels, REFIT_MAX_SHIFT_PX)
+                again, ok2, moved = settle_quads(image, again, self._bits, to_ideal, to_pixels)
+                good = ok1 & ok2 & (moved <= SETTLED_PX)
+                refined[idx[good]] = again[good]
+                fitted[idx[good]] = True
             quads = list(refined)
             unfitted = {i for i, ok in zip(ids, fitted.tolist(), strict=True) if not ok}
         else:
@@ -374,8 +435,20 @@ class OpenCvDetector:
             (MarkerDetection(i, q, self._confidence.get(i, 1.0)) for i, q in zip(ids, quads, strict=True)),
             key=lambda d: d.marker_id,
         )
-        self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
-        return tuple(out)
+        return tuple(out), unfitted
+
+
+def _prefer_fitted(
+    out: tuple[MarkerDetection, ...], unfitted: set[int], fitted: dict[int, MarkerDetection]
+) -> tuple[tuple[MarkerDetection, ...], set[int]]:
+    """A full search the scan asked for, after a tracked path had fitted some markers: the search
+    adds what the tracked path did not report, and the markers that path fitted keep its
+    corners (where the search keeps a contour corner its fit moved too far from, the fitted
+    ones are the better: on a soft marker the contour lies inside it)."""
+    kept = {d.marker_id for d in out} & set(fitted)
+    if not kept:
+        return out, unfitted
+    return tuple(fitted[d.marker_id] if d.marker_id in kept else d for d in out), unfitted - kept
 
 
 def baseline_detector(board: BoardSpec) -> Any:
