@@ -37,14 +37,16 @@ def test_every_frame_runs_through_both_in_any_block_size(descent: Path, block: i
 
 
 def test_the_ratios_follow_a_real_difference_in_cost(descent: Path) -> None:
-    """"> 0" accepted any ratio. Make ours cost several times more (nine threshold windows
+    """"> 0" accepted any ratio. Make ours cost several times more (fifteen threshold windows
     instead of three, and every frame a full search) on the same frames: both ratios must
-    grow with it, the wall-clock one and the CPU one."""
+    grow with it, the wall-clock one and the CPU one. (Fifteen, not nine: on these 12 jumpy
+    frames the tracked paths search about most markers again, since the board moves further
+    than the window allows for, so the default config costs about half a full search.)"""
     config = load_config(ROOT / "configs" / "nested_pad.toml")
     slow = replace(
         config,
         detector=replace(
-            config.detector, adaptive_window_px=(3, 7, 11, 15, 19, 23, 27, 31, 35), track_roi=False, decimate=False
+            config.detector, adaptive_window_px=tuple(range(3, 63, 4)), track_roi=False, decimate=False
         ),
     )
     fast_r = run_bench(config, descent, 5)

@@ -258,10 +258,11 @@ def _detector(t: Table) -> DetectorConfig:
         params.append((name, _opencv_param(p, name)))
     p.finish()
     native = _native(t.table("native"))
+    threads = t.int("threads", d.threads, min_value=0, max_value=64)
     t.finish()
     opencv = OpenCvSettings(refine, tuple(params), track_corners, max_shift)
     return DetectorConfig(
-        backend, min_side, windows, track, interval, decimate, dec_side, opencv, native
+        backend, min_side, windows, track, interval, decimate, dec_side, opencv, native, threads
     )
 
 

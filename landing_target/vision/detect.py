@@ -14,6 +14,7 @@ from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig, NativeSettings, OpenCvSettings
 from landing_target.types import ImageU8, MarkerDetection
 from landing_target.vision.board import BoardSpec
+from landing_target.vision.threads import apply_thread_policy
 
 
 class Detector(Protocol):
@@ -64,4 +65,5 @@ def make_detector(config: DetectorConfig, board: BoardSpec, camera: CameraModel 
     backend = BACKENDS.get(config.backend)
     if backend is None:
         raise ValueError(f"unknown detector backend {config.backend!r}")
+    apply_thread_policy(config.threads)
     return backend.build(config, board, camera)

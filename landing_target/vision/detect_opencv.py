@@ -35,7 +35,6 @@ from landing_target.vision.codebook import build_codebook
 from landing_target.vision.corners import refine_quads
 from landing_target.vision.dictionaries import load_dictionary
 from landing_target.vision.tracking import (
-    SETTLED_PX,
     MarkerScan,
     Region,
     confirm_patterns,
@@ -80,8 +79,10 @@ TRACK_MIN_SIDE_PX = 20.0
 TRACK_SEARCH_PX = 8
 TRACK_MIN_CORRELATION = 0.5
 TRACK_PATCH_PX = 256
-# How far a search the scan asked for may refit a marker from its contour (see _search).
-REFIT_MAX_SHIFT_PX = 4.0
+# A marker the scan read and no path reported is searched for in a square this many times its
+# bounding box's larger side across, plus the largest threshold window and this margin (px).
+PATCH_SIDES = 2.0
+PATCH_MARGIN_PX = 8
 
 
 def tuned_parameters(
@@ -149,6 +150,7 @@ class OpenCvDetector:
         self._before = None
         self._prev_ids = ()
         self._last_image = None
+        self._scan.forget()
 
     def _raw(self, image: ImageU8, scale: float, window_px: int | None = None) -> tuple[list[FloatArray], list[int]]:
         key = (image.shape[1], image.shape[0], scale, window_px)
@@ -337,42 +339,89 @@ class OpenCvDetector:
         h, w = image.shape[:2]
         self._confidence = {}
         tracked = self._tracked(image)
-        if tracked is not None and not self._scan.unreported(image, tracked):
-            self.last_path = "corners"
-            self._since_full += 1
-            self._remember(list(tracked))
-            return tracked
-        # The scan read a marker the tracked corners do not account for: search it all.
-        forced = tracked is not None
-        whole = (0, 0, w, h, 1, 0)
-        window = self._search_window(h, w)
-        out, unfitted = self._search(image, window)
         if tracked is not None:
-            # The window's and the tracked path's fitted corners stand where the full search
-            # finds the same markers (see _prefer_fitted).
-            fitted_here = {d.marker_id: d for d in out if d.marker_id not in unfitted}
-            fitted_here.update((d.marker_id, d) for d in tracked)
-            window = whole
-            out, unfitted = _prefer_fitted(*self._search(image, window, refit=True), fitted_here)
-        if window != whole and not any(d.marker_id in self._board_ids for d in out):
-            # Lost the board inside the window: look at the whole frame before giving up.
-            window = whole
+            out: tuple[MarkerDetection, ...] = tracked
+            unfitted: set[int] = set()
+            path = "corners"
+        else:
+            whole = (0, 0, w, h, 1, 0)
+            window = self._search_window(h, w)
             out, unfitted = self._search(image, window)
-        elif window != whole and self._scan.unreported(image, out):
-            window, forced = whole, True
-            fitted_here = {d.marker_id: d for d in out if d.marker_id not in unfitted}
-            out, unfitted = _prefer_fitted(*self._search(image, window, refit=True), fitted_here)
-        full = window == whole
-        if full:
-            self._scan.searched(out, scheduled=not forced)
-        self.last_search = window
-        self.last_path = "full" if full else "window"
-        self._since_full = 0 if full else self._since_full + 1
+            if window != whole and not any(d.marker_id in self._board_ids for d in out):
+                # Lost the board inside the window: look at the whole frame before giving up.
+                window = whole
+                out, unfitted = self._search(image, window)
+            self.last_search = window
+            if window == whole:
+                self._scan.searched(image, out, scheduled=True)
+                self.last_path = "full"
+                self._since_full = 0
+                self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
+                return out
+            path = "window"
+            if unfitted and (window[4] > 1 or window[5]):
+                # Markers kept at their contour corners: a contour depends on the threshold
+                # window, so take theirs (and anything else) from every configured window at
+                # full resolution in the same region, as a full search would find them.
+                out, unfitted = self._as_full_search(image, out, unfitted, window)
+                path = "window+all"
+        if self._scan.unreported(image, out):
+            # The scan read markers no path reported: search where it read them, as a full
+            # search would (full resolution, every configured threshold window), and add what
+            # that finds.
+            out, unfitted = self._patches(image, out, unfitted)
+            self._scan.searched_patches(out)
+            path += "+patch"
+        self.last_path = path
+        self._since_full += 1
         self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
         return out
 
+    def _as_full_search(
+        self,
+        image: ImageU8,
+        out: tuple[MarkerDetection, ...],
+        unfitted: set[int],
+        window: tuple[int, int, int, int, int, int],
+    ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
+        """``out`` with the markers kept at contour corners (``unfitted``), and any marker it
+        lacks, taken from a full-resolution search of ``window`` with every threshold window."""
+        x0, y0, x1, y1 = window[:4]
+        again, again_unfitted = self._search(image, (x0, y0, x1, y1, 1, 0))
+        found = {d.marker_id: d for d in out}
+        for d in again:
+            if d.marker_id in unfitted or d.marker_id not in found:
+                found[d.marker_id] = d
+                unfitted = (unfitted - {d.marker_id}) | ({d.marker_id} & again_unfitted)
+        return tuple(found[i] for i in sorted(found)), unfitted
+
+    def _patches(
+        self, image: ImageU8, out: tuple[MarkerDetection, ...], unfitted: set[int]
+    ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
+        """``out`` with what a full-resolution search with every configured threshold window
+        finds about each marker the scan read and no path reported (see MarkerScan.last_found):
+        a square of PATCH_SIDES of its side about it, plus room for the largest threshold
+        window, so that thresholds and contours there are a full search's."""
+        h, w = image.shape[:2]
+        have = {d.marker_id for d in out}
+        found = dict((d.marker_id, d) for d in out)
+        margin = max(self._config.adaptive_window_px) + PATCH_MARGIN_PX
+        boxes = []
+        for (_, x, y, _side), reach in zip(self._scan.last_found, self._scan.last_found_reach, strict=True):
+            r = PATCH_SIDES * reach + margin
+            boxes.append((max(int(x - r), 0), max(int(y - r), 0), min(int(x + r) + 1, w), min(int(y + r) + 1, h)))
+        for x0, y0, x1, y1 in _merged(boxes):
+            more, more_unfitted = self._search(image, (x0, y0, x1, y1, 1, 0))
+            for d in more:
+                if d.marker_id not in have:
+                    found[d.marker_id] = d
+                    have.add(d.marker_id)
+                    if d.marker_id in more_unfitted:
+                        unfitted = unfitted | {d.marker_id}
+        return tuple(found[i] for i in sorted(found)), unfitted
+
     def _search(
-        self, image: ImageU8, window: tuple[int, int, int, int, int, int], refit: bool = False
+        self, image: ImageU8, window: tuple[int, int, int, int, int, int]
     ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
         """Search ``window``; the markers found (sorted by id) and the ids kept at their
         contour corners (the edge fit failed or moved them too far)."""
@@ -417,16 +466,6 @@ class OpenCvDetector:
                 max_shift, np.linalg.norm(first - start[fitted], axis=2).max(axis=1) + 1e-9
             )
             refined[np.flatnonzero(fitted)[ok]] = settled[ok]
-            if refit and not fitted.all():
-                # A search the scan asked for, in a tracked sequence: a marker whose fit moved too
-                # far from its contour is fitted again from where that fit went, and kept fitted
-                # if the common last fit then settles there (a tracked path would have fitted it).
-                idx = np.flatnonzero(~fitted)
-                again, ok1 = refine_quads(image, start[idx], self._bits, to_ideal, to_pixels, REFIT_MAX_SHIFT_PX)
-                again, ok2, moved = settle_quads(image, again, self._bits, to_ideal, to_pixels)
-                good = ok1 & ok2 & (moved <= SETTLED_PX)
-                refined[idx[good]] = again[good]
-                fitted[idx[good]] = True
             quads = list(refined)
             unfitted = {i for i, ok in zip(ids, fitted.tolist(), strict=True) if not ok}
         else:
@@ -438,17 +477,24 @@ class OpenCvDetector:
         return tuple(out), unfitted
 
 
-def _prefer_fitted(
-    out: tuple[MarkerDetection, ...], unfitted: set[int], fitted: dict[int, MarkerDetection]
-) -> tuple[tuple[MarkerDetection, ...], set[int]]:
-    """A full search the scan asked for, after a tracked path had fitted some markers: the search
-    adds what the tracked path did not report, and the markers that path fitted keep its
-    corners (where the search keeps a contour corner its fit moved too far from, the fitted
-    ones are the better: on a soft marker the contour lies inside it)."""
-    kept = {d.marker_id for d in out} & set(fitted)
-    if not kept:
-        return out, unfitted
-    return tuple(fitted[d.marker_id] if d.marker_id in kept else d for d in out), unfitted - kept
+def _merged(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
+    """Boxes (x0, y0, x1, y1) with those that overlap replaced by their bounding box, until
+    none overlap: one search per cluster of patches."""
+    out = list(boxes)
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                a, b = out[i], out[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    out[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    del out[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return out
 
 
 def baseline_detector(board: BoardSpec) -> Any:

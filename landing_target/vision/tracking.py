@@ -315,6 +315,24 @@ def settled_where_searches_end(
     return quads, ok
 
 
+# The scan is gated by an image-change test: a scan that read nothing unreported in a part of
+# the image (or a full search that covered it) leaves that part's decimated pixels as its
+# reference, and later frames scan only the tiles (SCAN_TILE_PX square, full resolution) whose
+# mean absolute difference from that reference exceeds SCAN_CHANGE_GREY, one tile around them,
+# and where a marker reported in the previous frame is no longer reported. An unchanged tile
+# would be read the same again: nothing there that the last scan or search did not account for.
+# A new marker, one sliding in, a jump, a change of light or a camera that moves over texture
+# all change the tiles they touch, so the test costs speed there, never markers. A marker of
+# SCAN_MIN_SIDE_PX covers more than half a tile, so even one whose border contrasts by the
+# scan's minimum (SCAN_MIN_CONTRAST) with what it covered changes its tile by more than the
+# threshold; sensor noise (sigma 3 grey levels) changes a tile's mean by about 0.4.
+SCAN_TILE_PX = 16
+SCAN_CHANGE_GREY = 2.5
+# When more than this fraction of the tiles is to be scanned, the whole image is (one pass
+# costs less than many crops).
+SCAN_WHOLE_FRACTION = 0.5
+
+
 @dataclass
 class MarkerScan:
     """The scan for markers the tracked paths did not report (see above).
@@ -332,19 +350,36 @@ class MarkerScan:
     touching: bool = False
     ignored: list[tuple[int, float, float, float]] = field(default_factory=list)  # id, x, y, side
     last_found: list[tuple[int, float, float, float]] = field(default_factory=list)
+    # Per entry of last_found: half the larger side of its bounding box (px), what a search
+    # about it must cover (an oblique marker is much longer than its shortest side).
+    last_found_reach: list[float] = field(default_factory=list)
+    # The change gate's state: the decimated reference image, this frame's decimated image and
+    # the tiles scanned in it, the boxes (x0, y0, x1, y1, full-resolution px) of the markers
+    # reported in the previous frame, and how many tiles the last scan covered (for tests and
+    # the benchmark).
+    _ref: npt.NDArray[np.uint8] | None = None
+    _small: npt.NDArray[np.uint8] | None = None
+    _scanned: BoolArray | None = None
+    _last_boxes: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
+    last_scanned_fraction: float = 1.0
+    _factor: int = 1
 
     def __post_init__(self) -> None:
         self._grid = sample_grid(self.book.cells)
+
+    def forget(self) -> None:
+        """Drop the change gate's reference (after a gap, a reset): the next scan is whole."""
+        self._ref = None
+        self._last_boxes = np.zeros((0, 4))
 
     def unreported(self, image: ImageU8, reported: tuple[MarkerDetection, ...]) -> list[int]:
         """Ids read in ``image`` that no marker of ``reported`` accounts for (none: the
         tracked result stands)."""
         ids, quads = self.scan(image, reported)
         self.last_found = []
-        if len(ids) == 0:
-            return []
-        centre = quads.mean(axis=1)
-        side = np.linalg.norm(quads - quads[:, [1, 2, 3, 0]], axis=2).min(axis=1)
+        self.last_found_reach = []
+        centre = quads.mean(axis=1) if len(ids) else np.zeros((0, 2))
+        side = np.linalg.norm(quads - quads[:, [1, 2, 3, 0]], axis=2).min(axis=1) if len(ids) else np.zeros(0)
         for k, marker_id in enumerate(ids.tolist()):
             x, y, s = float(centre[k, 0]), float(centre[k, 1]), float(side[k])
             if any(i == marker_id and math.hypot(x - ix, y - iy) <= max(s, si) for i, ix, iy, si in self.ignored):
@@ -356,12 +391,19 @@ class MarkerScan:
             ]
             if not near:
                 self.last_found.append((int(marker_id), x, y, s))
+                self.last_found_reach.append(float((quads[k].max(axis=0) - quads[k].min(axis=0)).max()) / 2.0)
+        if not self.last_found:
+            # Nothing unaccounted for: the tiles scanned become the reference, and what was
+            # reported is what the next frame must still report.
+            self._adopt(self._scanned)
+            self._last_boxes = _boxes(reported)
         return [f[0] for f in self.last_found]
 
-    def searched(self, found: tuple[MarkerDetection, ...], scheduled: bool) -> None:
+    def searched(self, image: ImageU8, found: tuple[MarkerDetection, ...], scheduled: bool) -> None:
         """After a full search: forget what was passed over (a scheduled or lost-board search),
         or pass over what the scan read, at its place, that this search (which the scan caused)
-        did not find there."""
+        did not find there. The search covered the whole image: all of it becomes the change
+        gate's reference."""
         self.touching = self.touching or _touching(found)
         if scheduled:
             self.ignored.clear()
@@ -374,13 +416,27 @@ class MarkerScan:
                 ):
                     self.ignored.append(f)
         self.last_found = []
+        self._small, self._factor = self._decimated(image)
+        self._adopt(None)
+        self._last_boxes = _boxes(found)
 
-    def scan(
-        self, image: ImageU8, reported: tuple[MarkerDetection, ...] = ()
-    ) -> tuple[npt.NDArray[np.int64], FloatArray]:
-        """Markers read in one decimated threshold pass over the whole image: ids and
-        full-resolution corners (clockwise, in no particular corner order). Quads that are
-        one of ``reported`` (about its centre and size) are not read: that marker is known."""
+    def searched_patches(self, found: tuple[MarkerDetection, ...]) -> None:
+        """After a search about each marker the scan read (not a full one): what it did not
+        confirm there is passed over at that place, as after a full search the scan caused,
+        and the tiles scanned become the change gate's reference (everything read in them is
+        now accounted for)."""
+        for f in self.last_found:
+            marker_id, x, y, s = f
+            if not any(
+                d.marker_id == marker_id and math.hypot(*(d.corners_px.mean(axis=0) - (x, y)).tolist()) <= s
+                for d in found
+            ):
+                self.ignored.append(f)
+        self.last_found = []
+        self._adopt(self._scanned)
+        self._last_boxes = _boxes(found)
+
+    def _decimated(self, image: ImageU8) -> tuple[npt.NDArray[np.uint8], int]:
         h, w = image.shape[:2]
         factor = 1
         # Frames up to VGA are scanned whole: cheap there, and their markers are small.
@@ -390,33 +446,84 @@ class MarkerScan:
             and SCAN_MIN_SIDE_PX / (factor * 2) >= SCAN_MIN_SIDE_DECIMATED_PX
         ):
             factor *= 2
-        small = image
-        if factor > 1:
-            small = np.asarray(cv2.resize(image, (w // factor, h // factor), interpolation=cv2.INTER_AREA), np.uint8)
-        side = SCAN_MIN_SIDE_PX / factor
-        binary = adaptive_threshold(small, threshold_window_px(side, self.book.cells))
-        quad_filter = QuadFilter(side, float(max(small.shape)), 0.2, 0.03, 1.0)
-        blobs: list[tuple[int, int, int, int]] = []
-        candidates = [find_quads(binary, quad_filter, blobs)]
-        # Markers that touch at their corners (a chessboard-like layout, ChArUco's squares)
-        # are one dark blob that is no quad: thinned by about two full-resolution pixels, it
-        # comes apart into its markers.
-        bh, bw = binary.shape[:2]
-        known = np.stack([d.corners_px for d in reported]) if reported else np.zeros((0, 4, 2))
-        known_lo = (known.min(axis=1) + 0.5) / factor - 0.5 - 2.0  # decimated px, with a margin
-        known_hi = (known.max(axis=1) + 0.5) / factor - 0.5 + 2.0
-        for x, y, rw, rh in blobs if self.touching else ():
-            # Two markers touching at a corner span two sides each way; a blob inside a known
-            # marker is its own cells.
-            if min(rw, rh) < 2.0 * side or (
-                (known_lo[:, 0] <= x) & (known_lo[:, 1] <= y) & (known_hi[:, 0] >= x + rw) & (known_hi[:, 1] >= y + rh)
-            ).any():
+        if factor == 1:
+            return np.asarray(image, np.uint8), 1
+        return np.asarray(cv2.resize(image, (w // factor, h // factor), interpolation=cv2.INTER_AREA), np.uint8), factor
+
+    def _adopt(self, tiles: BoolArray | None) -> None:
+        """This frame's decimated pixels become the reference in ``tiles`` (None: everywhere)."""
+        small = self._small
+        if small is None:
+            return
+        if tiles is None or self._ref is None or self._ref.shape != small.shape:
+            self._ref = small.copy()
+            return
+        h, w = small.shape
+        tile = self._tile
+        mask = np.repeat(np.repeat(tiles, tile, axis=0), tile, axis=1)[:h, :w]
+        np.copyto(self._ref, small, where=mask)
+
+    def _to_scan(
+        self, small: npt.NDArray[np.uint8], factor: int, reported: tuple[MarkerDetection, ...]
+    ) -> BoolArray | None:
+        """The tiles to scan (rows x columns of the decimated image's tiles), None for all."""
+        ref = self._ref
+        if ref is None or ref.shape != small.shape:
+            return None
+        tile = self._tile
+        h, w = small.shape
+        rows, cols = -(-h // tile), -(-w // tile)
+        diff = cv2.absdiff(small, ref)
+        if rows * tile != h or cols * tile != w:
+            diff = cv2.copyMakeBorder(diff, 0, rows * tile - h, 0, cols * tile - w, cv2.BORDER_REPLICATE)
+        means = cv2.resize(diff, (cols, rows), interpolation=cv2.INTER_AREA)
+        dirty = np.asarray(means > SCAN_CHANGE_GREY, dtype=np.uint8)
+        # Markers reported last frame that no path reports now: look again where they were.
+        now = _boxes(reported)
+        for x0, y0, x1, y1 in self._last_boxes:
+            cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            if len(now) and bool(((now[:, 0] <= cx) & (now[:, 2] >= cx) & (now[:, 1] <= cy) & (now[:, 3] >= cy)).any()):
                 continue
-            x0, y0, x1, y1 = max(x - 2, 0), max(y - 2, 0), min(x + rw + 2, bw), min(y + rh + 2, bh)
-            thin = np.asarray(cv2.erode(binary[y0:y1, x0:x1], _CROSS, iterations=3 - factor), dtype=np.uint8)
-            parts = find_quads(thin, replace(quad_filter, min_border_px=0.0))
-            if len(parts):
-                candidates.append(parts + [x0, y0])
+            c0, r0 = int(max(x0, 0) / factor) // tile, int(max(y0, 0) / factor) // tile
+            c1, r1 = int(max(x1, 0) / factor) // tile, int(max(y1, 0) / factor) // tile
+            dirty[min(r0, rows - 1) : min(r1, rows - 1) + 1, min(c0, cols - 1) : min(c1, cols - 1) + 1] = 1
+        dirty = np.asarray(cv2.dilate(dirty, np.ones((3, 3), np.uint8)), dtype=np.uint8)
+        return np.asarray(dirty > 0, dtype=bool)
+
+    @property
+    def _tile(self) -> int:
+        return max(SCAN_TILE_PX // self._factor, 1)
+
+    def scan(
+        self, image: ImageU8, reported: tuple[MarkerDetection, ...] = ()
+    ) -> tuple[npt.NDArray[np.int64], FloatArray]:
+        """Markers read in one decimated threshold pass over the parts of the image that changed
+        (see SCAN_TILE_PX): ids and full-resolution corners (clockwise, in no particular
+        corner order). Quads that are one of ``reported`` (about its centre and size) are not
+        read: that marker is known."""
+        small, factor = self._decimated(image)
+        self._small, self._factor = small, factor
+        tiles = self._to_scan(small, factor, reported)
+        sh, sw = small.shape[:2]
+        regions: list[tuple[int, int, int, int]] = []
+        if tiles is None or tiles.mean() > SCAN_WHOLE_FRACTION:
+            regions = [(0, 0, sw, sh)]
+            tiles = None
+            self.last_scanned_fraction = 1.0
+        else:
+            self.last_scanned_fraction = float(tiles.mean())
+            n, _, stats, _ = cv2.connectedComponentsWithStats(tiles.astype(np.uint8), connectivity=8)
+            tile = self._tile
+            for x, y, cw, ch, _area in stats[1:n].tolist():
+                regions.append((x * tile, y * tile, min((x + cw) * tile, sw), min((y + ch) * tile, sh)))
+        self._scanned = tiles
+        side = SCAN_MIN_SIDE_PX / factor
+        window = threshold_window_px(side, self.book.cells)
+        known = np.stack([d.corners_px for d in reported]) if reported else np.zeros((0, 4, 2))
+        candidates: list[FloatArray] = [np.zeros((0, 4, 2))]
+        for x0, y0, x1, y1 in regions:
+            crop = small[y0:y1, x0:x1]
+            candidates.extend(self._quads_in(crop, (x0, y0), side, float(max(sh, sw)), window, known, factor))
         quads = np.concatenate(candidates)
         if len(quads) == 0:
             return np.zeros(0, dtype=np.int64), quads
@@ -430,6 +537,52 @@ class MarkerScan:
         ids, _, _ = decode(self.book, bits[ok][:, 1:-1, 1:-1])
         found = ids >= 0
         return ids[found], quads[ok][found]
+
+    def _quads_in(
+        self,
+        crop: npt.NDArray[np.uint8],
+        offset: tuple[int, int],
+        side: float,
+        max_side: float,
+        window: int,
+        known: FloatArray,
+        factor: int,
+    ) -> list[FloatArray]:
+        """Candidate quads in one region of the decimated image (its pixels, offset added)."""
+        if min(crop.shape[:2]) < 3:
+            return []
+        binary = adaptive_threshold(crop, window)
+        quad_filter = QuadFilter(side, max_side, 0.2, 0.03, 1.0)
+        blobs: list[tuple[int, int, int, int]] = []
+        ox, oy = offset
+        candidates = [find_quads(binary, quad_filter, blobs) + [ox, oy]]
+        # Markers that touch at their corners (a chessboard-like layout, ChArUco's squares)
+        # are one dark blob that is no quad: thinned by about two full-resolution pixels, it
+        # comes apart into its markers.
+        bh, bw = binary.shape[:2]
+        known_lo = (known.min(axis=1) + 0.5) / factor - 0.5 - 2.0 - [ox, oy]  # this crop's px, with a margin
+        known_hi = (known.max(axis=1) + 0.5) / factor - 0.5 + 2.0 - [ox, oy]
+        for x, y, rw, rh in blobs if self.touching else ():
+            # Two markers touching at a corner span two sides each way; a blob inside a known
+            # marker is its own cells.
+            if min(rw, rh) < 2.0 * side or (
+                (known_lo[:, 0] <= x) & (known_lo[:, 1] <= y) & (known_hi[:, 0] >= x + rw) & (known_hi[:, 1] >= y + rh)
+            ).any():
+                continue
+            x0, y0, x1, y1 = max(x - 2, 0), max(y - 2, 0), min(x + rw + 2, bw), min(y + rh + 2, bh)
+            thin = np.asarray(cv2.erode(binary[y0:y1, x0:x1], _CROSS, iterations=3 - factor), dtype=np.uint8)
+            parts = find_quads(thin, replace(quad_filter, min_border_px=0.0))
+            if len(parts):
+                candidates.append(parts + [x0 + ox, y0 + oy])
+        return candidates
+
+
+def _boxes(found: tuple[MarkerDetection, ...]) -> FloatArray:
+    """Each marker's bounding box, Mx4 (x0, y0, x1, y1), full-resolution px."""
+    if not found:
+        return np.zeros((0, 4))
+    c = np.stack([d.corners_px for d in found])
+    return np.concatenate([c.min(axis=1), c.max(axis=1)], axis=1)
 
 
 SCAN_MIN_CONTRAST = 8.0

@@ -119,6 +119,7 @@ class NativeDetector:
         self._prediction = None
         self._last_image = None
         self._since_full = 0
+        self._scan.forget()
 
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
         t0 = time.perf_counter_ns()
@@ -161,7 +162,7 @@ class NativeDetector:
                 full_due, forced = True, True
         if full_due:
             dets = self._full_search(image, times)
-            self._scan.searched(dets, scheduled=not forced)
+            self._scan.searched(image, dets, scheduled=not forced)
         self.last_search = kind
         self._since_full = 0 if full_due else self._since_full + 1
         t1 = time.perf_counter_ns()
