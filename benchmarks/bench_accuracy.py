@@ -37,9 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from landing_target.camera.calibration import write_calibration  # noqa: E402
-from landing_target.camera.model import CameraModel  # noqa: E402
 from landing_target.config import load_config  # noqa: E402
 from landing_target.config.model import Config  # noqa: E402
+from landing_target.model.camera import CameraModel  # noqa: E402
 from landing_target.pipeline import Pipeline  # noqa: E402
 from landing_target.synth.descent import DescentSpec, camera_pose, descent_poses, frame_look  # noqa: E402
 from landing_target.synth.render import Appearance, BoardRenderer, marker_visibility  # noqa: E402
@@ -265,7 +265,7 @@ def held_out_px(config: Config, dets: tuple, reweight: bool) -> list[float]:
     truth, this is how far the pose is off, as the board's own geometry judges it."""
     import cv2
 
-    from landing_target.camera.model import project_points
+    from landing_target.model.camera import project_points
     from landing_target.vision.pose import estimate_pose
 
     camera = config.camera.model

@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from landing_target.config.model import MavlinkConfig
 from landing_target.mavlink.sender import open_sender
 from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
+from landing_target.model.rotation import quaternion_to_rotation
 from landing_target.types import FrameResult, TargetObservation
-from landing_target.vision.geometry import quaternion_to_rotation
 
 S = 1_000_000_000
 AGE_NS = 15_000_000

@@ -30,15 +30,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from landing_target.camera.model import project_points  # noqa: E402
 from landing_target.camera.recording import read_truth  # noqa: E402
 from landing_target.camera.sources import RecordingSource  # noqa: E402
 from landing_target.config import load_config  # noqa: E402
 from landing_target.config.model import Config, DetectorConfig, NativeConfig  # noqa: E402
 from landing_target.corpus import hand_labels, scene_ids, scene_of  # noqa: E402
+from landing_target.model.board import BoardSpec, MarkerSpec  # noqa: E402
+from landing_target.model.camera import project_points  # noqa: E402
 from landing_target.synth.descent import DescentSpec, write_descent  # noqa: E402
 from landing_target.synth.render import Appearance, marker_visibility  # noqa: E402
-from landing_target.vision.board import BoardSpec, MarkerSpec  # noqa: E402
 from landing_target.vision.detect_opencv import OpenCvDetector, baseline_detector  # noqa: E402
 from landing_target.vision.native import NativeDetector  # noqa: E402
 

@@ -25,8 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from landing_target.camera.calibration import load_calibration  # noqa: E402
-from landing_target.camera.model import CameraModel  # noqa: E402
 from landing_target.config import load_config  # noqa: E402
+from landing_target.model.camera import CameraModel  # noqa: E402
+from landing_target.model.dictionaries import load_dictionary  # noqa: E402
 from landing_target.pads.calibrate import CalibrationSession, CharucoView, reprojection_rms_px  # noqa: E402
 from landing_target.pads.charuco import parse_charuco  # noqa: E402
 from landing_target.pads.design import (  # noqa: E402
@@ -48,7 +49,6 @@ from landing_target.pads.study import (  # noqa: E402
     write_plots,
 )
 from landing_target.synth.charuco import CharucoRenderer, view_poses  # noqa: E402
-from landing_target.vision.dictionaries import load_dictionary  # noqa: E402
 
 CONFIGS = ROOT / "configs"
 

@@ -18,11 +18,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from landing_target.camera.model import CameraModel
 from landing_target.camera.sources import read_gray
 from landing_target.config.model import DetectorConfig
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
 from landing_target.types import FloatArray, MarkerDetection
-from landing_target.vision.board import BoardSpec
 from landing_target.vision.detect import Detector, make_detector
 
 

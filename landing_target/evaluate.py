@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landing_target.camera.model import CameraModel
 from landing_target.camera.recording import TruthPose
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
 from landing_target.synth.render import marker_visibility
 from landing_target.types import FrameResult
-from landing_target.vision.board import BoardSpec
 
 
 @dataclass(frozen=True)

@@ -15,10 +15,10 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import Config
 from landing_target.errors import FrameSizeError
 from landing_target.frame_time import is_gap
+from landing_target.model.camera import CameraModel
 from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
 from landing_target.vision import pose_filter
 from landing_target.vision.detect import Detector, make_detector

@@ -26,8 +26,8 @@ import numpy as np
 from landing_target.clock import SystemClock
 from landing_target.config import load_config
 from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
+from landing_target.model.rotation import quaternion_to_rotation
 from landing_target.types import FrameResult, TargetObservation
-from landing_target.vision.geometry import quaternion_to_rotation
 
 S = 1_000_000_000
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from landing_target.camera.calibration import load_calibration, write_calibration
-from landing_target.camera.model import CameraModel, project_points, undistort_to_normalized
 from landing_target.errors import ConfigError
+from landing_target.model.camera import CameraModel, project_points, undistort_to_normalized
 
 ROS = """image_width: 640
 image_height: 480

@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 import pytest
 
-from landing_target.camera.model import CameraModel
 from landing_target.camera.recording import read_metadata, read_truth
 from landing_target.config import load_config
 from landing_target.errors import ConfigError
+from landing_target.model.camera import CameraModel
 from landing_target.sim.scenario import load_scenario
 from landing_target.synth.effects import CAMERA_MODULE_3, CameraEffects, EffectsError
 from landing_target.synth.exposure import AutoExposure

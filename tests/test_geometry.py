@@ -10,8 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from landing_target.config.model import MountConfig
+from landing_target.model.board import BoardSpec, MarkerSpec
 from landing_target.types import BoardPose, PoseSolution
-from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.geometry import (
     los_angles,
     observe,

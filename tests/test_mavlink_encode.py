@@ -22,11 +22,12 @@ from landing_target.mavlink.encode_ardupilot import encode_ardupilot
 from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.vehicle_state import VehicleState
+from landing_target.model.rotation import rotation_to_quaternion_wxyz
 from landing_target.pipeline import Pipeline
 from landing_target.synth.descent import R_ENU_NED, DescentSpec, camera_pose, descent_poses, r_ned_body
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import Frame, TargetObservation
-from landing_target.vision.geometry import r_body_cam, rotation_to_quaternion_wxyz
+from landing_target.vision.geometry import r_body_cam
 
 MRAD = 1e-3
 TARGET_NED = np.array([3.0, -2.0, 0.4])  # where the pad's landing point is in the local frame

@@ -17,8 +17,8 @@ import pytest
 from landing_target.config.model import MavlinkConfig
 from landing_target.mavlink.sender import TargetSender, open_sender
 from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
+from landing_target.model.rotation import quaternion_to_rotation
 from landing_target.types import FrameResult
-from landing_target.vision.geometry import quaternion_to_rotation
 from tests import mavlink_hostile as H
 
 S = 1_000_000_000

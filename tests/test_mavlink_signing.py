@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from landing_target.clock import SystemClock
 from landing_target.config.model import MavlinkConfig
+from landing_target.config.signing_key import key_from_bytes, load_signing_key
 from landing_target.errors import ConfigError
 from landing_target.mavlink.component import MavlinkComponent
 from landing_target.mavlink.framing import Framer
@@ -32,7 +33,6 @@ from landing_target.mavlink.signing import (
     timestamp_from_unix_ns,
 )
 from landing_target.mavlink.signing_clock import SigningClock
-from landing_target.mavlink.signing_key import key_from_bytes, load_signing_key
 from landing_target.mavlink.transport import Link
 
 KEY = bytes(range(32))

@@ -19,9 +19,9 @@ from landing_target.mavlink.params import (
 )
 from landing_target.mavlink.sim_autopilot import ARDUPILOT_DEFAULT_PARAMS, hover_trajectory
 from landing_target.mavlink.timesync import TimeSyncEstimator
-from landing_target.mavlink.url import LinkUrl, UrlError, parse_url
 from landing_target.mavlink.vehicle_state import VehicleStateHistory, slerp
-from landing_target.vision.geometry import quaternion_to_rotation
+from landing_target.model.link_url import LinkUrl, UrlError, parse_url
+from landing_target.model.rotation import quaternion_to_rotation
 
 MS = 1_000_000
 S = 1_000 * MS

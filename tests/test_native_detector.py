@@ -11,19 +11,19 @@ import cv2
 import numpy as np
 import pytest
 
-from landing_target.camera.model import project_points
 from landing_target.camera.recording import read_truth
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
 from landing_target.config.model import Config, DetectorConfig, NativeConfig
 from landing_target.corpus import hand_labels, scene_ids, scene_of
 from landing_target.errors import ConfigError
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.camera import project_points
 from landing_target.pipeline import Pipeline
 from landing_target.synth.descent import DescentSpec, write_descent
 from landing_target.synth.render import Appearance, marker_visibility
 from landing_target.types import MarkerDetection
 from landing_target.vision import native as native_pkg
-from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.detect import make_detector
 from landing_target.vision.detect_opencv import OpenCvDetector
 from landing_target.vision.native import NativeDetector

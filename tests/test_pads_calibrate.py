@@ -10,9 +10,9 @@ import pytest
 from pads_helpers import run_cli
 
 from landing_target.camera.calibration import load_calibration
-from landing_target.camera.model import CameraModel
 from landing_target.clock import SystemClock
 from landing_target.errors import ConfigError
+from landing_target.model.camera import CameraModel
 from landing_target.pads.calibrate import CalibrationSession, CharucoView, reprojection_rms_px
 from landing_target.pads.charuco import make_board, parse_charuco
 from landing_target.synth.charuco import CharucoRenderer, view_poses

@@ -10,6 +10,8 @@ from pads_helpers import run_cli
 
 from landing_target.camera.calibration import load_calibration, write_calibration
 from landing_target.config import load_config
+from landing_target.model.board import overlapping_pair
+from landing_target.model.dictionaries import load_dictionary, marker_bits
 from landing_target.pads.design import (
     DesignError,
     DesignSpec,
@@ -20,8 +22,6 @@ from landing_target.pads.design import (
     usable_fraction,
     white_centre_ids,
 )
-from landing_target.vision.board import overlapping_pair
-from landing_target.vision.dictionaries import load_dictionary, marker_bits
 
 SPEC = DesignSpec(0.5, 8.0, 1.0)
 

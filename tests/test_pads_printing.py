@@ -11,11 +11,11 @@ import pytest
 from pads_helpers import run_cli
 
 from landing_target.config import load_config
+from landing_target.model.dictionaries import load_dictionary, marker_bits
 from landing_target.pads.charuco import charuco_target, make_board, parse_charuco
 from landing_target.pads.pdf import mediabox_mm
 from landing_target.pads.png import png_dpi
 from landing_target.pads.printing import board_target, layout, pages_for, write_drawing
-from landing_target.vision.dictionaries import load_dictionary, marker_bits
 
 SMALL_PAD = """
 [camera]

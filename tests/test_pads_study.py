@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pads_helpers import run_cli
 
+from landing_target.model.board import BoardSpec, MarkerSpec, overlapping_pair
 from landing_target.pads.study import (
     StudyCase,
     StudySettings,
@@ -20,7 +21,6 @@ from landing_target.pads.study import (
     run_study,
     write_plots,
 )
-from landing_target.vision.board import BoardSpec, MarkerSpec, overlapping_pair
 
 SMALL = StudySettings(width_px=640, height_px=480, focal_px=560.0, distance_m=2.0, poses=2, repeats=3)
 

@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from landing_target.camera.model import CameraModel, project_points
 from landing_target.config.model import PoseConfig
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.camera import CameraModel, project_points
 from landing_target.types import MarkerDetection
-from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.pose import PosePrior, estimate_pose
 
 CAM = CameraModel(np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]]), np.array([0.1, -0.2, 0, 0, 0.05]),

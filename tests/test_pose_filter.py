@@ -12,15 +12,15 @@ import cv2
 import numpy as np
 import pytest
 
-from landing_target.camera.model import CameraModel, project_points
 from landing_target.config import load_config
 from landing_target.config.model import PoseConfig
 from landing_target.frame_time import is_gap, too_old
+from landing_target.model.board import BoardSpec, GridLayout, grid_markers
+from landing_target.model.camera import CameraModel, project_points
 from landing_target.pipeline import Pipeline
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import Frame, MarkerDetection
 from landing_target.vision import pose_filter as pf
-from landing_target.vision.board import BoardSpec, GridLayout, grid_markers
 from landing_target.vision.pose import estimate_pose
 
 P = pf.FilterParams()

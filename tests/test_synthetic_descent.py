@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from landing_target.camera.calibration import write_calibration
-from landing_target.camera.model import CameraModel, project_points
 from landing_target.camera.recording import read_truth
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
 from landing_target.config.model import Config
 from landing_target.evaluate import summarize
+from landing_target.model.camera import CameraModel, project_points
 from landing_target.replay import replay
 from landing_target.synth.descent import DescentSpec, write_descent
 from landing_target.synth.render import Appearance

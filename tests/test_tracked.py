@@ -16,7 +16,7 @@ import pytest
 
 from landing_target.config.model import DetectorConfig
 from landing_target.corpus import image_gray
-from landing_target.vision.board import BoardSpec, MarkerSpec
+from landing_target.model.board import BoardSpec, MarkerSpec
 from landing_target.vision.detect_opencv import OpenCvDetector
 from landing_target.vision.tracked import (
     confirm_patterns,

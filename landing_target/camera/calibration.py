@@ -23,9 +23,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from landing_target.camera.model import PINHOLE_COEFF_COUNTS, CameraModel, LensModel
 from landing_target.errors import ConfigError, opencv_reason
 from landing_target.fileio import MB, read_regular_file
+from landing_target.model.camera import PINHOLE_COEFF_COUNTS, CameraModel, LensModel
 
 MAX_CALIBRATION_BYTES = 1 * MB
 # What a real camera can have; beyond these the pose solvers overflow or divide by nothing.

@@ -3,7 +3,7 @@
 Undistorting points iteratively costs tens of microseconds per hundred points; the corner fit
 needs it for every edge sample of every marker in every frame. The distortion field is smooth,
 so it is tabulated once on a coarse grid (every ``step_px`` pixels, with the same tight
-iterative solver as :func:`~landing_target.camera.model.undistort_to_normalized`) and
+iterative solver as :func:`~landing_target.model.camera.undistort_to_normalized`) and
 interpolated bilinearly by ``cv2.remap``; the interpolation error is far below a thousandth of
 a pixel for real lenses. The ideal plane is scaled by the camera matrix, so tolerances stay
 in pixels. :func:`iterative_maps` is the slow exact reference it is tested against.
@@ -16,7 +16,7 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from landing_target.camera.model import CameraModel, project_points, undistort_to_normalized
+from landing_target.model.camera import CameraModel, project_points, undistort_to_normalized
 from landing_target.types import FloatArray
 
 PointMap = Callable[[FloatArray], FloatArray]

@@ -18,9 +18,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from landing_target.config import load_config
+from landing_target.config.signing_key import load_signing_key
 from landing_target.errors import ConfigError, LinkError
 from landing_target.mavlink.sender import open_sender
-from landing_target.mavlink.signing_key import load_signing_key
 
 _MATCH = "our key matches"
 

@@ -32,8 +32,9 @@ from landing_target.config.opencv_ranges import OPENCV_PARAM_RANGES, REFUSED
 from landing_target.config.reader import Table
 from landing_target.errors import ConfigError
 from landing_target.fileio import MB, read_regular_file
-from landing_target.vision.board import BoardSpec, GridLayout, MarkerSpec, grid_markers, overlapping_pair
-from landing_target.vision.dictionaries import dictionary_size, load_dictionary
+from landing_target.model.board import BoardSpec, GridLayout, MarkerSpec, grid_markers, overlapping_pair
+from landing_target.model.dictionaries import dictionary_size, load_dictionary
+from landing_target.model.link_url import UrlError, parse_url
 
 MAX_CONFIG_BYTES = 1 * MB
 
@@ -313,9 +314,6 @@ def _pose(t: Table) -> PoseConfig:
 
 
 def _mavlink(t: Table) -> MavlinkConfig:
-    # Imported here: the URL grammar lives with the transport that uses it.
-    from landing_target.mavlink.url import UrlError, parse_url
-
     url = t.str("url", None)
     if url is not None:
         try:
@@ -338,8 +336,7 @@ def _mavlink(t: Table) -> MavlinkConfig:
     state_dir = t.path("signing_state_dir", None, must_exist=False)
     t.finish()
     if cfg.signing_key_file is not None:
-        from landing_target.mavlink.signing_clock import state_directory
-        from landing_target.mavlink.signing_key import load_signing_key
+        from landing_target.config.signing_key import load_signing_key, state_directory
 
         cfg = replace(cfg, signing_state_dir=state_dir or state_directory(t.file))
         assert cfg.signing_key_file is not None

@@ -9,24 +9,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from landing_target.camera.model import CameraModel
-from landing_target.vision.board import BoardSpec
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
+from landing_target.model.mount import MountConfig as MountConfig  # [camera.mount]; vision needs it too
 
 CornerRefinement = Literal["none", "subpix", "contour", "apriltag", "lines"]
-
-
-@dataclass(frozen=True)
-class MountConfig:
-    """How the camera sits on the vehicle.
-
-    The default camera looks straight down with the top of the image toward the nose.
-    ``yaw_deg`` turns the camera about its optical axis, clockwise seen from above (the image
-    top then points yaw_deg to the right of the nose). ``offset_frd_m`` is the camera's optical
-    centre relative to the vehicle centre, body FRD.
-    """
-
-    yaw_deg: float = 0.0
-    offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)

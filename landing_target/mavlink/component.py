@@ -54,6 +54,7 @@ import numpy as np
 
 from landing_target.clock import Clock
 from landing_target.config.model import MavlinkConfig
+from landing_target.config.signing_key import load_signing_key
 from landing_target.mavlink import fields as F
 from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.params import (
@@ -66,7 +67,6 @@ from landing_target.mavlink.params import (
 from landing_target.mavlink.signing import Verifier, is_signed, sign_frame, signature_fields, signature_ok
 from landing_target.mavlink.signing_clock import FILE_NAME as _TS_FILE
 from landing_target.mavlink.signing_clock import SigningClock
-from landing_target.mavlink.signing_key import load_signing_key
 from landing_target.mavlink.timesync import ClockJumpFilter, TimeSyncEstimator
 from landing_target.mavlink.transport import Link, Source
 from landing_target.mavlink.vehicle_state import VehicleStateHistory

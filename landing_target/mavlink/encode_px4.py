@@ -34,8 +34,8 @@ from landing_target.mavlink.fields import (
     Skip,
 )
 from landing_target.mavlink.vehicle_state import VehicleState
+from landing_target.model.rotation import quaternion_to_rotation, rotation_to_quaternion_wxyz
 from landing_target.types import TargetObservation
-from landing_target.vision.geometry import quaternion_to_rotation, rotation_to_quaternion_wxyz
 
 
 def encode_px4(obs: TargetObservation, state: VehicleState, time_usec: int) -> LandingTargetFields | Skip:

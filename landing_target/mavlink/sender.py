@@ -42,7 +42,7 @@ from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
-from landing_target.mavlink.url import UrlError, parse_url
+from landing_target.model.link_url import UrlError, parse_url
 from landing_target.types import FrameResult
 
 log = logging.getLogger(__name__)

@@ -28,13 +28,6 @@ log = logging.getLogger(__name__)
 FILE_NAME = "signing_timestamp"
 
 
-def state_directory(config_file: Path | None) -> Path:
-    state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
-    if state:
-        return Path(state)
-    return config_file.parent if config_file is not None else Path.cwd()
-
-
 class SigningClock:
     def __init__(
         self,

@@ -48,8 +48,8 @@ from landing_target.clock import Clock, SystemClock
 from landing_target.mavlink import fields as F
 from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.params import encode_param_value
+from landing_target.model.rotation import r_ned_body, rotation_to_quaternion_wxyz
 from landing_target.types import FloatArray
-from landing_target.vision.geometry import r_ned_body, rotation_to_quaternion_wxyz
 
 log = logging.getLogger(__name__)
 

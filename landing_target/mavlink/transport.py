@@ -26,7 +26,7 @@ import time
 from typing import Any, Protocol
 
 from landing_target.errors import LinkError
-from landing_target.mavlink.url import LinkUrl, parse_url
+from landing_target.model.link_url import LinkUrl, parse_url
 
 log = logging.getLogger(__name__)
 

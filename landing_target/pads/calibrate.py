@@ -33,9 +33,9 @@ from landing_target.camera.live import (
     open_live_source,
     parse_source,
 )
-from landing_target.camera.model import CameraModel
 from landing_target.camera.sources import open_recorded_source
 from landing_target.clock import Clock, SystemClock
+from landing_target.model.camera import CameraModel
 from landing_target.pads.charuco import CharucoSpec, make_board
 from landing_target.types import FloatArray, ImageU8
 

@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 
 from landing_target.errors import ConfigError
+from landing_target.model.dictionaries import dictionary_size, load_dictionary, marker_bits
 from landing_target.pads.printing import PrintMarker, PrintTarget, with_border
-from landing_target.vision.dictionaries import dictionary_size, load_dictionary, marker_bits
 
 
 @dataclass(frozen=True)

@@ -28,13 +28,13 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from landing_target.camera.model import CameraModel, project_points
 from landing_target.config.model import Config, MountConfig
 from landing_target.errors import LandingTargetError
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.camera import CameraModel, project_points
+from landing_target.model.dictionaries import dictionary_size, load_dictionary, marker_bits
 from landing_target.synth.descent import R_ENU_NED, VehiclePose, r_ned_body
 from landing_target.types import FloatArray
-from landing_target.vision.board import BoardSpec, MarkerSpec
-from landing_target.vision.dictionaries import dictionary_size, load_dictionary, marker_bits
 from landing_target.vision.geometry import r_body_cam
 
 # Relative accuracy and precision of the distance against the side of the marker in use (px),

@@ -6,7 +6,7 @@ corner, x right, y down (page coordinates). Writers (:mod:`.svg`, :mod:`.pdf`, :
 turn primitives into bytes, so all three outputs show exactly the same geometry.
 
 Marker bit cells come from OpenCV's own marker bitmaps
-(:func:`landing_target.vision.dictionaries.marker_bits`), never from a drawn image, so a printed
+(:func:`landing_target.model.dictionaries.marker_bits`), never from a drawn image, so a printed
 marker is the one the detector decodes. Markers are drawn largest first, so a marker embedded in
 a larger one is printed over it, as the renderer does.
 
@@ -24,8 +24,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from landing_target.vision.board import BoardSpec, MarkerSpec
-from landing_target.vision.dictionaries import load_dictionary, marker_bits
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.dictionaries import load_dictionary, marker_bits
 
 Anchor = Literal["start", "middle", "end"]
 PAPER_MM: dict[str, tuple[float, float]] = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}

@@ -34,12 +34,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import CameraConfig, Config, DetectorConfig, PoseConfig
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.camera import CameraModel
 from landing_target.pipeline import Pipeline
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import FloatArray, Frame
-from landing_target.vision.board import BoardSpec, MarkerSpec
 
 # Camera looking down at the board: board x -> image right, board y -> image up, board z -> camera.
 STUDY_MAX_REPROJ_PX = 10.0

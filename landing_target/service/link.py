@@ -17,7 +17,7 @@ from landing_target.config.model import Config
 from landing_target.errors import ConfigError
 from landing_target.mavlink.sender import TargetSender
 from landing_target.mavlink.transport import Source, Transport, make_transport, read_sources
-from landing_target.mavlink.url import UrlError, parse_url
+from landing_target.model.link_url import UrlError, parse_url
 from landing_target.service.sink import LinkState, PacketHook
 from landing_target.types import FrameResult
 

@@ -18,9 +18,9 @@ import numpy as np
 
 from landing_target.config.model import Config
 from landing_target.errors import ConfigError, opencv_reason
+from landing_target.model.dictionaries import load_dictionary, marker_bits
 from landing_target.pipeline import Pipeline
 from landing_target.types import Frame
-from landing_target.vision.dictionaries import load_dictionary, marker_bits
 
 log = logging.getLogger(__name__)
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from landing_target.camera.model import project_points
 from landing_target.config.model import Config
+from landing_target.model.camera import project_points
 from landing_target.sim.vehicle import VehicleState
 from landing_target.synth.descent import R_ENU_NED, VehiclePose, camera_pose
 from landing_target.synth.effects import CameraEffects

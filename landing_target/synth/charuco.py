@@ -15,7 +15,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from landing_target.camera.model import CameraModel, undistort_to_normalized
+from landing_target.model.camera import CameraModel, undistort_to_normalized
 from landing_target.types import FloatArray, ImageU8
 
 

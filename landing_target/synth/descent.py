@@ -17,11 +17,12 @@ import numpy as np
 from landing_target.camera.calibration import calibration_to_dict
 from landing_target.camera.recording import RecordingWriter
 from landing_target.config.model import Config
+from landing_target.model.rotation import R_ENU_NED, r_ned_body
 from landing_target.synth.effects import CameraEffects
 from landing_target.synth.realcam import EffectsCamera
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import FloatArray, Frame
-from landing_target.vision.geometry import R_ENU_NED, r_body_cam, r_ned_body
+from landing_target.vision.geometry import r_body_cam
 
 __all__ = ["R_ENU_NED", "DescentSpec", "VehiclePose", "camera_pose", "descent_poses", "r_ned_body", "write_descent"]
 

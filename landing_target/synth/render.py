@@ -19,10 +19,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from landing_target.camera.model import CameraModel, project_points, undistort_to_normalized
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel, project_points, undistort_to_normalized
+from landing_target.model.dictionaries import load_dictionary, marker_bits
 from landing_target.types import FloatArray, ImageU8
-from landing_target.vision.board import BoardSpec
-from landing_target.vision.dictionaries import load_dictionary, marker_bits
 
 F32 = npt.NDArray[np.float32]
 GROUND_REFLECTANCE = 0.45  # the plain ground away from the sheet (textured near it)

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
 from landing_target.types import ImageU8, MarkerDetection
-from landing_target.vision.board import BoardSpec
 
 
 class Detector(Protocol):

@@ -27,12 +27,12 @@ import cv2
 import numpy as np
 
 from landing_target.camera.lens_lut import lookup_maps
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
+from landing_target.model.dictionaries import load_dictionary
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
-from landing_target.vision.board import BoardSpec
 from landing_target.vision.corners import refine_quads
-from landing_target.vision.dictionaries import load_dictionary
 from landing_target.vision.native.tracking import Region, image_shift
 from landing_target.vision.tracked import (
     confirm_patterns,

@@ -29,10 +29,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from landing_target.camera.model import CameraModel, undistort_to_normalized
 from landing_target.config.model import PoseConfig
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel, undistort_to_normalized
 from landing_target.types import BoardPose, FloatArray, MarkerDetection, PoseSolution
-from landing_target.vision.board import BoardSpec
 
 _NO_DIST = np.zeros(5)
 

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from landing_target.vision.dictionaries import marker_bits
+from landing_target.model.dictionaries import marker_bits
 
 U64 = npt.NDArray[np.uint64]
 I64 = npt.NDArray[np.int64]

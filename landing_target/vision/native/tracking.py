@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from landing_target.model.board import BoardSpec
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
-from landing_target.vision.board import BoardSpec
 
 F32 = npt.NDArray[np.float32]
 

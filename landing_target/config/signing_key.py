@@ -90,3 +90,12 @@ def load_signing_key(path: str | Path, uid: int | None = None) -> SigningKey:
         expected = "expected 32 raw bytes, 64 hex characters or a passphrase"
         raise ConfigError(str(file), _KEY_NAME, f"{expected} ({exc})") from None
     return SigningKey(file, form, secret)
+
+
+def state_directory(config_file: Path | None) -> Path:
+    """Where the signing timestamp is kept unless ``[mavlink] signing_state_dir`` says:
+    systemd's ``$STATE_DIRECTORY``, else the config file's folder (as for recordings)."""
+    state = os.environ.get("STATE_DIRECTORY", "").split(":")[0]
+    if state:
+        return Path(state)
+    return config_file.parent if config_file is not None else Path.cwd()
