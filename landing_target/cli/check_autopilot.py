@@ -16,6 +16,7 @@ from landing_target.config import load_config
 from landing_target.errors import InputError, LinkError
 from landing_target.mavlink.params import Expectations, param_names
 from landing_target.mavlink.sender import open_sender
+from landing_target.model.autopilots import AUTOPILOT_CHOICES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -26,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--config", type=Path, required=True, help="config TOML (its [mavlink] section)")
     p.add_argument("--mavlink", metavar="URL", help="connection string, overrides [mavlink] url")
-    p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), help="overrides [mavlink] autopilot")
+    p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, help="overrides [mavlink] autopilot")
     p.add_argument(
         "--timeout", type=float, default=10.0, help="seconds to wait for the autopilot (default 10)"
     )
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {name} = {'not reported' if value is None else f'{value:g}'}")
         if not comp.params_done:
             print("  (parameters incomplete: the autopilot did not answer every request in time)")
-        if latency_s is None and kind == "ardupilot":
+        if latency_s is None and "PLND_LAG" in param_names(kind):
             print("  (PLND_LAG not checked: give --latency-ms)")
         for advice in comp.advice:
             print(f"WARNING: {advice.line()}")

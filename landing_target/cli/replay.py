@@ -18,6 +18,7 @@ from landing_target.camera.sources import RecordingSource, open_recorded_source
 from landing_target.config import load_config
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.evaluate import summarize
+from landing_target.model.autopilots import AUTOPILOT_CHOICES
 from landing_target.replay import replay, result_to_json
 from landing_target.types import FrameResult
 
@@ -34,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--fps", type=float, help="frame rate for sources without timestamps (default 30)")
     p.add_argument("--summary", action="store_true", help="print an accuracy summary (needs truth.csv) to stderr")
     p.add_argument("--mavlink", metavar="URL", help="also send LANDING_TARGET there (serial:/udpout:/udpin:/tcp:)")
-    p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), help="encoder (default: [mavlink] autopilot)")
+    p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, help="encoder (default: [mavlink] autopilot)")
     p.add_argument("--realtime", action="store_true", help="with --mavlink: pace frames at their recorded times")
     p.set_defaults(run=run)
 

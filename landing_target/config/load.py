@@ -32,6 +32,7 @@ from landing_target.config.opencv_ranges import OPENCV_PARAM_RANGES, REFUSED
 from landing_target.config.reader import Table
 from landing_target.errors import ConfigError
 from landing_target.fileio import MB, read_regular_file
+from landing_target.model.autopilots import AUTO, AUTOPILOT_CHOICES
 from landing_target.model.board import BoardSpec, GridLayout, MarkerSpec, grid_markers, overlapping_pair
 from landing_target.model.dictionaries import dictionary_size, load_dictionary
 from landing_target.model.link_url import UrlError, parse_url
@@ -322,7 +323,7 @@ def _mavlink(t: Table) -> MavlinkConfig:
             raise t.error("url", str(exc)) from exc
     cfg = MavlinkConfig(
         url=url,
-        autopilot=t.str("autopilot", "auto", choices=("auto", "ardupilot", "px4")),
+        autopilot=t.str("autopilot", AUTO, choices=AUTOPILOT_CHOICES),
         system_id=t.int("system_id", None, 1, 255),
         component_id=t.int("component_id", 191, 1, 255),
         max_frame_age_ms=t.float("max_frame_age_ms", 250.0, 0.0, 5000.0, min_exclusive=True),

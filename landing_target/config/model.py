@@ -182,7 +182,7 @@ class PoseConfig:
 
 Activation = Literal["always", "modes"]
 RecordMode = Literal["always", "active", "never"]
-AutopilotChoice = Literal["auto", "ardupilot", "px4"]
+AutopilotChoice = str  # "auto" or a dialect name: landing_target.model.autopilots.AUTOPILOT_CHOICES
 
 
 @dataclass(frozen=True)
@@ -191,7 +191,8 @@ class MavlinkConfig:
 
     * ``url``: ``serial:/dev/ttyAMA0:921600[:rtscts]``, ``udpout:HOST:PORT``, ``udpin:HOST:PORT``
       or ``tcp:HOST:PORT``; None means no link is configured (replay can still give one).
-    * ``autopilot``: "auto" picks the encoder from the autopilot's HEARTBEAT.
+    * ``autopilot``: "auto" picks the encoder from the autopilot's HEARTBEAT; else a dialect
+      name from the registry, :mod:`landing_target.model.autopilots` ("ardupilot", "px4").
     * ``system_id``: pins the vehicle: only this system is taken as the autopilot (and it is our
       own system id). None: the autopilot is chosen from the link (see
       :mod:`landing_target.mavlink.component`) and ours follows its id.

@@ -56,12 +56,12 @@ class ReplayLink:
         return link
 
     def ready(self) -> bool:
-        """The encoder is known and (PX4) the vehicle state and time offset have arrived."""
+        """The dialect is known and (if it encodes with it: PX4) the vehicle state and time offset have arrived."""
         comp = self.sender.component
-        kind = comp.encoder_kind
-        if kind is None:
+        dialect = comp.dialect
+        if dialect is None:
             return False
-        return kind != "px4" or (len(comp.history) > 0 and comp.time_offset_ns is not None)
+        return not dialect.needs_vehicle_state or (len(comp.history) > 0 and comp.time_offset_ns is not None)
 
     def _wait_until(self, t_ns: int) -> None:
         while (now := self._clock.monotonic_ns()) < t_ns:

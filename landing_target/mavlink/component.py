@@ -10,21 +10,23 @@ answering, heartbeats, retries - happens there.
   the autopilot is heard, 1: the MAVLink default vehicle id, so a udpout/tcp peer that waits
   for traffic hears us).
 * Which autopilot (:meth:`MavlinkComponent._choose`): a HEARTBEAT is a candidate when it comes
-  from component 1, its ``autopilot`` is ArduPilot (3) or PX4 (12) (any but INVALID when the
-  config forces the encoder) and its MAV_TYPE is a vehicle that can land on a pad (multirotors,
-  helicopters, VTOLs, QuadPlanes); with ``[mavlink] system_id`` set, only that system is. The
-  only candidate heard is taken at once; with several, each is sent a parameter read and the
-  one that answers is taken; if none or more than one answer, none is (nothing is sent: a
-  LANDING_TARGET is not addressed, so every vehicle that hears it would use it) and that is
-  said once. An autopilot that answered our parameter reads is *verified*: from then on the
-  component is locked to its system id (and, on ``udpin``, to its address), and another
-  system is never taken silently. Every heartbeat not taken is counted by reason and logged
-  once per system and reason.
+  from component 1, its ``autopilot`` is one a dialect answers to (:mod:`.dialect`: ArduPilot 3,
+  PX4 12; any but INVALID when the config forces the encoder) and its MAV_TYPE is a vehicle that
+  can land on a pad (multirotors, helicopters, VTOLs, QuadPlanes); with ``[mavlink] system_id``
+  set, only that system is. The only candidate heard is taken at once; with several, each is
+  sent a parameter read and the one that answers is taken; if none or more than one answer, none
+  is (nothing is sent: a LANDING_TARGET is not addressed, so every vehicle that hears it would
+  use it) and that is said once. An autopilot that answered our parameter reads is *verified*:
+  from then on the component is locked to its system id (and, on ``udpin``, to its address), and
+  another system is never taken silently. Every heartbeat not taken is counted by reason and
+  logged once per system and reason.
 * TIMESYNC: requests (tc1 == 0) are answered with tc1 = our clock in ns and ts1 echoed, as PX4's
   Timesync::handle_timesync expects; our own requests (1 Hz) feed the offset estimator.
-* PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION are requested with MAV_CMD_SET_MESSAGE_INTERVAL
-  (repeated until they arrive) and kept in a :class:`~.vehicle_state.VehicleStateHistory`.
-* Parameters in :mod:`.params` are read by name once per connection; the advice is logged once.
+* The dialect's streams (PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION) are requested with
+  MAV_CMD_SET_MESSAGE_INTERVAL (repeated until they arrive) and kept in a
+  :class:`~.vehicle_state.VehicleStateHistory`; :meth:`MavlinkComponent.state_at_capture` is
+  the vehicle at a capture instant, for the dialects that encode with it.
+* The dialect's parameters are read by name once per connection; the advice is logged once.
 * Reboot: a heartbeat gap > ``heartbeat_timeout_s`` forgets the autopilot: on its next heartbeat
   it is detected again. A jump of its clock (time_boot_ms, TIMESYNC) that ``agree`` samples in a
   row agree on (one bad or forged stamp is dropped and counted, not believed) starts the
@@ -56,20 +58,16 @@ from landing_target.clock import Clock
 from landing_target.config.model import MavlinkConfig
 from landing_target.config.signing_key import load_signing_key
 from landing_target.mavlink import fields as F
+from landing_target.mavlink.dialect import Dialect, dialect_for_heartbeat, dialect_named
+from landing_target.mavlink.fields import Skip
 from landing_target.mavlink.framing import Framer
-from landing_target.mavlink.params import (
-    Expectations,
-    ParamAdvice,
-    check_params,
-    decode_param_value,
-    param_names,
-)
+from landing_target.mavlink.params import Expectations, ParamAdvice
 from landing_target.mavlink.signing import Verifier, is_signed, sign_frame, signature_fields, signature_ok
 from landing_target.mavlink.signing_clock import FILE_NAME as _TS_FILE
 from landing_target.mavlink.signing_clock import SigningClock
 from landing_target.mavlink.timesync import ClockJumpFilter, TimeSyncEstimator
 from landing_target.mavlink.transport import Link, Source
-from landing_target.mavlink.vehicle_state import VehicleStateHistory
+from landing_target.mavlink.vehicle_state import VehicleState, VehicleStateHistory
 
 log = logging.getLogger(__name__)
 
@@ -172,11 +170,9 @@ class ComponentStats:
 
 
 def kind_of(autopilot_enum: int) -> str:
-    if autopilot_enum == F.MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return "ardupilot"
-    if autopilot_enum == F.MAV_AUTOPILOT_PX4:
-        return "px4"
-    return "other"
+    """The name of the dialect that answers to this HEARTBEAT.autopilot, else "other"."""
+    dialect = dialect_for_heartbeat(autopilot_enum)
+    return dialect.name if dialect is not None else "other"
 
 
 class MavlinkComponent:
@@ -271,15 +267,31 @@ class MavlinkComponent:
 
     # -- identity ----------------------------------------------------------------------------
     @property
-    def encoder_kind(self) -> str | None:
-        """ "ardupilot" or "px4": forced by the config, else detected; None until known."""
+    def dialect(self) -> Dialect | None:
+        """The dialect we encode for: forced by the config, else the autopilot's; None until known."""
         if self.undecided:
             return None
         if self.config.autopilot != "auto":
-            return self.config.autopilot
-        if self.autopilot is not None and self.autopilot.kind in ("ardupilot", "px4"):
-            return self.autopilot.kind
+            return dialect_named(self.config.autopilot)
+        if self.autopilot is not None:
+            return dialect_named(self.autopilot.kind)
         return None
+
+    @property
+    def encoder_kind(self) -> str | None:
+        """The dialect's name ("ardupilot", "px4"): forced by the config, else detected; None until known."""
+        dialect = self.dialect
+        return dialect.name if dialect is not None else None
+
+    def state_at_capture(self, t_capture_ns: int) -> VehicleState | Skip:
+        """The vehicle at a capture time on our clock (through the TIMESYNC offset), or why not."""
+        t_remote = self.timesync.to_remote_ns(t_capture_ns)
+        if t_remote is None:
+            return Skip("no_time_sync")
+        state = self.history.at(t_remote)
+        if state is None:
+            return Skip("no_vehicle_state")
+        return state
 
     @property
     def time_offset_ns(self) -> int | None:
@@ -612,12 +624,12 @@ class MavlinkComponent:
         self._boot_guard.reset()
         self._last_hb_ns = now
         self._next_timesync_ns = now
-        kind = self.encoder_kind
-        self._stream_requests_left = 5 if kind == "px4" else 0
+        dialect = self.dialect
+        self._stream_requests_left = 5 if dialect is not None and dialect.streams else 0
         self._next_stream_ns = now
         self.params.clear()
         self._param_requests = 0
-        self._advice_done = not param_names(kind or "")
+        self._advice_done = dialect is None or not dialect.params
         self._next_param_ns = now
 
     def _request_streams(self, now: int) -> None:
@@ -625,18 +637,31 @@ class MavlinkComponent:
         self._next_stream_ns = now + 2 * self.retry_period_ns
         sysid, compid = self._target()
         interval_us = 1e6 / self.config.state_rate_hz
-        for msg_id in (F.MSG_ID_LOCAL_POSITION_NED, F.MSG_ID_ATTITUDE_QUATERNION):
+        dialect = self.dialect
+        for msg_id in dialect.streams if dialect is not None else ():
             cmd = self._mav.command_long_encode(
                 sysid, compid, F.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval_us, 0, 0, 0, 0, 0
             )
             self.send(cmd, now)
         self.stream_requests += 1
         if self._stream_requests_left == 0 and len(self.history) == 0:
-            log.warning("the autopilot sends no LOCAL_POSITION_NED/ATTITUDE_QUATERNION despite requests")
+            log.warning("the autopilot sends no vehicle state (%s) despite requests", self._stream_names())
+
+    def _stream_names(self) -> str:
+        dialect = self.dialect
+        names = {F.MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED", F.MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION"}
+        return "/".join(names.get(m, f"message {m}") for m in (dialect.streams if dialect is not None else ()))
+
+    def _param_names(self) -> tuple[str, ...]:
+        dialect = self.dialect
+        return dialect.params if dialect is not None else ()
+
+    def _check_params(self, expect: Expectations) -> list[ParamAdvice]:
+        dialect = self.dialect
+        return dialect.check_params(self.params, expect) if dialect is not None else []
 
     def _request_params(self, now: int) -> None:
-        kind = self.encoder_kind or ""
-        missing = [n for n in param_names(kind) if n not in self.params]
+        missing = [n for n in self._param_names() if n not in self.params]
         if not missing or self._param_requests >= 3:
             self._finish_params()
             return
@@ -648,8 +673,7 @@ class MavlinkComponent:
 
     def _finish_params(self) -> None:
         self._advice_done = True
-        kind = self.encoder_kind or ""
-        self.advice = check_params(kind, self.params, self.expectations)
+        self.advice = self._check_params(self.expectations)
         self._log_advice()
 
     def _log_advice(self) -> None:
@@ -665,7 +689,7 @@ class MavlinkComponent:
         self.expectations = expectations
         if not self._advice_done:
             return []
-        self.advice = check_params(self.encoder_kind or "", self.params, expectations)
+        self.advice = self._check_params(expectations)
         self._log_advice()
         return self.advice
 
@@ -720,10 +744,10 @@ class MavlinkComponent:
         elif mtype == "PARAM_VALUE":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
             name = name.rstrip("\0")
-            kind = self.encoder_kind or ""
-            if name in param_names(kind):
-                self.params[name] = decode_param_value(kind, float(msg.param_value), int(msg.param_type))
-                if all(n in self.params for n in param_names(kind)) and not self._advice_done:
+            dialect = self.dialect
+            if dialect is not None and name in dialect.params:
+                self.params[name] = dialect.decode_param_value(float(msg.param_value), int(msg.param_type))
+                if all(n in self.params for n in dialect.params) and not self._advice_done:
                     self._finish_params()
         elif mtype == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
@@ -858,7 +882,8 @@ class MavlinkComponent:
         self.history.clear()
         self._boot_guard.reset()
         self._pending_ts.clear()
-        if self.encoder_kind == "px4" and self._stream_requests_left == 0:
+        dialect = self.dialect
+        if dialect is not None and dialect.streams and self._stream_requests_left == 0:
             self._stream_requests_left = 5
             self._next_stream_ns = now
 

@@ -19,7 +19,6 @@ bytes (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); :func:`decode_param_value
 from __future__ import annotations
 
 import math
-import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -38,32 +37,32 @@ ARDUPILOT_PARAMS = (
 )
 PX4_PARAMS = ("PLD_BTOUT", "PLD_HACC_RAD", "PLD_FAPPR_ALT", "PLD_SRCH_ALT", "PLD_SRCH_TOUT", "PLD_MAX_SRCH")
 
-# MAV_PARAM_TYPE values that hold integers.
-_INT_TYPES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
 _PLND_LAG_RANGE_S = (0.02, 0.25)
 
 
+# By dialect name, for callers that hold one ("ardupilot", "px4"; anything else has no
+# parameters): each asks the dialect (:mod:`.dialect`), which holds the table and the encoding.
 def param_names(kind: str) -> tuple[str, ...]:
-    return ARDUPILOT_PARAMS if kind == "ardupilot" else PX4_PARAMS if kind == "px4" else ()
+    from landing_target.mavlink.dialect import dialect_named
+
+    d = dialect_named(kind)
+    return d.params if d is not None else ()
 
 
 def decode_param_value(kind: str, value: float, param_type: int) -> float:
     """The parameter's value from PARAM_VALUE.param_value as each autopilot encodes it."""
-    if kind == "px4" and param_type in _INT_TYPES:
-        raw = struct.pack("<f", value)
-        fmt = _INT_TYPES[param_type]
-        size = struct.calcsize(fmt)
-        return float(struct.unpack(fmt, raw[:size])[0])
-    return float(value)
+    from landing_target.mavlink.dialect import dialect_named
+
+    d = dialect_named(kind)
+    return d.decode_param_value(value, param_type) if d is not None else float(value)
 
 
 def encode_param_value(kind: str, value: float, param_type: int) -> float:
     """The inverse of :func:`decode_param_value` (used by the simulated autopilot)."""
-    if kind == "px4" and param_type in _INT_TYPES:
-        fmt = _INT_TYPES[param_type]
-        raw = struct.pack(fmt, int(value)).ljust(4, b"\0")
-        return float(struct.unpack("<f", raw)[0])
-    return float(value)
+    from landing_target.mavlink.dialect import dialect_named
+
+    d = dialect_named(kind)
+    return d.encode_param_value(value, param_type) if d is not None else float(value)
 
 
 @dataclass(frozen=True)
@@ -209,8 +208,7 @@ def check_px4(params: Mapping[str, float], expect: Expectations) -> list[ParamAd
 
 
 def check_params(kind: str, params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:
-    if kind == "ardupilot":
-        return check_ardupilot(params, expect)
-    if kind == "px4":
-        return check_px4(params, expect)
-    return []
+    from landing_target.mavlink.dialect import dialect_named
+
+    d = dialect_named(kind)
+    return d.check_params(params, expect) if d is not None else []

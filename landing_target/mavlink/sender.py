@@ -12,9 +12,10 @@ occurrence logged):
 * ``stale``: the frame is older than ``max_frame_age_ms`` (default 250 ms) when submitted.
 * ``non_increasing_time``: ``time_usec`` must strictly increase (ArduPilot takes a repeat for a
   duplicate); a frame stamped at or before the last one sent is dropped.
-* ``no_autopilot``: the encoder is not known yet (autopilot = "auto" and no heartbeat heard).
-* ``no_time_sync`` / ``no_vehicle_state`` (PX4): the vehicle's state at the capture instant is
-  unknown - no message rather than a wrong one.
+* ``no_autopilot``: the dialect is not known yet (autopilot = "auto" and no heartbeat heard).
+* what the dialect's encoder skips (:meth:`~.dialect.Dialect.encode`): ``no_time_sync`` /
+  ``no_vehicle_state`` (PX4): the vehicle's state at the capture instant is unknown - no
+  message rather than a wrong one; ``bad_range``, ``target_not_below``, ``bad_state``.
 * ``link_down`` / ``write_failed``: the bytes could not be written.
 
 ``time_usec`` is the capture time on ``clock``'s time base (us). For PX4 that is the clock our
@@ -30,18 +31,16 @@ import statistics
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
-from typing import cast
 
 from landing_target.clock import Clock, SystemClock
-from landing_target.config.model import AutopilotChoice, MavlinkConfig
+from landing_target.config.model import MavlinkConfig
 from landing_target.errors import ConfigError
 from landing_target.frame_time import frame_age_ns, too_old
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
-from landing_target.mavlink.encode_ardupilot import encode_ardupilot
-from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
+from landing_target.model.autopilots import AUTOPILOT_CHOICES
 from landing_target.model.link_url import UrlError, parse_url
 from landing_target.types import FrameResult
 
@@ -146,20 +145,12 @@ class TargetSender:
         time_usec = result.t_capture_ns // 1000
         if time_usec <= self._last_time_usec:
             return self._drop("non_increasing_time", f"time_usec {time_usec} <= {self._last_time_usec}")
-        kind = self.component.encoder_kind
-        if kind is None:
+        dialect = self.component.dialect
+        if dialect is None:
             return self._drop("no_autopilot")
-        fields: LandingTargetFields | Skip
-        if kind == "ardupilot":
-            fields = encode_ardupilot(target, time_usec, self.config.position_valid)
-        else:
-            t_remote = self.component.timesync.to_remote_ns(result.t_capture_ns)
-            if t_remote is None:
-                return self._drop("no_time_sync")
-            state = self.component.history.at(t_remote)
-            if state is None:
-                return self._drop("no_vehicle_state")
-            fields = encode_px4(target, state, time_usec)
+        fields = dialect.encode(
+            target, time_usec=time_usec, t_capture_ns=result.t_capture_ns, vehicle=self.component, config=self.config
+        )
         if isinstance(fields, Skip):
             return self._drop(fields.reason)
         if not self.link.is_up and not self.link.ensure_open(now):
@@ -258,8 +249,8 @@ def open_sender(
     """
     from dataclasses import replace
 
-    if autopilot is not None and autopilot not in ("auto", "ardupilot", "px4"):
-        raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of auto, ardupilot, px4")
+    if autopilot is not None and autopilot not in AUTOPILOT_CHOICES:
+        raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of {', '.join(AUTOPILOT_CHOICES)}")
     the_url = url or config.url
     if the_url is None:
         raise ConfigError("--mavlink", "", "no MAVLink url given and [mavlink] url is not set")
@@ -269,5 +260,5 @@ def open_sender(
         raise ConfigError("--mavlink", "", str(exc)) from exc
     cfg = replace(config, url=the_url)
     if autopilot is not None:
-        cfg = replace(cfg, autopilot=cast(AutopilotChoice, autopilot))
+        cfg = replace(cfg, autopilot=autopilot)
     return TargetSender(cfg, clock, camera_offset_frd_m=camera_offset_frd_m)

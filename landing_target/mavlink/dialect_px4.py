@@ -1,0 +1,75 @@
+"""The PX4 dialect: LANDING_TARGET as an absolute position in local NED, PLD_* parameters.
+
+* HEARTBEAT.autopilot = MAV_AUTOPILOT_PX4 (12).
+* Encoding: :func:`~.encode_px4.encode_px4` (what PX4's mavlink receiver does with the message
+  is written there) needs the vehicle's position and attitude at the capture instant, mapped
+  through the TIMESYNC offset; so LOCAL_POSITION_NED and ATTITUDE_QUATERNION are asked for
+  (a rebooted PX4 forgets them, so they are asked for again after a reboot).
+* Parameters: :data:`~.params.PX4_PARAMS`; integers travel bytewise in PARAM_VALUE's float
+  (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); checked by :func:`~.params.check_px4`.
+* Modes: custom_mode is ``px4_custom_mode`` (src/modules/commander/px4_custom_mode.h): main
+  mode in bits 16-23, sub mode in bits 24-31; AUTO modes are named by their sub mode ("LAND",
+  "RTL", "PRECLAND", "MISSION", ...), the others by their main mode.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from landing_target.config.model import MavlinkConfig
+from landing_target.mavlink.dialect import BytewiseParams, Dialect, VehicleView
+from landing_target.mavlink.encode_px4 import encode_px4
+from landing_target.mavlink.fields import (
+    MAV_AUTOPILOT_PX4,
+    MSG_ID_ATTITUDE_QUATERNION,
+    MSG_ID_LOCAL_POSITION_NED,
+    LandingTargetFields,
+    Skip,
+)
+from landing_target.mavlink.params import PX4_PARAMS, Expectations, ParamAdvice, check_px4
+from landing_target.types import TargetObservation
+
+PX4_MAIN_MODES = {
+    1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
+    8: "RATTITUDE",
+}  # fmt: skip
+PX4_AUTO_SUB_MODES = {
+    1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW_TARGET",
+    9: "PRECLAND", 10: "VTOL_TAKEOFF",
+}  # fmt: skip
+PX4_MAIN_AUTO = 4
+
+
+class PX4Dialect(BytewiseParams, Dialect):
+    name = "px4"
+    mav_autopilot = MAV_AUTOPILOT_PX4
+    params = PX4_PARAMS
+    streams = (MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE_QUATERNION)
+    needs_vehicle_state = True
+
+    def encode(
+        self,
+        obs: TargetObservation,
+        *,
+        time_usec: int,
+        t_capture_ns: int,
+        vehicle: VehicleView,
+        config: MavlinkConfig,
+    ) -> LandingTargetFields | Skip:
+        state = vehicle.state_at_capture(t_capture_ns)
+        if isinstance(state, Skip):
+            return state
+        return encode_px4(obs, state, time_usec)
+
+    def check_params(self, params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:
+        return check_px4(params, expect)
+
+    def mode_name(self, mav_type: int, custom_mode: int) -> str:
+        main = (custom_mode >> 16) & 0xFF
+        sub = (custom_mode >> 24) & 0xFF
+        if main == PX4_MAIN_AUTO:
+            return PX4_AUTO_SUB_MODES.get(sub, f"AUTO_{sub}")
+        return PX4_MAIN_MODES.get(main, f"MODE_{custom_mode}")
+
+
+DIALECT = PX4Dialect()
