@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import logging
 import os
 import random
 import socket
@@ -554,3 +555,34 @@ def test_doctor_signing_line(tmp_path: Path) -> None:
         check = signing_check(comp)
         comp.close()
         assert check.verdict == verdict and text in check.detail, check
+
+
+def px4_heartbeat(mav: Any) -> Any:
+    return mav.heartbeat_encode(2, 12, 0, 0, 3)  # a PX4 quadrotor
+
+
+@pytest.mark.parametrize("required", [True, False])
+def test_px4_cannot_sign_and_the_component_says_what_to_do(tmp_path: Path, caplog: pytest.LogCaptureFixture,
+                                                          required: bool) -> None:
+    """PX4 (v1.16 and after) never signs (docs/mavlink.md): with a key, its unsigned HEARTBEAT is
+    reported as such, and while unsigned input is refused, that is said once, with the fix."""
+    comp, port = component_with_key(tmp_path, KEY, required=required)
+    with caplog.at_level(logging.WARNING, logger="landing_target.mavlink.component"):
+        send_and_poll(comp, port, [pymavlink_unsigned(px4_heartbeat) for _ in range(3)])
+    from landing_target.service.doctor import signing_check
+
+    report = comp.signing_report()
+    taken = comp.autopilot is not None
+    check = signing_check(comp)
+    comp.close()
+    assert (check.verdict, "require_signed_incoming = false" in check.detail) == (
+        ("FAIL", True) if required else ("WARN", False))
+    assert report[0] == ("system 1: does not sign (px4 has no MAVLink signing: it takes our signed messages "
+                         "without checking them)")
+    said = [r.getMessage() for r in caplog.records if "cannot sign" in r.getMessage()]
+    if required:
+        assert said == ["system 1 is px4, which cannot sign: all its messages are dropped because [mavlink] "
+                        "require_signed_incoming is true; set it false to fly with it"]
+        assert not taken
+    else:
+        assert said == [] and taken

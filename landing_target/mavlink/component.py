@@ -268,14 +268,14 @@ class MavlinkComponent:
     # -- identity ----------------------------------------------------------------------------
     @property
     def dialect(self) -> Dialect | None:
-        """The dialect we encode for: forced by the config, else the autopilot's; None until known."""
-        if self.undecided:
-            return None
+        """The dialect we encode for: forced by the config, else the autopilot's; None until known
+        (and while several autopilots are undecided)."""
+        return None if self.undecided else self._dialect_of(self.autopilot)
+
+    def _dialect_of(self, info: AutopilotInfo | None) -> Dialect | None:
         if self.config.autopilot != "auto":
             return dialect_named(self.config.autopilot)
-        if self.autopilot is not None:
-            return dialect_named(self.autopilot.kind)
-        return None
+        return dialect_named(info.kind) if info is not None else None
 
     @property
     def encoder_kind(self) -> str | None:
@@ -380,6 +380,15 @@ class MavlinkComponent:
             return  # a bound against forged system ids
         if not is_signed(msg.get_msgbuf()):
             what = "does not sign (its HEARTBEAT is unsigned)"
+            dialect = dialect_for_heartbeat(int(msg.autopilot))
+            if dialect is not None and not dialect.signs:
+                what = (f"does not sign ({dialect.name} has no MAVLink signing: it takes our signed messages "
+                        "without checking them)")
+                if self.require_signed:
+                    self._say_once(msg.get_srcSystem(), "cannot_sign", logging.WARNING,
+                                   "system %d is %s, which cannot sign: all its messages are dropped because "
+                                   "[mavlink] require_signed_incoming is true; set it false to fly with it",
+                                   msg.get_srcSystem(), dialect.name)
         elif self._signing_key is None:
             what = "signs (its HEARTBEAT is signed); we hold no key to check it"
         else:  # the framer has already checked the signature against our key
@@ -624,7 +633,8 @@ class MavlinkComponent:
         self._boot_guard.reset()
         self._last_hb_ns = now
         self._next_timesync_ns = now
-        dialect = self.dialect
+        # The autopilot being taken: _choose takes it before it clears ``undecided``.
+        dialect = self._dialect_of(info)
         self._stream_requests_left = 5 if dialect is not None and dialect.streams else 0
         self._next_stream_ns = now
         self.params.clear()
@@ -637,7 +647,7 @@ class MavlinkComponent:
         self._next_stream_ns = now + 2 * self.retry_period_ns
         sysid, compid = self._target()
         interval_us = 1e6 / self.config.state_rate_hz
-        dialect = self.dialect
+        dialect = self._dialect_of(self.autopilot)
         for msg_id in dialect.streams if dialect is not None else ():
             cmd = self._mav.command_long_encode(
                 sysid, compid, F.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval_us, 0, 0, 0, 0, 0

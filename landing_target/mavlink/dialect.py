@@ -9,7 +9,8 @@ A :class:`Dialect` says
   the advice when they contradict our config;
 * its flight-mode names (for ``activation = "modes"``);
 * the streams to ask for (MAV_CMD_SET_MESSAGE_INTERVAL) and whether encoding needs the
-  vehicle's state at the capture instant.
+  vehicle's state at the capture instant;
+* whether it can sign its messages (MAVLink 2 signing).
 
 Each implementation is one module (:mod:`.dialect_ardupilot`, :mod:`.dialect_px4`), listed by
 name in the one registry, :mod:`landing_target.model.autopilots`; this module resolves the
@@ -54,6 +55,7 @@ class Dialect(ABC):
     params: tuple[str, ...]  # parameters read by name once per connection
     streams: tuple[int, ...] = ()  # message ids asked for with SET_MESSAGE_INTERVAL (none: not asked)
     needs_vehicle_state: bool = False  # encode() needs the state at the capture instant
+    signs: bool = True  # can sign its messages (MAVLink 2 signing); PX4 cannot (docs/mavlink.md)
 
     @abstractmethod
     def encode(

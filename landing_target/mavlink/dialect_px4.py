@@ -10,6 +10,8 @@
 * Modes: custom_mode is ``px4_custom_mode`` (src/modules/commander/px4_custom_mode.h): main
   mode in bits 16-23, sub mode in bits 24-31; AUTO modes are named by their sub mode ("LAND",
   "RTL", "PRECLAND", "MISSION", ...), the others by their main mode.
+* Signing: none. PX4 accepts our signed frames without checking them and sends unsigned ones,
+  so with a key ``require_signed_incoming`` must be false (the component says so once).
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ class PX4Dialect(BytewiseParams, Dialect):
     params = PX4_PARAMS
     streams = (MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE_QUATERNION)
     needs_vehicle_state = True
+    # PX4 (v1.16, and main after it) never signs and never checks a signature: no SETUP_SIGNING
+    # handler, and its mavlink channels have no signing state (docs/mavlink.md, "PX4 and signing").
+    signs = False
 
     def encode(
         self,

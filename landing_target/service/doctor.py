@@ -224,9 +224,14 @@ def signing_check(comp: MavlinkComponent) -> Check:
     keyed = comp.signing_clock is not None
     if "our key matches" in what or (not keyed and "does not sign" in what):
         return Check("signing", "PASS", line)
+    cannot = "has no MAVLink signing" in what  # PX4: nothing to put our key on (docs/mavlink.md)
+    if keyed and cannot and not comp.require_signed:
+        return Check("signing", "WARN", line + " (our signing protects nothing on this autopilot)")
     if keyed and "does not sign" in what and not comp.require_signed:
         return Check("signing", "WARN", line + " (run `landing-target signing` to put our key on it)")
-    if not keyed:
+    if keyed and cannot:
+        why = "we drop all its messages; set [mavlink] require_signed_incoming = false (or no signing_key_file)"
+    elif not keyed:
         why = "an autopilot that signs drops our unsigned LANDING_TARGET; set [mavlink] signing_key_file to its key"
     elif "does not sign" in what:
         why = "we drop its unsigned messages; run `landing-target signing` (or require_signed_incoming = false)"
