@@ -30,8 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from landing_target.config.model import MavlinkConfig
 from landing_target.mavlink.sender import open_sender
-from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
 from landing_target.model.rotation import quaternion_to_rotation
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot, hover_trajectory
 from landing_target.types import FrameResult, TargetObservation
 
 S = 1_000_000_000
@@ -39,7 +39,7 @@ AGE_NS = 15_000_000
 
 
 def sim_process(kind: str, conn: Connection) -> None:
-    with SimAutopilot(kind, "pty") as sim:  # type: ignore[arg-type]
+    with MavlinkSimAutopilot(kind, "pty") as sim:  # type: ignore[arg-type]
         conn.send((sim.url, sim.boot_ns))
         while True:
             if conn.poll():

@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from landing_target.camera import recording  # noqa: E402
-from landing_target.mavlink.sim_autopilot import SimAutopilot  # noqa: E402
 from landing_target.service.recorder import folder_size_bytes  # noqa: E402
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot  # noqa: E402
 from tests.service_util import NotifyListener, make_flight, start_daemon, write_config  # noqa: E402
 
 
@@ -65,7 +65,7 @@ def main() -> int:
     print(f"work dir {work}")
     flight = make_flight(work / "flight", frames=args.frames, fps=args.fps)
     (work / "dev").mkdir()
-    sim = SimAutopilot("ardupilot", "pty", device_dir=work / "dev")
+    sim = MavlinkSimAutopilot("ardupilot", "pty", device_dir=work / "dev")
     sim.start()
     notify = NotifyListener.bind(path=work / "notify")
     config = write_config(

@@ -25,8 +25,8 @@ import numpy as np
 
 from landing_target.clock import SystemClock
 from landing_target.config import load_config
-from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
 from landing_target.model.rotation import quaternion_to_rotation
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot, hover_trajectory
 from landing_target.types import FrameResult, TargetObservation
 
 S = 1_000_000_000
@@ -64,7 +64,7 @@ def result(seq: int, t_capture_ns: int, body_frd: np.ndarray) -> FrameResult:
     return FrameResult(seq, t_capture_ns, (), (0,), (), None, obs, None)
 
 
-def truth_body(sim: SimAutopilot, t_ns: int) -> np.ndarray:
+def truth_body(sim: MavlinkSimAutopilot, t_ns: int) -> np.ndarray:
     """The pad in body axes at ``t_ns`` (monotonic), from the simulator's own trajectory. A
     reboot restarts the trajectory: the boot that was current at ``t_ns`` counts."""
     boot = max(b for b in sim.boot_history_ns if b <= t_ns) if sim.boot_history_ns[0] <= t_ns else sim.boot_ns
@@ -72,7 +72,7 @@ def truth_body(sim: SimAutopilot, t_ns: int) -> np.ndarray:
     return np.asarray(quaternion_to_rotation(q).T @ (TARGET_NED - p))
 
 
-def inject(sim: SimAutopilot, data: bytes) -> None:
+def inject(sim: MavlinkSimAutopilot, data: bytes) -> None:
     """Bytes on the autopilot's side of the link, as another system or a noise source would put
     them there (a router forwarding, a radio, a fuzzer)."""
     with sim._lock:  # the simulator's own write path, raw (no fault dropping)
@@ -99,7 +99,7 @@ class Encoder:
 
 @dataclass
 class Flight:
-    sim: SimAutopilot
+    sim: MavlinkSimAutopilot
     sink: Any
     t0_ns: int
     submitted: int = 0
@@ -131,7 +131,7 @@ class _Records(logging.Handler):
 
 
 def fly(
-    sim: SimAutopilot,
+    sim: MavlinkSimAutopilot,
     sink: Any,
     seconds: float,
     hostile: Callable[[int, float], None] | None = None,
@@ -210,7 +210,7 @@ def case_other_px4_first(seconds: float = 6.0) -> dict[str, Any]:
         inject(sim, other.local_position_ned(ms, *(float(c) for c in (*(p + [30.0, 0.0, 0.0]), *v))))
         inject(sim, other.attitude_quaternion(ms, *(float(c) for c in q), 0.0, 0.0, 0.0))
 
-    with SimAutopilot("px4", "pty") as sim:
+    with MavlinkSimAutopilot("px4", "pty") as sim:
         sink = sink_for(sim.url)
         hb = every(1.0, lambda now, el: inject(sim, other.heartbeat(2, 12, 0, 0, 4)))
         first = {"done": False}
@@ -237,7 +237,7 @@ def case_other_px4_first(seconds: float = 6.0) -> dict[str, Any]:
 
 def _first_heartbeat_case(autopilot: int, mav_type: int, seconds: float) -> Flight:
     other = Encoder(2)
-    with SimAutopilot("px4", "pty") as sim:
+    with MavlinkSimAutopilot("px4", "pty") as sim:
         sink = sink_for(sim.url)
 
         def start() -> None:
@@ -278,7 +278,7 @@ def case_modes_second_system(seconds: float = 6.0) -> dict[str, Any]:
     other = Encoder(2)
     land = 9  # ArduCopter LAND
 
-    class LandingSim(SimAutopilot):
+    class LandingSim(MavlinkSimAutopilot):
         def _send(self, msg: Any) -> None:
             if msg.get_type() == "HEARTBEAT":
                 msg.custom_mode = land
@@ -303,7 +303,7 @@ def case_timesync_all_bad(seconds: float = 5.0) -> dict[str, Any]:
     """Every TIMESYNC answer from the autopilot is garbage (a random tc1)."""
     rng = random.Random(3)
 
-    class BadClockSim(SimAutopilot):
+    class BadClockSim(MavlinkSimAutopilot):
         def _handle(self, msg: Any, now: int) -> None:
             if msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
                 self._send(self._mav.timesync_encode(rng.getrandbits(62), msg.ts1))
@@ -330,7 +330,7 @@ def case_boot_clock_fuzz(seconds: float = 6.0, rate_hz: float = 20.0) -> dict[st
     def forge(now: int, el: float) -> None:
         inject(sim, forger.local_position_ned(rng.getrandbits(32), 0.0, 0.0, -5.0, 0.0, 0.0, 0.0))
 
-    with SimAutopilot("px4", "pty") as sim:
+    with MavlinkSimAutopilot("px4", "pty") as sim:
         f = fly(sim, sink_for(sim.url), seconds, every(1.0 / rate_hz, forge, 2.0))
     return {
         "reboots_detected": f.stat("reboots_detected"),
@@ -348,7 +348,7 @@ def case_spoofed_position(seconds: float = 6.0) -> dict[str, Any]:
         p, v, _ = hover_trajectory(t / S)
         inject(sim, forger.local_position_ned(t // 1_000_000 + 1, *(float(c) for c in (*(p + [30.0, 0, 0]), *v))))
 
-    with SimAutopilot("px4", "pty") as sim:
+    with MavlinkSimAutopilot("px4", "pty") as sim:
         f = fly(sim, sink_for(sim.url), seconds, every(0.02, forge, 1.5))
     errs = f.errors_m(2.0)
     return {
@@ -369,7 +369,7 @@ def case_crafted_noise(seconds: float = 5.0, rate_bps: int = 90_000) -> dict[str
             inject(sim, bytes(rng.choice((0xFD, 0xFE)) for _ in range(due)))
             state["sent"] += due
 
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         f = fly(sim, sink_for(sim.url), seconds, noise)
     return {
         "noise_bytes_per_s": round(state["sent"] / f.wall_s),
@@ -384,7 +384,7 @@ def case_statustext_newline(seconds: float = 3.0) -> dict[str, Any]:
     forger = Encoder(1)
     text = b"PreArm: ok\nERROR landing_target forged line\x1b[2J"
 
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         say = every(1.0, lambda now, el: inject(sim, forger.statustext(4, text)), 1.5)
         f = fly(sim, sink_for(sim.url), seconds, say)
     said = [r.getMessage() for r in f.log if "autopilot says" in r.getMessage()]
@@ -429,7 +429,7 @@ def case_udpin_any_sender(seconds: float = 6.0) -> dict[str, Any]:
                 to_junk.append(m.get_type())
 
     try:
-        with SimAutopilot("ardupilot", "udp", udp_send_port=port) as sim:
+        with MavlinkSimAutopilot("ardupilot", "udp", udp_send_port=port) as sim:
             sink = sink_for(f"udpin:0.0.0.0:{port}")
             f = fly(sim, sink, seconds, every(0.05, hostile))
     finally:
@@ -523,7 +523,7 @@ def case_fuzz(seconds: float = 8.0, per_s: float = 250.0, seed: int = 0, transpo
             cases[family] += 1
         state["done"] += max(0, due)
 
-    with SimAutopilot("px4", transport, seed=seed) as sim:  # type: ignore[arg-type]
+    with MavlinkSimAutopilot("px4", transport, seed=seed) as sim:  # type: ignore[arg-type]
         f = fly(sim, sink_for(sim.url), seconds, hostile)
     findings: list[str] = []
     crashes = [r for r in f.log if r.exc_info]

@@ -16,8 +16,8 @@ import pytest
 
 from landing_target.config.model import MavlinkConfig
 from landing_target.mavlink.sender import TargetSender, open_sender
-from landing_target.mavlink.sim_autopilot import SimAutopilot, hover_trajectory
 from landing_target.model.rotation import quaternion_to_rotation
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot, hover_trajectory
 from landing_target.types import FrameResult
 from tests import mavlink_hostile as H
 
@@ -32,14 +32,14 @@ def _result(seq: int, t_capture_ns: int, body_frd: np.ndarray | None) -> FrameRe
     return H.result(seq, t_capture_ns, body_frd)
 
 
-def _truth_body(sim: SimAutopilot, t_capture_ns: int) -> np.ndarray:
+def _truth_body(sim: MavlinkSimAutopilot, t_capture_ns: int) -> np.ndarray:
     """The pad as the vehicle saw it at that instant (from the simulator's own trajectory)."""
     p, _, q = hover_trajectory(sim.boot_time_ns(t_capture_ns) / S)
     return np.asarray(quaternion_to_rotation(q).T @ (TARGET_NED - p))
 
 
 def run(
-    sim: SimAutopilot,
+    sim: MavlinkSimAutopilot,
     sender: TargetSender,
     seconds: float,
     frame: Callable[[int, int], FrameResult],
@@ -70,7 +70,7 @@ def run(
 
 
 def test_pty_30hz_in_30hz_out_heartbeat_and_no_stale_frames() -> None:
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url)
         stale_every = 10
 
@@ -107,7 +107,7 @@ def test_pty_30hz_in_30hz_out_heartbeat_and_no_stale_frames() -> None:
 
 
 def test_pty_all_fresh_frames_out_at_30hz() -> None:
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot")  # forced: no wait
         _t0, submitted = run(
             sim, sender, 3.0, lambda n, now: _result(n, now - 10_000_000, np.array([0.1, 0.0, 3.0]))
@@ -120,7 +120,7 @@ def test_pty_all_fresh_frames_out_at_30hz() -> None:
     assert (len(got) - 1) / span_s == pytest.approx(FPS, rel=0.05)
 
 
-def _truth_then(sim: SimAutopilot, t_capture_ns: int) -> np.ndarray:
+def _truth_then(sim: MavlinkSimAutopilot, t_capture_ns: int) -> np.ndarray:
     """As :func:`_truth_body`, with the boot the simulator was in at that instant."""
     boot = max(b for b in sim.boot_history_ns if b <= t_capture_ns)
     p, _, q = hover_trajectory((t_capture_ns - boot) / S)
@@ -130,7 +130,7 @@ def _truth_then(sim: SimAutopilot, t_capture_ns: int) -> np.ndarray:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["ardupilot", "px4"])
 def test_pty_faults_resume_within_2s(kind: str) -> None:
-    with SimAutopilot(kind, "pty", seed=7) as sim:
+    with MavlinkSimAutopilot(kind, "pty", seed=7) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url)
         fired: dict[str, int] = {}
 
@@ -185,7 +185,7 @@ def test_pty_faults_resume_within_2s(kind: str) -> None:
 
 
 def test_udp_px4_target_in_local_ned_at_capture_time() -> None:
-    with SimAutopilot("px4", "udp") as sim:
+    with MavlinkSimAutopilot("px4", "udp") as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url)
         # Frames 40 ms old: the state must be interpolated at the capture instant, not "now".
         _t0, _ = run(

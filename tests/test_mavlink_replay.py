@@ -12,7 +12,7 @@ import pytest
 from landing_target.cli.main import main
 from landing_target.config import load_config
 from landing_target.mavlink.cli_replay import ReplayLink
-from landing_target.mavlink.sim_autopilot import SimAutopilot
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from landing_target.types import FrameResult, StageTimes, TargetObservation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +28,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_replay_realtime_into_ardupilot_over_pty(recording: Path, tmp_path: Path) -> None:
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         sim.start()
         out = tmp_path / "poses.jsonl"
         code = main(["replay", str(recording), "--config", CFG, "--json-out", str(out), "--mavlink", sim.url,
@@ -45,7 +45,7 @@ def test_replay_realtime_into_ardupilot_over_pty(recording: Path, tmp_path: Path
 
 
 def test_replay_into_px4_over_udp(recording: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    with SimAutopilot("px4", "udp") as sim:
+    with MavlinkSimAutopilot("px4", "udp") as sim:
         sim.start()
         code = main(["replay", str(recording), "--config", CFG, "--mavlink", sim.url, "--autopilot", "px4"])
         sim.stop()
@@ -79,7 +79,7 @@ def test_realtime_pacing(configs: Path, proc_ms: float) -> None:
     import time
 
     config = load_config(configs / "nested_pad.toml")
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         sim.start()
         link = ReplayLink.open(config, sim.url, "ardupilot", realtime=True)
         for i in range(12):

@@ -11,7 +11,7 @@ from landing_target.config.model import MavlinkConfig
 from landing_target.errors import ConfigError
 from landing_target.mavlink.framing import Framer
 from landing_target.mavlink.sender import TargetSender, open_sender, restamped
-from landing_target.mavlink.sim_autopilot import SimAutopilot
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from landing_target.types import FrameResult, TargetObservation
 
 MS = 1_000_000
@@ -37,7 +37,7 @@ def _result(t_ns: int, los: tuple[float, float, float] | None = (0.2, 0.1, 5.0),
     return FrameResult(seq, t_ns, (), (0,), (), None, obs, None)
 
 
-def _spin(clock: ManualClock, sim: SimAutopilot, sender: TargetSender, ms: int) -> None:
+def _spin(clock: ManualClock, sim: MavlinkSimAutopilot, sender: TargetSender, ms: int) -> None:
     for _ in range(ms // 5):
         clock.advance(5 * MS)
         sim.step()
@@ -46,7 +46,7 @@ def _spin(clock: ManualClock, sim: SimAutopilot, sender: TargetSender, ms: int) 
 
 def test_timing_rules_drop_and_count() -> None:
     clock = ManualClock(10_000 * MS)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
         t = clock.monotonic_ns()
         assert not sender.submit(_result(t - 10 * MS))  # nobody heard yet
@@ -83,7 +83,7 @@ def test_timing_rules_drop_and_count() -> None:
 
 def test_px4_needs_vehicle_state_at_capture_time() -> None:
     clock = ManualClock(50_000 * MS)
-    with SimAutopilot("px4", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("px4", "udp", clock=clock) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
         _spin(clock, sim, sender, 1100)  # heartbeat -> detection -> stream requests
         now = clock.monotonic_ns()
@@ -103,7 +103,7 @@ def test_px4_needs_vehicle_state_at_capture_time() -> None:
 
 def test_forced_autopilot_and_bad_arguments() -> None:
     clock = ManualClock(0)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot", clock=clock)
         assert sender.submit(_result(clock.monotonic_ns()))  # no heartbeat needed when forced
         sender.close()
@@ -191,7 +191,7 @@ def test_udpin_like_px4_sitl() -> None:
     port = probe.getsockname()[1]
     probe.close()
     clock = ManualClock(1_000 * MS)
-    with SimAutopilot("px4", "udp", clock=clock, udp_send_port=port) as sim:
+    with MavlinkSimAutopilot("px4", "udp", clock=clock, udp_send_port=port) as sim:
         assert sim.url == f"udpin:127.0.0.1:{port}"
         sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
         _spin(clock, sim, sender, 1500)
@@ -207,7 +207,7 @@ def test_drops_logged_once_then_summarised(caplog: pytest.LogCaptureFixture) -> 
     import logging
 
     clock = ManualClock(100_000 * MS)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, autopilot="ardupilot", clock=clock)
         with caplog.at_level(logging.INFO, logger="landing_target.mavlink.sender"):
             sender.poll()
@@ -225,7 +225,7 @@ def test_param_advice_once_and_plnd_lag_from_measured_latency(caplog: pytest.Log
     import logging
 
     clock = ManualClock(200_000 * MS)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sim.params["PLND_YAW_ALIGN"] = (9000, 4)
         sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
         with caplog.at_level(logging.WARNING, logger="landing_target.mavlink.component"):

@@ -17,11 +17,11 @@ from landing_target.mavlink.params import (
     decode_param_value,
     encode_param_value,
 )
-from landing_target.mavlink.sim_autopilot import ARDUPILOT_DEFAULT_PARAMS, hover_trajectory
 from landing_target.mavlink.timesync import TimeSyncEstimator
 from landing_target.mavlink.vehicle_state import VehicleStateHistory, slerp
 from landing_target.model.link_url import LinkUrl, UrlError, parse_url
 from landing_target.model.rotation import quaternion_to_rotation
+from landing_target.sim.mavlink_autopilot import ARDUPILOT_DEFAULT_PARAMS, hover_trajectory
 
 MS = 1_000_000
 S = 1_000 * MS
@@ -210,10 +210,10 @@ def _cli(argv: list[str]) -> int:
 
 
 def test_check_autopilot_cli(tmp_path: Path, configs: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from landing_target.mavlink.sim_autopilot import SimAutopilot
+    from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 
     cfg = _write_config(tmp_path, configs, "")
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         sim.start()
         ok = ["--config", str(cfg), "--mavlink", sim.url, "--timeout", "5", "--latency-ms", "25"]
         assert _cli([*ok, "--target-lost-below", "0"]) == 0

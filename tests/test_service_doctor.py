@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from landing_target.mavlink.sim_autopilot import SimAutopilot
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from tests.service_util import ROOT, write_config
 
 
@@ -32,7 +32,7 @@ def _rows(out: str) -> dict[str, str]:
 
 def test_doctor_passes_with_camera_board_and_autopilot(tmp_path: Path, flight720: Path) -> None:
     (tmp_path / "dev").mkdir()
-    with SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev") as sim:
         sim.start()
         config = write_config(
             tmp_path,

@@ -21,14 +21,14 @@ import pytest
 from landing_target.camera import recording
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
-from landing_target.mavlink.sim_autopilot import SimAutopilot
 from landing_target.replay import replay, result_to_json
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from tests.service_util import ROOT, NotifyListener, start_daemon, wait_for, write_config
 
 
-def sim_on_pty(tmp_path: Path) -> SimAutopilot:
+def sim_on_pty(tmp_path: Path) -> MavlinkSimAutopilot:
     (tmp_path / "dev").mkdir(exist_ok=True)
-    return SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
+    return MavlinkSimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
 
 
 def _poses(folder: Path) -> list[dict[str, object]]:

@@ -17,13 +17,13 @@ from landing_target.sim.camera_sim import CameraSim, CameraSimParams
 from landing_target.sim.control import PosControlParams, PositionController
 from landing_target.sim.late_los import hover_on_late_los
 from landing_target.sim.precland import (
+    ArduCopterFlightModel,
     InertialFrame,
     Mission,
     PosVelEKF,
     PrecLand,
     PrecLandParams,
     PrecLandStateMachine,
-    SimAutopilot,
     Status,
     StatusLog,
     TargetMessage,
@@ -290,7 +290,7 @@ def test_lost_target_descends_then_retries_from_higher_up() -> None:
 
 def test_land_holds_its_height_for_hover_s_then_descends() -> None:
     s = initial_state(np.array([0.0, 0.0, -10.0]))
-    ap = SimAutopilot(PrecLandParams(), 200.0, s, Mission(hover_s=2.0))
+    ap = ArduCopterFlightModel(PrecLandParams(), 200.0, s, Mission(hover_s=2.0))
     early = ap.update(replace(s, t_ns=1_900_000_000), 0.005)
     late = ap.update(replace(s, t_ns=2_100_000_000), 0.005)
     assert early.climb_rate_m_s == 0.0

@@ -13,7 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landing_target.sim.precland import MAV_FRAME_BODY_FRD, Mission, PrecLandParams, SimAutopilot, TargetMessage
+from landing_target.sim.precland import (
+    MAV_FRAME_BODY_FRD,
+    ArduCopterFlightModel,
+    Mission,
+    PrecLandParams,
+    TargetMessage,
+)
 from landing_target.sim.runner import SAMPLE_PERIOD_S
 from landing_target.sim.vehicle import AirframeParams, WindParams, calm_wind, initial_state, step, wind_step
 from landing_target.types import FloatArray
@@ -49,7 +55,7 @@ def hover_on_late_los(
     dt = 1.0 / LOOP_RATE_HZ
     rng = np.random.default_rng(seed)
     s = initial_state(np.array([start_ne_m[0], start_ne_m[1], -height_m]))
-    ap = SimAutopilot(PrecLandParams(lag_s=lag_s), LOOP_RATE_HZ, s, Mission(hover_s=hover_s + 1.0))
+    ap = ArduCopterFlightModel(PrecLandParams(lag_s=lag_s), LOOP_RATE_HZ, s, Mission(hover_s=hover_s + 1.0))
     wind_p = WindParams(mean_ned_m_s=(1.0, 0.5, 0.0), gust_sigma_m_s=gust_sigma_m_s)
     wind, air = calm_wind(), AirframeParams()
     in_flight: deque[tuple[int, TargetMessage]] = deque()

@@ -464,8 +464,10 @@ class Mission:
     hover_s: float = 0.0
 
 
-class SimAutopilot:
-    """Precision landing as ArduCopter flies it: AUTO to the landing point, then LAND."""
+class ArduCopterFlightModel:
+    """Precision landing as ArduCopter flies it: AUTO to the landing point, then LAND (the
+    closed-loop simulator's autopilot; it takes decoded LANDING_TARGETs, no MAVLink link: that
+    is :class:`~landing_target.sim.mavlink_autopilot.MavlinkSimAutopilot`)."""
 
     def __init__(
         self,

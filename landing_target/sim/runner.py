@@ -31,7 +31,7 @@ from landing_target.clock import ManualClock
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim, CapturedFrame
 from landing_target.sim.link import AutopilotEnd
-from landing_target.sim.precland import SimAutopilot, TargetMessage
+from landing_target.sim.precland import ArduCopterFlightModel, TargetMessage
 from landing_target.sim.scenario import Scenario
 from landing_target.sim.vehicle import AirframeParams, calm_wind, initial_state, step, wind_step
 from landing_target.types import FloatArray, FrameResult
@@ -242,7 +242,7 @@ def run_scenario(
     wind = calm_wind()
     camera = CameraSim(sc.config, sc.camera, cam_rng)
     pipeline = Pipeline(sc.config)
-    autopilot = SimAutopilot(
+    autopilot = ArduCopterFlightModel(
         sc.autopilot,
         sc.loop_rate_hz,
         state,

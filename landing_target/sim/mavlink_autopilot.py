@@ -15,12 +15,12 @@ PX4 where the companion can tell:
 * PARAM_VALUE for PARAM_REQUEST_READ / PARAM_REQUEST_LIST; integers encoded as each firmware
   does (ArduPilot casts, PX4 copies the bytes).
 
-It records every message it receives (:attr:`SimAutopilot.received`) with the raw bytes, and
+It records every message it receives (:attr:`MavlinkSimAutopilot.received`) with the raw bytes, and
 injects faults: :meth:`inject_garbage`, :meth:`drop_bytes`, :meth:`go_away` (the port vanishes /
 the UDP peer goes silent, then comes back), :meth:`reboot` (silent, then its clock restarts at 0).
 
 Drive it with :meth:`step` from your own loop, or :meth:`start` a background thread. Run
-``python -m landing_target.mavlink.sim_autopilot --help`` for a standalone simulator.
+``python -m landing_target.sim.mavlink_autopilot --help`` for a standalone simulator.
 """
 
 from __future__ import annotations
@@ -128,7 +128,10 @@ class SimStats:
     comebacks: int = 0
 
 
-class SimAutopilot:
+class MavlinkSimAutopilot:
+    """An autopilot on the far end of a real MAVLink link (pty or UDP), for the companion's tests
+    (the flight itself is :class:`~landing_target.sim.precland.ArduCopterFlightModel`'s)."""
+
     def __init__(
         self,
         kind: SimKind = "ardupilot",
@@ -247,7 +250,7 @@ class SimAutopilot:
             with contextlib.suppress(OSError):
                 self._dir.rmdir()
 
-    def __enter__(self) -> SimAutopilot:
+    def __enter__(self) -> MavlinkSimAutopilot:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -465,7 +468,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=0.0, help="run this long (0: until Ctrl-C)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
-    with SimAutopilot(args.kind, args.transport, udp_port=args.udp_port) as sim:
+    with MavlinkSimAutopilot(args.kind, args.transport, udp_port=args.udp_port) as sim:
         log.info("simulated %s: connect with --mavlink %s", args.kind, sim.url)
         sim.start()
         t_end = time.monotonic() + args.seconds if args.seconds > 0 else math.inf
