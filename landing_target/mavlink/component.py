@@ -9,17 +9,7 @@ answering, heartbeats, retries - happens there.
   component ``component_id`` (191), system id from the config or else the autopilot's (before
   the autopilot is heard, 1: the MAVLink default vehicle id, so a udpout/tcp peer that waits
   for traffic hears us).
-* Which autopilot (:meth:`MavlinkComponent._choose`): a HEARTBEAT is a candidate when it comes
-  from component 1, its ``autopilot`` is one a dialect answers to (:mod:`.dialect`: ArduPilot 3,
-  PX4 12; any but INVALID when the config forces the encoder) and its MAV_TYPE is a vehicle that
-  can land on a pad (multirotors, helicopters, VTOLs, QuadPlanes); with ``[mavlink] system_id``
-  set, only that system is. The only candidate heard is taken at once; with several, each is
-  sent a parameter read and the one that answers is taken; if none or more than one answer, none
-  is (nothing is sent: a LANDING_TARGET is not addressed, so every vehicle that hears it would
-  use it) and that is said once. An autopilot that answered our parameter reads is *verified*:
-  from then on the component is locked to its system id (and, on ``udpin``, to its address), and
-  another system is never taken silently. Every heartbeat not taken is counted by reason and
-  logged once per system and reason.
+* Which autopilot: :mod:`.autopilot_choice` (candidates, the choice, the lock to a verified one).
 * TIMESYNC: requests (tc1 == 0) are answered with tc1 = our clock in ns and ts1 echoed, as PX4's
   Timesync::handle_timesync expects; our own requests (1 Hz) feed the offset estimator.
 * The dialect's streams (PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION) are requested with
@@ -34,12 +24,11 @@ answering, heartbeats, retries - happens there.
   ``rehandshake_s``. Either way the time sync and vehicle history are reset.
 * Vehicle state that jumps beyond what the vehicle can do (:mod:`.vehicle_state`) is dropped,
   counted and said once; text from the autopilot (STATUSTEXT) is escaped before it is logged.
-* Signing (``[mavlink] signing_key_file``, :mod:`.signing`): every packet we send is signed
-  (timestamps from :class:`~.signing_clock.SigningClock`, never backwards). Incoming packets
-  are verified before anything else sees them (the handlers and the .tlog hook): wrongly
-  signed or replayed ones are always dropped, unsigned ones when ``require_signed_incoming``;
-  each is counted, and a source's change of state (verified, unsigned, bad signature, old
-  timestamp) is logged once, at most every 5 s per source.
+* Signing (``[mavlink] signing_key_file``): every packet we send is signed; what arrives is
+  verified before anything else sees it (:mod:`.inbound_signing`).
+* What differs per autopilot (encoding, parameters, streams, modes) is the dialect's
+  (:mod:`.dialect`); inbound packets are framed once, here, and handed to the handlers, the
+  .tlog hook (``rx_hook``) and the flight-mode check (``custom_mode``).
 * Garbage and truncated packets are skipped and counted (:mod:`.framing` resynchronises at
   once, where a plain MAVLink parser can lose seconds of a quiet link to one noise byte).
 """
@@ -56,15 +45,17 @@ import numpy as np
 
 from landing_target.clock import Clock
 from landing_target.config.model import MavlinkConfig
-from landing_target.config.signing_key import load_signing_key
 from landing_target.mavlink import fields as F
-from landing_target.mavlink.dialect import Dialect, dialect_for_heartbeat, dialect_named
+from landing_target.mavlink.autopilot_choice import (
+    AutopilotChoice,
+    AutopilotInfo,
+)
+from landing_target.mavlink.dialect import Dialect, dialect_named
 from landing_target.mavlink.fields import Skip
 from landing_target.mavlink.framing import Framer
+from landing_target.mavlink.inbound_signing import InboundSigning
 from landing_target.mavlink.params import Expectations, ParamAdvice
-from landing_target.mavlink.signing import Verifier, is_signed, sign_frame, signature_fields, signature_ok
-from landing_target.mavlink.signing_clock import FILE_NAME as _TS_FILE
-from landing_target.mavlink.signing_clock import SigningClock
+from landing_target.mavlink.signing import Verifier, sign_frame, signature_ok
 from landing_target.mavlink.timesync import ClockJumpFilter, TimeSyncEstimator
 from landing_target.mavlink.transport import Link, Source
 from landing_target.mavlink.vehicle_state import VehicleState, VehicleStateHistory
@@ -73,25 +64,7 @@ log = logging.getLogger(__name__)
 
 _S = 1_000_000_000
 
-# MAV_TYPE values of vehicles that can land on a pad: multirotors, helicopters, VTOLs, and fixed
-# wing (older ArduPlane QuadPlanes heartbeat as FIXED_WING). Not: trackers, rovers, boats, subs,
-# gimbals, cameras, ADS-B receivers, ...
-LANDING_TYPES = frozenset({1, 2, 3, 4, 13, 14, 15, 19, 20, 21, 22, 23, 24, 25, 29, 35, 43})
-MAV_TYPE_NAMES = {
-    0: "generic", 1: "fixed wing", 2: "quadrotor", 3: "coaxial", 4: "helicopter",
-    5: "antenna tracker", 6: "GCS", 7: "airship", 10: "ground rover", 11: "surface boat",
-    12: "submarine", 13: "hexarotor", 14: "octorotor", 15: "tricopter", 18: "onboard controller",
-    19: "VTOL duo tailsitter", 20: "VTOL quad tailsitter", 21: "VTOL tiltrotor", 22: "VTOL",
-    23: "VTOL tailsitter", 24: "VTOL tiltwing", 26: "gimbal", 27: "ADS-B", 29: "dodecarotor",
-    30: "camera", 35: "decarotor", 43: "multirotor",
-}  # fmt: skip
-
-
 _STATE_MESSAGES = frozenset({"LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "PARAM_VALUE", "STATUSTEXT"})
-
-
-def type_name(mav_type: int) -> str:
-    return MAV_TYPE_NAMES.get(mav_type, f"MAV_TYPE {mav_type}")
 
 
 def printable(text: str, limit: int = 200) -> str:
@@ -108,30 +81,6 @@ def load_dialect() -> Any:
     from pymavlink.dialects.v20 import ardupilotmega
 
     return ardupilotmega
-
-
-@dataclass(frozen=True)
-class AutopilotInfo:
-    system_id: int
-    component_id: int
-    kind: str  # "ardupilot", "px4" or "other"
-    autopilot_enum: int
-    mav_type: int
-
-    def describe(self) -> str:
-        return f"{self.kind} {type_name(self.mav_type)} (system {self.system_id}, component {self.component_id})"
-
-
-@dataclass
-class _Candidate:
-    """A system whose heartbeats make it a possible autopilot."""
-
-    info: AutopilotInfo
-    last_hb_ns: int
-    verified: bool = False
-    probes: int = 0
-    next_probe_ns: int = 0
-    custom_mode: int | None = None
 
 
 @dataclass(frozen=True)
@@ -169,13 +118,7 @@ class ComponentStats:
     unsigned_accepted: int = 0  # with a key but require_signed_incoming = false
 
 
-def kind_of(autopilot_enum: int) -> str:
-    """The name of the dialect that answers to this HEARTBEAT.autopilot, else "other"."""
-    dialect = dialect_for_heartbeat(autopilot_enum)
-    return dialect.name if dialect is not None else "other"
-
-
-class MavlinkComponent:
+class MavlinkComponent(AutopilotChoice, InboundSigning):
     def __init__(
         self,
         config: MavlinkConfig,
@@ -202,21 +145,13 @@ class MavlinkComponent:
         self._retired_bad = (0, 0)
         self._source: Source = None  # where the message being handled came from
         self._autopilot_source: Source = None
-        self._verify_source: Source = None
         self.rx_hook: Callable[[bytes], None] | None = None  # every whole packet received
         self.timesync = TimeSyncEstimator()
         self.history = VehicleStateHistory()
         self.autopilot: AutopilotInfo | None = None
         self.custom_mode: int | None = None  # from the chosen autopilot's last HEARTBEAT
-        self.choice = ""  # why the autopilot is the one it is (or why there is none)
-        self.verified = False  # the chosen autopilot answered our parameter reads
-        self._candidates: dict[int, _Candidate] = {}
-        self._locked_sysid: int | None = config.system_id
-        self.undecided = False  # several candidates, none verified: nothing is sent
-        self._previous_sysid: int | None = None
+        self._init_choice(config)
         self._rejected_said_ns = 0
-        self._said: set[tuple[int, str]] = set()
-        self.ignored: Counter[str] = Counter()
         self._boot_guard = ClockJumpFilter()
         self._last_reboot_ns: int | None = None
         self._fast_ts: list[int] = []
@@ -247,23 +182,7 @@ class MavlinkComponent:
         self.stream_requests = 0
         self.state_samples = 0
         self.statustext: list[str] = []
-        self._signing_key: bytes | None = None
-        self._verifier: Verifier | None = None
-        self.signing_clock: SigningClock | None = None
-        if config.signing_key_file is not None:
-            key = load_signing_key(config.signing_key_file)  # ConfigError: one line, exit 2
-            self._signing_key = key.secret
-            self._verifier = Verifier(key.secret)
-            state = config.signing_state_dir
-            self.signing_clock = SigningClock(state / _TS_FILE if state is not None else None)
-            log.info("MAVLink 2 signing on: %s, link id %d, unsigned incoming %s", key,
-                     config.signing_link_id, "dropped" if config.signed_incoming_required else "accepted")
-        self.require_signed = config.signed_incoming_required and self._verifier is not None
-        self.signing_rejected: Counter[str] = Counter()
-        self.signed_verified = 0
-        self.unsigned_accepted = 0
-        self._sig_state: OrderedDict[tuple[int, int], tuple[str, int]] = OrderedDict()
-        self.autopilot_signing: dict[int, str] = {}  # per system: how its component-1 HEARTBEAT came
+        self._init_signing(config)
 
     # -- identity ----------------------------------------------------------------------------
     @property
@@ -368,75 +287,10 @@ class MavlinkComponent:
             self._framers.move_to_end(source)
         out = framer.feed(data)
         for frame in framer.rejected_signatures:  # a bad signature: as if the verifier had said so
-            if frame[6] == 1 and frame[7:10] == b"\0\0\0" and len(self.autopilot_signing) < 64:  # a HEARTBEAT
-                self.autopilot_signing[frame[5]] = "signs; our key does NOT match (its signed HEARTBEAT fails our key)"
-            self._signing_state(frame[5], frame[6], "bad signature", Verifier.BAD_SIGNATURE, self.clock.monotonic_ns())
+            self._rejected_signature(frame)
         self.bad_packets = self._retired_bad[0] + sum(f.bad_frames for f in self._framers.values())
         self.bad_bytes = self._retired_bad[1] + sum(f.bad_bytes for f in self._framers.values())
         return out
-
-    def _note_autopilot_signing(self, msg: Any) -> None:
-        if len(self.autopilot_signing) >= 64 and msg.get_srcSystem() not in self.autopilot_signing:
-            return  # a bound against forged system ids
-        if not is_signed(msg.get_msgbuf()):
-            what = "does not sign (its HEARTBEAT is unsigned)"
-            dialect = dialect_for_heartbeat(int(msg.autopilot))
-            if dialect is not None and not dialect.signs:
-                what = (f"does not sign ({dialect.name} has no MAVLink signing: it takes our signed messages "
-                        "without checking them)")
-                if self.require_signed:
-                    self._say_once(msg.get_srcSystem(), "cannot_sign", logging.WARNING,
-                                   "system %d is %s, which cannot sign: all its messages are dropped because "
-                                   "[mavlink] require_signed_incoming is true; set it false to fly with it",
-                                   msg.get_srcSystem(), dialect.name)
-        elif self._signing_key is None:
-            what = "signs (its HEARTBEAT is signed); we hold no key to check it"
-        else:  # the framer has already checked the signature against our key
-            what = "signs; our key matches (a signed HEARTBEAT verified)"
-        self.autopilot_signing[msg.get_srcSystem()] = what
-
-    def signing_report(self) -> list[str]:
-        """One line per system heard: does its autopilot sign, does our key match; and what we do."""
-        ours = (f"we sign with link id {self.config.signing_link_id}; unsigned input "
-                f"{'dropped' if self.require_signed else 'accepted'}" if self._signing_key is not None
-                else "we do not sign (no [mavlink] signing_key_file)")
-        lines = [f"system {sysid}: {what}" for sysid, what in sorted(self.autopilot_signing.items())]
-        return [*(lines or ["no autopilot HEARTBEAT heard"]), ours]
-
-    def _signature_accepts(self, msg: Any, now: int) -> bool:
-        """Whether a received packet passes signing; counts and says (once per change) why not."""
-        assert self._verifier is not None and self.signing_clock is not None
-        raw = msg.get_msgbuf()
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        reason = self._verifier.check(raw, sysid, compid, self.signing_clock.peek())
-        if reason is None:
-            self.signed_verified += 1
-            self.signing_clock.observe(signature_fields(raw)[1])
-            state = "verified"
-        elif reason == Verifier.UNSIGNED and not self.require_signed:
-            self.unsigned_accepted += 1
-            state = "unsigned, accepted"
-        else:
-            self.signing_rejected[reason] += 1
-            state = reason
-        self._signing_state(sysid, compid, msg.get_type(), state, now)
-        return reason is None or state == "unsigned, accepted"
-
-    def _signing_state(self, sysid: int, compid: int, what: str, state: str, now: int) -> None:
-        if state == Verifier.BAD_SIGNATURE and what == "bad signature":
-            self.signing_rejected[state] += 1
-        key = (sysid, compid)
-        said = self._sig_state.get(key)
-        if said is None or (said[0] != state and now - said[1] >= 5 * _S):
-            if state != "verified" or said is not None:
-                ok = state in ("verified", "unsigned, accepted")
-                log.log(logging.INFO if ok else logging.WARNING,
-                        "MAVLink signing: %s from system %d component %d (%s)%s", state, sysid, compid,
-                        what, "" if ok else "; dropped and counted")
-            self._sig_state[key] = (state, now)
-            self._sig_state.move_to_end(key)
-            if len(self._sig_state) > 256:
-                self._sig_state.popitem(last=False)
 
     def _periodic(self, now: int) -> None:
         if now >= self._next_heartbeat_ns:
@@ -482,130 +336,6 @@ class MavlinkComponent:
         while len(self._pending_ts) > 8:
             self._pending_ts.popitem(last=False)
         self.send(self._mav.timesync_encode(0, now), now)
-
-    # -- which autopilot -----------------------------------------------------------------------
-    def _say_once(self, sysid: int, key: str, level: int, text: str, *args: object) -> None:
-        if (sysid, key) not in self._said:
-            self._said.add((sysid, key))
-            log.log(level, text, *args)
-
-    def _ignore(self, sysid: int, reason: str, text: str, *args: object) -> None:
-        """A heartbeat not taken as the autopilot's: counted by reason, said once per system."""
-        self.ignored[reason] += 1
-        self._say_once(sysid, reason, logging.INFO, text + " (counted from now on)", *args)
-
-    def _eligible(self, msg: Any, sysid: int, compid: int) -> AutopilotInfo | None:
-        """The heartbeat's sender as a candidate autopilot, or None (counted, said once)."""
-        mav_type, enum = int(msg.type), int(msg.autopilot)
-        if mav_type in (F.MAV_TYPE_GCS, F.MAV_TYPE_ONBOARD_CONTROLLER) or enum == F.MAV_AUTOPILOT_INVALID:
-            return None  # ground stations and companions like us: not worth a line
-        info = AutopilotInfo(sysid, compid, kind_of(enum), enum, mav_type)
-        if compid != F.MAV_COMP_ID_AUTOPILOT1:
-            self._ignore(sysid, "not_component_1", "heartbeat from %s: not component 1, not an autopilot",
-                         info.describe())
-            return None
-        if self._locked_sysid is not None and sysid != self._locked_sysid:
-            why = "[mavlink] system_id" if self.config.system_id is not None else "the verified autopilot"
-            self._ignore(sysid, "other_system", "heartbeat from %s ignored: %s is system %d",
-                         info.describe(), why, self._locked_sysid)
-            return None
-        if self.config.autopilot == "auto" and info.kind == "other":
-            self._ignore(sysid, "not_ardupilot_or_px4",
-                         "heartbeat from %s ignored: MAV_AUTOPILOT %d is neither ArduPilot nor PX4 "
-                         "(set [mavlink] autopilot to send it that encoder's form)", info.describe(), enum)
-            return None
-        if mav_type not in LANDING_TYPES and self.config.system_id is None:
-            self._ignore(sysid, "cannot_land", "heartbeat from %s ignored: a %s does not land on a pad "
-                         "(set [mavlink] system_id to take it all the same)", info.describe(), type_name(mav_type))
-            return None
-        return info
-
-    def _choose(self, now: int) -> None:
-        """Decide which candidate is the autopilot (see the module docstring)."""
-        live = {s: c for s, c in self._candidates.items() if now - c.last_hb_ns <= self.heartbeat_timeout_ns}
-        self._candidates = live
-        ap = self.autopilot
-        verified = [c for c in live.values() if c.verified]
-        if verified and not (self.verified and ap is not None):
-            first = verified[0]
-            if ap is not None and ap.system_id != first.info.system_id:
-                log.warning(
-                    "autopilot switched from %s to %s: it answers our parameter reads and the first did not",
-                    ap.describe(), first.info.describe(),
-                )
-                self._forget()
-            if self.autopilot is None:
-                self._take(first, now, "it answers our parameter reads (the first that did)")
-            self._lock(now)
-            return
-        undecided = len(live) >= 2 and not self.verified
-        if undecided != self.undecided:
-            self.undecided = undecided
-            if undecided:
-                names = ", ".join(c.info.describe() for c in live.values())
-                self.choice = f"undecided: {len(live)} autopilots heartbeat and none has answered yet"
-                log.warning(
-                    "%d autopilots heartbeat (%s): sending nothing until one answers our parameter reads "
-                    "(every vehicle that hears a LANDING_TARGET uses it); set [mavlink] system_id to choose",
-                    len(live), names,
-                )
-            else:
-                log.info("only one autopilot heartbeats now")
-        if ap is not None or len(live) != 1:
-            return
-        (cand,) = live.values()
-        if self.config.system_id is not None:
-            why = f"[mavlink] system_id = {self.config.system_id}"
-        elif self._locked_sysid is not None:
-            why = "the autopilot verified before (it answered our parameter reads)"
-        else:
-            point = "a point-to-point serial port" if self.link.url.kind == "serial" else str(self.link.url)
-            why = f"the only autopilot heartbeat on {point}"
-        self._take(cand, now, why)
-
-    def _take(self, cand: _Candidate, now: int, why: str) -> None:
-        previous = self._previous_sysid
-        if previous is not None and previous != cand.info.system_id:
-            log.warning("the autopilot is now %s (it was system %d)", cand.info.describe(), previous)
-        self.choice = why
-        self.verified = cand.verified
-        self._found(cand.info, now)
-        self.custom_mode = cand.custom_mode
-
-    def _lock(self, now: int) -> None:
-        """The chosen autopilot answered us: lock to its system (and, on udpin, its address)."""
-        ap = self.autopilot
-        if ap is None or (self.verified and self._locked_sysid == ap.system_id):
-            return
-        self.verified = True
-        self.undecided = False
-        if self._locked_sysid is None:
-            self._locked_sysid = ap.system_id
-            log.info("autopilot %s answers our parameter reads: locked to it (%s)", ap.describe(), self.choice)
-        self._candidates = {s: c for s, c in self._candidates.items() if s == ap.system_id}
-        self.link.lock_peer(self._verify_source or self._autopilot_source)
-
-    def _probe(self, now: int) -> None:
-        """While several candidates are undecided, ask each one that has not answered for a
-        parameter (index 0: any autopilot has one); three tries a second apart."""
-        if self.verified or len(self._candidates) < 2:
-            return
-        for cand in self._candidates.values():
-            if cand.verified or cand.probes >= 3 or now < cand.next_probe_ns:
-                continue
-            cand.probes += 1
-            cand.next_probe_ns = now + self.retry_period_ns
-            info = cand.info
-            self.send(self._mav.param_request_read_encode(info.system_id, info.component_id, b"", 0), now)
-
-    def _verified_by(self, sysid: int, compid: int, now: int) -> None:
-        """A PARAM_VALUE from a candidate: it hears us and answers, as the autopilot does."""
-        cand = self._candidates.get(sysid)
-        if cand is None or cand.info.component_id != compid or cand.verified:
-            return
-        cand.verified = True
-        self._verify_source = self._source
-        self._choose(now)
 
     # -- connection life cycle -----------------------------------------------------------------
     def _forget(self) -> None:
@@ -786,47 +516,6 @@ class MavlinkComponent:
                 "vehicle state sample ignored: %s (%d so far: forged, corrupt or beyond what the vehicle "
                 "can do)", h.last_rejection, self.rejected_state,
             )
-
-    def _on_heartbeat(self, msg: Any, sysid: int, compid: int, now: int) -> None:
-        ap = self.autopilot
-        if ap is not None and (sysid, compid) == (ap.system_id, ap.component_id):
-            self._autopilot_seen_at(self._source)
-            self._last_hb_ns = now
-            self.custom_mode = int(msg.custom_mode)
-            cand = self._candidates.get(sysid)
-            if cand is not None:
-                cand.last_hb_ns = now
-            return
-        info = self._eligible(msg, sysid, compid)
-        if info is None:
-            return
-        cand = self._candidates.get(sysid)
-        if cand is None or cand.info != info:
-            if len(self._candidates) >= 16 and cand is None:
-                self._ignore(sysid, "too_many_systems", "heartbeat from %s ignored: 16 candidates already",
-                             info.describe())
-                return
-            verified = cand.verified if cand is not None else False
-            cand = _Candidate(info, now, verified)
-            self._candidates[sysid] = cand
-        cand.last_hb_ns = now
-        cand.custom_mode = int(msg.custom_mode)
-        if ap is not None and ap.system_id != sysid:
-            self.ignored["second_autopilot"] += 1
-            self._say_once(
-                sysid, "second", logging.WARNING,
-                "%s also heartbeats as an autopilot; staying with %s (%s); set [mavlink] system_id to choose",
-                info.describe(), ap.describe(), self.choice,
-            )
-        self._choose(now)
-        if self.autopilot is not None and self.autopilot.system_id == sysid:
-            self._autopilot_seen_at(self._source)
-            self.custom_mode = int(msg.custom_mode)
-
-    def _autopilot_seen_at(self, source: Source) -> None:
-        if source is not None and source != self._autopilot_source:
-            self._autopilot_source = source
-            self.link.prefer_peer(source)
 
     def _on_timesync(self, msg: Any, now: int) -> None:
         tc1, ts1 = int(msg.tc1), int(msg.ts1)
