@@ -24,7 +24,11 @@ from landing_target.config import load_config
 from landing_target.config.model import MavlinkConfig
 from landing_target.errors import ConfigError
 from landing_target.mavlink import dialect as D
+from landing_target.mavlink.encode_ardupilot import encode_ardupilot
+from landing_target.mavlink.encode_px4 import encode_px4
+from landing_target.mavlink.fields import Skip
 from landing_target.mavlink.sender import TargetSender, open_sender
+from landing_target.mavlink.vehicle_state import VehicleState
 from landing_target.model import autopilots
 from landing_target.service.modes import mode_name
 from landing_target.types import FrameResult, TargetObservation
@@ -165,3 +169,39 @@ def test_a_third_dialect_takes_one_module_and_one_registry_line(third_dialect: D
     (lt,) = [m for m in got if m.get_type() == "LANDING_TARGET"]  # type: ignore[attr-defined]
     assert lt.frame == 12 and lt.distance == pytest.approx(4.0) and lt.position_valid == 0  # type: ignore[attr-defined]
     assert "LANDING_TARGET" in types
+
+
+class _Vehicle:
+    """A VehicleView with a fixed answer."""
+
+    def __init__(self, answer: VehicleState | Skip) -> None:
+        self.answer = answer
+        self.asked: list[int] = []
+
+    def state_at_capture(self, t_capture_ns: int) -> VehicleState | Skip:
+        self.asked.append(t_capture_ns)
+        return self.answer
+
+
+def test_the_dialects_send_exactly_what_the_encoders_give() -> None:
+    """The sender now asks the dialect: the fields (hence the bytes) are the encoders' own."""
+    rng = np.random.default_rng(7)
+    ap, px4 = D.get_dialect("ardupilot"), D.get_dialect("px4")
+    for i in range(200):
+        v = rng.normal(0.0, 2.0, 3) + np.array([0.0, 0.0, 4.0])
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        obs = TargetObservation(v, v, v + 0.1, 0.1, -0.1, float(np.linalg.norm(v)), 0.1, 0.1, q, 0.2, (0,))
+        t_us = 1_000_000 + i
+        for pv in (False, True):
+            got = ap.encode(obs, time_usec=t_us, t_capture_ns=t_us * 1000, vehicle=_Vehicle(Skip("unused")),
+                            config=MavlinkConfig(position_valid=pv))
+            assert got == encode_ardupilot(obs, t_us, pv)
+        state = VehicleState(t_us * 1000, rng.normal(0.0, 5.0, 3), q)
+        vehicle = _Vehicle(state)
+        assert px4.encode(obs, time_usec=t_us, t_capture_ns=t_us * 1000 + 7, vehicle=vehicle,
+                          config=MavlinkConfig()) == encode_px4(obs, state, t_us)
+        assert vehicle.asked == [t_us * 1000 + 7]  # the state at the capture instant is asked for
+    for why in ("no_time_sync", "no_vehicle_state"):
+        assert px4.encode(obs, time_usec=1, t_capture_ns=1, vehicle=_Vehicle(Skip(why)),
+                          config=MavlinkConfig()) == Skip(why)
