@@ -13,6 +13,7 @@ The layers, low to high: ``model`` (value types and pure maths) < ``config`` < `
 from __future__ import annotations
 
 import ast
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -39,6 +40,7 @@ ALLOWED: dict[tuple[str, str], frozenset[str]] = {
 }
 
 
+@cache  # both tests read the same files
 def imports(path: Path) -> list[tuple[int, str, tuple[str, ...]]]:
     """(line, module, names) of every absolute import of the project in ``path``."""
     out: list[tuple[int, str, tuple[str, ...]]] = []
