@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from landing_target.camera.calibration import load_calibration
-from landing_target.camera.model import CameraModel
 from landing_target.camera.sources import VideoFileSource, read_gray
 from landing_target.config.model import CameraConfig, Config, DetectorConfig
 from landing_target.corpus import load_reference, scene_ids, scene_of
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.camera import CameraModel
 from landing_target.pipeline import Pipeline
 from landing_target.types import Frame, FrameResult
-from landing_target.vision.board import BoardSpec, MarkerSpec
 
 # A tracked marker matches the full search's when every corner is within this (px).
 MATCH_PX = 0.5

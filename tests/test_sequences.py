@@ -15,10 +15,10 @@ import pytest
 
 from landing_target.config.model import DetectorConfig
 from landing_target.corpus import hand_labels
+from landing_target.model.board import BoardSpec, MarkerSpec
 from landing_target.pipeline import Pipeline
 from landing_target.sequences import MATCH_PX, Sequence, compare_sequence, corpus_sequences, missed_markers
 from landing_target.types import FrameResult, MarkerDetection
-from landing_target.vision.board import BoardSpec, MarkerSpec
 
 VIDEO_FRAMES = 30
 # The target is 0 everywhere. Where the tracked corners of a soft (motion-blurred) marker still

@@ -10,10 +10,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from landing_target.camera.model import CameraModel
-from landing_target.config.model import DetectorConfig, NativeSettings, OpenCvSettings
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
+from landing_target.model.detector import DetectorConfig, NativeSettings, OpenCvSettings
 from landing_target.types import ImageU8, MarkerDetection
-from landing_target.vision.board import BoardSpec
 from landing_target.vision.threads import apply_thread_policy
 
 
@@ -34,7 +34,7 @@ class Detector(Protocol):
 @dataclass(frozen=True)
 class Backend:
     """A detector backend: its own settings dataclass (the field of
-    :class:`~landing_target.config.model.DetectorConfig` named after the backend) and how to
+    :class:`~landing_target.model.detector.DetectorConfig` named after the backend) and how to
     build it. The backend's module is imported only when it is built."""
 
     settings: type
