@@ -2,8 +2,10 @@
 
 For each sequence of ``../shared/corpus/real`` (videos, and every image series in name order;
 see landing_target/sequences.py) and each backend: frames, markers reported by the tracked run
-and by the full-search run, markers the tracked run missed, and the speed ratio (tracked over
-full-search detect+pose wall time; below 1 is faster). Target: 0 missed everywhere.
+and by the full-search run, markers the tracked run missed (``absent``: not reported at all;
+the rest had a corner more than 0.5 px from the full search's), the largest corner gap of a
+board marker both reported, and the speed ratio (tracked over full-search detect+pose CPU
+time, all threads; below 1 is faster). Target: 0 missed everywhere.
 
     nice -n 10 .venv/bin/python benchmarks/bench_sequences.py [--corpus DIR] [--max-frames N]
 """
@@ -31,7 +33,8 @@ def main() -> int:
         print(f"bench_sequences: no corpus at {args.corpus}", file=sys.stderr)
         return 2
     backends = args.backend or ["opencv", "native"]
-    print(f"{'sequence':<34}{'backend':>8}{'frames':>7}{'tracked':>9}{'full':>7}{'missed':>7}{'speed':>7}  paths")
+    print(f"{'sequence':<34}{'backend':>8}{'frames':>7}{'tracked':>9}{'full':>7}{'missed':>7}{'absent':>7}"
+          f"{'gap px':>8}{'speed':>7}  paths")
     total_missed = 0
     for seq in corpus_sequences(args.corpus):
         if args.only not in seq.name:
@@ -40,8 +43,8 @@ def main() -> int:
             r = compare_sequence(seq, replace(DetectorConfig(), backend=backend), args.max_frames)
             total_missed += r.missed
             paths = ", ".join(f"{k} {v}" for k, v in sorted(r.paths.items()))
-            print(f"{seq.name:<34}{backend:>8}{r.frames:>7}{r.found_tracked:>9}{r.found_full:>7}{r.missed:>7}"
-                  f"{r.speed_ratio:>7.2f}  {paths}", flush=True)
+            print(f"{seq.name:<34}{backend:>8}{r.frames:>7}{r.found_tracked:>9}{r.found_full:>7}{r.missed:>7}{r.absent:>7}"
+                  f"{r.worst_gap_px:>8.2f}{r.speed_ratio:>7.2f}  {paths}", flush=True)
             if r.missed:
                 print(f"{'':<34}missed (frame, id): {r.missed_frames[:12]}", flush=True)
     print(f"total missed: {total_missed}")

@@ -122,7 +122,9 @@ class SequenceComparison:
     found_full: int = 0
     missed: int = 0  # full-search markers the tracked run did not report (or not within MATCH_PX)
     missed_frames: list[tuple[int, int]] = field(default_factory=list)  # (frame, marker id)
-    tracked_ns: int = 0  # detect + pose wall time, summed
+    absent: int = 0  # of the missed: not reported at all (the rest: corners beyond MATCH_PX)
+    worst_gap_px: float = 0.0  # the largest corner difference of a reported board marker
+    tracked_ns: int = 0  # detect + pose CPU time (all threads), summed
     full_ns: int = 0
     paths: dict[str, int] = field(default_factory=dict)
 
@@ -147,6 +149,16 @@ def missed_markers(tracked: FrameResult, full: FrameResult, board_ids: frozenset
     return out
 
 
+def _worst_gap(tracked: FrameResult, full: FrameResult, board_ids: frozenset[int]) -> float:
+    """The largest corner difference (px) between a board marker both runs reported."""
+    worst = 0.0
+    for d in full.detections:
+        same = [t for t in tracked.detections if t.marker_id == d.marker_id]
+        if d.marker_id in board_ids and same:
+            worst = max(worst, min(float(np.abs(t.corners_px - d.corners_px).max()) for t in same))
+    return worst
+
+
 def _path(pipe: Pipeline) -> str:
     det = pipe.detector
     path = getattr(det, "last_path", None) or getattr(det, "last_search", None)
@@ -162,11 +174,11 @@ def compare_sequence(seq: Sequence, detector: DetectorConfig, max_frames: int | 
     board_ids = tracked_cfg.board.ids
     out = SequenceComparison(seq.name, detector.backend)
     for frame in seq.frames(max_frames):
-        t0 = time.perf_counter_ns()
+        t0 = time.process_time_ns()
         a = tracked.process(frame)
-        t1 = time.perf_counter_ns()
+        t1 = time.process_time_ns()
         b = full.process(frame)
-        t2 = time.perf_counter_ns()
+        t2 = time.process_time_ns()
         out.tracked_ns += t1 - t0
         out.full_ns += t2 - t1
         path = _path(tracked)
@@ -174,7 +186,10 @@ def compare_sequence(seq: Sequence, detector: DetectorConfig, max_frames: int | 
         out.frames += 1
         out.found_tracked += len(a.detections)
         out.found_full += len(b.detections)
+        reported = {d.marker_id for d in a.detections}
         for marker_id in missed_markers(a, b, board_ids):
             out.missed += 1
+            out.absent += marker_id not in reported
             out.missed_frames.append((frame.seq, marker_id))
+        out.worst_gap_px = max(out.worst_gap_px, _worst_gap(a, b, board_ids))
     return out

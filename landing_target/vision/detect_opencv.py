@@ -33,8 +33,9 @@ from landing_target.model.detector import DetectorConfig
 from landing_target.model.dictionaries import load_dictionary
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
 from landing_target.vision.codebook import build_codebook
-from landing_target.vision.corners import refine_quads
+from landing_target.vision.corners import TRACK_PASSES, refine_settled
 from landing_target.vision.tracking import (
+    MarkerPatterns,
     MarkerScan,
     Region,
     confirm_patterns,
@@ -42,8 +43,6 @@ from landing_target.vision.tracking import (
     marker_patterns,
     markers_within_image,
     predict_quads,
-    settle_quads,
-    settled_where_searches_end,
     within_image,
 )
 
@@ -141,7 +140,7 @@ class OpenCvDetector:
         # Everything a full search would decode: the whole dictionary, at OpenCV's own
         # error correction rate unless the config sets another.
         rate = float(dict(config.opencv.opencv_params).get("errorCorrectionRate", 0.6))
-        self._scan = MarkerScan(build_codebook(self._dictionary, None, rate))
+        self._scan = MarkerScan(build_codebook(self._dictionary, None, rate), max(config.adaptive_window_px))
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
         self.last_path = "full"  # how the last frame was done: "corners", "window" or "full"
 
@@ -222,6 +221,7 @@ class OpenCvDetector:
             or not self._trackable
             or not (cfg.track_roi and cfg.opencv.track_corners and cfg.opencv.corner_refinement == "lines")
             or self._since_full >= cfg.full_search_interval
+            or not any(i in self._board_ids for i in self._prev_ids)
         ):
             return None
         h, w = image.shape[:2]
@@ -244,7 +244,7 @@ class OpenCvDetector:
             if shift is None or shift[2] < TRACK_MIN_CORRELATION:
                 return None
             start = start + (np.array(shift[:2]) - moved)
-        patterns = self._patterns.of(self._prev_ids)
+        patterns = self._patterns_for(self._prev_ids).of(self._prev_ids)
         if patterns is None or not within_image(start, w, h, TRACK_EDGE_MARGIN_PX):
             return None
         side = np.hypot(*(start - start[:, [1, 2, 3, 0]]).transpose(2, 0, 1)).min(axis=1)
@@ -253,7 +253,7 @@ class OpenCvDetector:
         to_ideal, to_pixels = self._maps
         # Every edge must have crossed most of its profiles: an edge that lay partly beyond
         # their reach (a poor prediction) could have been fitted to what it did reach.
-        quads, ok = refine_quads(
+        quads, ok, settled = refine_settled(
             image,
             start,
             self._bits,
@@ -262,24 +262,10 @@ class OpenCvDetector:
             TRACK_MAX_SHIFT_PX,
             TRACK_REACH_PX,
             min_valid_fraction=TRACK_MIN_VALID,
+            passes=TRACK_PASSES,
         )
-        if not ok.all():
-            return None
-        # A marker that moved nearly its profiles' whole reach (shorter than TRACK_REACH_PX on a
-        # small marker) is fitted again from where it landed, and must then hardly move.
-        own_reach = np.clip(0.45 * side / self._bits, 1.0, TRACK_REACH_PX)
-        moved = np.abs(quads - start).max(axis=(1, 2))
-        again = np.flatnonzero(moved > 0.8 * own_reach)
-        if len(again):
-            settled, ok2 = refine_quads(
-                image, quads[again], self._bits, to_ideal, to_pixels, TRACK_SETTLED_PX, TRACK_REACH_PX
-            )
-            if not ok2.all():
-                return None
-            quads[again] = settled
-        # Where every path's common last fit puts them: they must already be there.
-        quads, fit_ok = settled_where_searches_end(image, quads, self._bits, to_ideal, to_pixels)
-        if not fit_ok.all():
+        # Settled: where a search's fit of the same marker ends too (see refine_settled).
+        if not (ok & settled).all():
             return None
         if not within_image(quads, w, h, TRACK_EDGE_MARGIN_PX):
             return None
@@ -295,17 +281,26 @@ class OpenCvDetector:
         )
         return tuple(sorted(found, key=lambda d: d.marker_id))
 
+    def _patterns_for(self, marker_ids: tuple[int, ...]) -> MarkerPatterns:
+        """The printed patterns, ``marker_ids`` among them (a foreign id's drawn when first
+        needed: every marker a search reports is tracked, the board's and foreign ones)."""
+        new = set(marker_ids) - set(self._patterns.ids)
+        if new:
+            self._patterns = marker_patterns(self._dictionary, tuple(sorted(set(self._patterns.ids) | new)))
+        return self._patterns
+
     def _fewer_than_before(self, ids: list[int], width_px: int, height_px: int) -> bool:
         """Whether a search found fewer board markers than last frame did well inside the image."""
         prev = self._prev
         if prev is None:
             return False
         inside = markers_within_image(prev, width_px, height_px, TRACK_EDGE_MARGIN_PX)
-        found = {i for i in ids if i in self._board_ids}
+        found = set(ids)
         return any(ok and i not in found for i, ok in zip(self._prev_ids, inside.tolist(), strict=True))
 
     def _remember(self, board: list[MarkerDetection], unfitted: set[int] | None = None) -> None:
-        """Keep this frame's board markers, ordered so that those also seen last frame come
+        """Keep this frame's markers (the board's and foreign ones: a full search reports
+        both, so the tracked paths must too), ordered so that those also seen last frame come
         first, paired with their corners then (what :func:`predict_quads` needs).
 
         ``unfitted`` are markers the search kept at their contour corners (the edge fit failed
@@ -356,7 +351,7 @@ class OpenCvDetector:
                 self._scan.searched(image, out, scheduled=True)
                 self.last_path = "full"
                 self._since_full = 0
-                self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
+                self._remember(list(out), unfitted)
                 return out
             path = "window"
             if unfitted and (window[4] > 1 or window[5]):
@@ -365,16 +360,22 @@ class OpenCvDetector:
                 # full resolution in the same region, as a full search would find them.
                 out, unfitted = self._as_full_search(image, out, unfitted, window)
                 path = "window+all"
-        if self._scan.unreported(image, out):
-            # The scan read markers no path reported: search where it read them, as a full
-            # search would (full resolution, every configured threshold window), and add what
-            # that finds.
-            out, unfitted = self._patches(image, out, unfitted)
+        scanned = self._scan.unreported(image, out)
+        lost = self._lost(out, w, h)
+        if scanned or lost:
+            # The scan read markers no path reported, or markers reported last frame are not
+            # reported now though still in view: search where they are, as a full search would
+            # (full resolution, every configured threshold window), and add what that finds.
+            boxes = [
+                (x, y, reach)
+                for (_, x, y, _side), reach in zip(self._scan.last_found, self._scan.last_found_reach, strict=True)
+            ]
+            out, unfitted = self._patches(image, out, unfitted, boxes + lost)
             self._scan.searched_patches(out)
             path += "+patch"
         self.last_path = path
         self._since_full += 1
-        self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
+        self._remember(list(out), unfitted)
         return out
 
     def _as_full_search(
@@ -395,19 +396,43 @@ class OpenCvDetector:
                 unfitted = (unfitted - {d.marker_id}) | ({d.marker_id} & again_unfitted)
         return tuple(found[i] for i in sorted(found)), unfitted
 
+    def _lost(
+        self, out: tuple[MarkerDetection, ...], width_px: int, height_px: int
+    ) -> list[tuple[float, float, float]]:
+        """Where (centre x, y and half the larger side of the bounding box, px) the markers
+        reported last frame are predicted now, for each that no path reports this frame and
+        that is predicted wholly inside the image: a search there must say whether it is gone."""
+        prev = self._prev
+        if prev is None:
+            return []
+        have = {d.marker_id for d in out}
+        now = predict_quads(prev, self._before)
+        inside = markers_within_image(now, width_px, height_px, TRACK_EDGE_MARGIN_PX)
+        lost = []
+        for i, q, ok in zip(self._prev_ids, now, inside.tolist(), strict=True):
+            if ok and i not in have:
+                c = q.mean(axis=0)
+                lost.append((float(c[0]), float(c[1]), float((q.max(axis=0) - q.min(axis=0)).max()) / 2.0))
+        return lost
+
     def _patches(
-        self, image: ImageU8, out: tuple[MarkerDetection, ...], unfitted: set[int]
+        self,
+        image: ImageU8,
+        out: tuple[MarkerDetection, ...],
+        unfitted: set[int],
+        where: list[tuple[float, float, float]],
     ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
         """``out`` with what a full-resolution search with every configured threshold window
-        finds about each marker the scan read and no path reported (see MarkerScan.last_found):
-        a square of PATCH_SIDES of its side about it, plus room for the largest threshold
+        finds about each place in ``where`` (centre x, y and half the larger side of the
+        marker's bounding box, px: what the scan read and no path reported, a marker lost
+        since last frame): a square of PATCH_SIDES of that about it, plus room for the largest threshold
         window, so that thresholds and contours there are a full search's."""
         h, w = image.shape[:2]
         have = {d.marker_id for d in out}
         found = dict((d.marker_id, d) for d in out)
         margin = max(self._config.adaptive_window_px) + PATCH_MARGIN_PX
         boxes = []
-        for (_, x, y, _side), reach in zip(self._scan.last_found, self._scan.last_found_reach, strict=True):
+        for x, y, reach in where:
             r = PATCH_SIDES * reach + margin
             boxes.append((max(int(x - r), 0), max(int(y - r), 0), min(int(x + r) + 1, w), min(int(y + r) + 1, h)))
         for x0, y0, x1, y1 in _merged(boxes):
@@ -447,25 +472,24 @@ class OpenCvDetector:
             # a refinement that moves a corner further than max_refine_shift_px has locked onto
             # something else (blur, a neighbour, glare) and the contour corner is kept. From a
             # downscaled search the corners are up to ``dec`` px off: the profiles reach further.
-            refined, fitted = refine_quads(
+            limit = self._config.opencv.max_refine_shift_px
+            refined, fitted, _ = refine_settled(
                 image,
                 start,
                 self._bits,
                 to_ideal,
                 to_pixels,
-                max_shift_px=self._config.opencv.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec,
+                max_shift_px=limit if dec == 1 else 1.0 + 2.0 * dec,
                 max_reach_px=max(3.0, 1.5 * dec),
             )
-            # The common last fit: whichever path found a marker, it ends where the
-            # edges are (see tracking.settle_quads).
-            max_shift = self._config.opencv.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec
-            first = refined[fitted].copy()
-            settled, ok, _ = settle_quads(image, refined[fitted], self._bits, to_ideal, to_pixels)
-            # No further from the contour than the first fit went: the contour is the check.
-            ok &= np.linalg.norm(settled - start[fitted], axis=2).max(axis=1) <= np.minimum(
-                max_shift, np.linalg.norm(first - start[fitted], axis=2).max(axis=1) + 1e-9
-            )
-            refined[np.flatnonzero(fitted)[ok]] = settled[ok]
+            if dec > 1:
+                # A downscaled contour's corner is within about the decimation of the
+                # full-resolution one. A fit that moved further than a full search's limit
+                # plus that would have been refused there (its contour corner kept): so it is
+                # here too, and the window is searched again at full resolution for it.
+                far = fitted & (np.abs(refined - start).max(axis=(1, 2)) > limit + dec)
+                refined[far] = start[far]
+                fitted &= ~far
             quads = list(refined)
             unfitted = {i for i, ok in zip(ids, fitted.tolist(), strict=True) if not ok}
         else:

@@ -62,6 +62,13 @@ class MarkerPatterns:
     def cells(self) -> int:
         return int(self.white.shape[1])
 
+    def white_of(self, marker_ids: tuple[int, ...]) -> BoolArray:
+        """The patterns of ``marker_ids``, every one of which must be known."""
+        found = self.of(marker_ids)
+        if found is None:
+            raise KeyError(f"no pattern for some of {marker_ids}")
+        return found
+
     def of(self, marker_ids: tuple[int, ...]) -> BoolArray | None:
         """The patterns of ``marker_ids`` in that order, None if one is not a board marker."""
         try:
@@ -345,6 +352,10 @@ class MarkerScan:
     """
 
     book: Codebook
+    # The largest threshold window (full-resolution px) of a full search, also scanned with
+    # (0: only the smallest marker's). The native backend's search thresholds with windows
+    # sized to its markers, so its scan keeps to one.
+    large_window_px: int = 0
     # Whether a full search has seen markers touching at their corners (a chessboard-like
     # layout): only then are dark blobs thinned apart, which costs about a third of the scan.
     touching: bool = False
@@ -518,12 +529,19 @@ class MarkerScan:
                 regions.append((x * tile, y * tile, min((x + cw) * tile, sw), min((y + ch) * tile, sh)))
         self._scanned = tiles
         side = SCAN_MIN_SIDE_PX / factor
-        window = threshold_window_px(side, self.book.cells)
+        # The window for the smallest marker, and where markers touch (a chessboard-like
+        # layout) also the largest a full search uses (decimated): with only a small window a
+        # chessboard's touching squares break up into parts that are no quads (6 of the 18
+        # markers of aruco1_chessboard read, against 18 with both).
+        windows = {threshold_window_px(side, self.book.cells)}
+        if self.large_window_px and self.touching:
+            windows.add(max(3, (self.large_window_px // factor) | 1))
         known = np.stack([d.corners_px for d in reported]) if reported else np.zeros((0, 4, 2))
         candidates: list[FloatArray] = [np.zeros((0, 4, 2))]
         for x0, y0, x1, y1 in regions:
             crop = small[y0:y1, x0:x1]
-            candidates.extend(self._quads_in(crop, (x0, y0), side, float(max(sh, sw)), window, known, factor))
+            for window in sorted(windows):
+                candidates.extend(self._quads_in(crop, (x0, y0), side, float(max(sh, sw)), window, known, factor))
         quads = np.concatenate(candidates)
         if len(quads) == 0:
             return np.zeros(0, dtype=np.int64), quads
