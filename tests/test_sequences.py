@@ -23,15 +23,15 @@ from landing_target.types import FrameResult, MarkerDetection
 VIDEO_FRAMES = 30
 # The target is 0 everywhere; these are the counts measured on these frames, the bound, so that
 # they can only go down. What is left is corners, not markers: on soft (blurred) markers one
-# edge-fit pass lands short of the edge by an amount that depends on where it started, and the
-# full search's single pass starts from OpenCV's contour where a tracked one starts from a
-# prediction (README, "How a frame is detected").
+# edge-fit pass lands short of the edge by an amount that depends on where it started (the
+# full search's starts from OpenCV's contour, a tracked one's from a prediction), and the
+# search's fit may walk only 1.0 px from the contour (README, "How a frame is detected").
 KNOWN_MISSES = {
     ("duckie_tag36h11_multiple", "opencv"): 1,
     ("swat_tag36h11_clipboard", "opencv"): 2,
-    ("swat_tag36h11_mapping", "opencv"): 5,
+    ("swat_tag36h11_mapping", "opencv"): 3,
     ("aruco1_single_6markers_original", "opencv"): 46,
-    ("dc_charuco_5x5_4x4_50_dark", "opencv"): 18,
+    ("dc_charuco_5x5_4x4_50_dark", "opencv"): 5,
     ("duckie_tag36h11_multiple", "native"): 1,
     ("swat_tag36h11_mapping", "native"): 2,
     ("aruco1_chessboard_original", "native"): 7,

@@ -54,6 +54,13 @@ _REFINE = {
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
 MAX_DECIMATION = 4
+# A full-resolution search's edge fit: up to SEARCH_PASSES passes (see corners.refine_settled),
+# the later ones only while the corners stay within SEARCH_WALK_PX of the contour (none if
+# the first pass went further). Measured: let further, the corners of soft markers walk
+# beyond 1.5 px of OpenCV's own (tests/test_corpus.py's limit); within it, more of them
+# settle, so that a tracked fit, which must settle, ends where the search's does.
+SEARCH_PASSES = 3
+SEARCH_WALK_PX = 1.0
 # Tracked corners: profiles reach this far across each predicted edge, so a prediction may be
 # off by up to TRACK_MAX_SHIFT_PX (a few pixels of unexpected motion at 30 fps)...
 TRACK_REACH_PX = 3.0
@@ -481,6 +488,8 @@ class OpenCvDetector:
                 to_pixels,
                 max_shift_px=limit if dec == 1 else 1.0 + 2.0 * dec,
                 max_reach_px=max(3.0, 1.5 * dec),
+                passes=SEARCH_PASSES,
+                walk_max_px=SEARCH_WALK_PX if dec == 1 else None,
             )
             if dec > 1:
                 # A downscaled contour's corner is within about the decimation of the
