@@ -5,6 +5,14 @@ OpenCV runs parts of a detection (``ArucoDetector``'s thresholding windows and c
 stages, ``remap``, ``resize``) on a worker pool of its own, process-wide. Building a detector
 applies the configured size, so the daemon, replay, the simulator and the benchmark all run
 under the same policy.
+
+Why 2 on a 4-core Raspberry Pi 4: the daemon's own threads (the camera's decode, the pipeline,
+the sender) need a core or two of their own, and a worker pool of two speeds up the frames
+that are searched (the thresholding windows run in parallel) at the same total CPU time. On
+the development machine (2 cores, shared, load about 15), ``landing-target bench --threads 1``
+against ``--threads 2`` on the same rendered 1280x720 descent, run side by side: CPU time per
+frame 7.59 against 7.48 ms, median detect+pose wall time 34.4 against 23.1 ms. Not measured on
+a Pi: there, ``bench --threads N`` prints both figures for any N.
 """
 
 from __future__ import annotations
