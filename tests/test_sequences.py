@@ -27,10 +27,9 @@ VIDEO_FRAMES = 30
 # full search's starts from OpenCV's contour, a tracked one's from a prediction), and the
 # search's fit may walk only 1.0 px from the contour (README, "How a frame is detected").
 KNOWN_MISSES = {
-    ("duckie_tag36h11_multiple", "opencv"): 1,
     ("swat_tag36h11_clipboard", "opencv"): 2,
     ("swat_tag36h11_mapping", "opencv"): 3,
-    ("aruco1_single_6markers_original", "opencv"): 46,
+    ("aruco1_single_6markers_original", "opencv"): 36,
     ("dc_charuco_5x5_4x4_50_dark", "opencv"): 5,
     ("duckie_tag36h11_multiple", "native"): 1,
     ("swat_tag36h11_mapping", "native"): 2,

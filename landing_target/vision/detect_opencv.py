@@ -185,6 +185,12 @@ class OpenCvDetector:
         y0 = max(int(lo[1] - margin[1]), 0)
         x1 = min(int(hi[0] + margin[0]) + 1, w)
         y1 = min(int(hi[1] + margin[1]) + 1, h)
+        if not self._trackable:
+            # Last frame's search kept some markers at their contour corners (their edge fit
+            # moved too far): a downscaled or single-window search would find other contours,
+            # whose fit could be kept, and the corners would not be a full search's. This
+            # region is searched as a full search would search it.
+            return x0, y0, x1, y1, 1, 0
         dec = 1
         if cfg.decimate:
             # Scaled so the median marker stays large enough. Smaller ones may be missed in such
