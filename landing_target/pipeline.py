@@ -20,7 +20,7 @@ from landing_target.config.model import Config
 from landing_target.errors import FrameSizeError
 from landing_target.frame_time import is_gap
 from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
-from landing_target.vision import pose_filter
+from landing_target.vision import pose_filter, pose_rolling
 from landing_target.vision.detect import Detector, make_detector
 from landing_target.vision.geometry import observe
 from landing_target.vision.pose import PosePrior, estimate_pose
@@ -37,6 +37,7 @@ class Pipeline:
         self._detector_given = detector
         self._detector: Detector | None = detector
         self._prior: PosePrior | None = None
+        self._motion: pose_rolling.BoardMotion | None = None  # between the last two poses
         self._track: pose_filter.FilterState | None = None
         self._filter_params = pose_filter.FilterParams(max_coast_s=max(config.pose.max_prior_age_s, 1e-3))
         self._last_t_ns: int | None = None
@@ -69,6 +70,7 @@ class Pipeline:
     def reset(self) -> None:
         """Forget the previous pose, the filter's track and the detector's tracking."""
         self._prior = None
+        self._motion = None
         self._track = None
         if self._detector is not None:
             self._detector.reset()
@@ -101,7 +103,11 @@ class Pipeline:
         prior = self._prior
         if prior is not None and frame.t_capture_ns - prior.t_capture_ns > self._config.pose.max_prior_age_s * 1e9:
             prior = None
-        outcome = estimate_pose(on_board, self._config.board, camera, self._config.pose, prior)
+        rolling = None
+        if self._config.camera.readout_ms > 0:
+            motion = self._motion if prior is not None else None
+            rolling = pose_rolling.RollingShutter(frame.height_px, self._config.camera.readout_ms / 1e3, motion)
+        outcome = estimate_pose(on_board, self._config.board, camera, self._config.pose, prior, rolling)
         target = None
         filter_event = "off"
         if outcome.pose is not None:
@@ -109,6 +115,11 @@ class Pipeline:
             if self._config.pose.filter:
                 sent, filter_event = self._filtered(outcome.pose, frame.t_capture_ns)
             target = observe(sent, self._config.board, self._config.camera.mount)
+            if rolling is not None and prior is not None:
+                p = outcome.pose
+                self._motion = pose_rolling.motion_between(
+                    prior.rvec, prior.tvec_m, prior.t_capture_ns, p.rvec, p.tvec_m, frame.t_capture_ns
+                )
             self._prior = PosePrior(outcome.pose.rvec, outcome.pose.tvec_m, frame.t_capture_ns)
         t2 = time.perf_counter_ns()
         return FrameResult(

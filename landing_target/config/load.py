@@ -99,6 +99,9 @@ def _camera(t: Table) -> CameraConfig:
     source = t.str("source", None)
     fps = t.float("fps", None, 0.0, 1000.0, min_exclusive=True)
     loop = t.bool("loop", False)
+    readout_ms = t.float("readout_ms", 0.0, 0.0, 100.0)
+    if fps is not None and readout_ms > 1000.0 / fps:
+        raise t.error("readout_ms", f"{readout_ms:g} ms is longer than the frame period at fps = {fps:g}")
     c = t.table("capture")
     fourcc = c.str("fourcc", None)
     if fourcc is not None and (len(fourcc) != 4 or not fourcc.isascii()):
@@ -113,7 +116,7 @@ def _camera(t: Table) -> CameraConfig:
     c.finish()
     exposure = _exposure(t.table("exposure"), fps, capture)
     t.finish()
-    camera = CameraConfig(calib_path, model, scale, mount, source, fps, loop, capture, exposure)
+    camera = CameraConfig(calib_path, model, scale, mount, source, fps, loop, capture, exposure, readout_ms)
     # What each source kind can take is the camera layer's to say (imported here, as it builds
     # on this package's model): an exposure key the configured camera has no control for.
     from landing_target.camera.live.registry import validate_source

@@ -84,7 +84,12 @@ class ExposureConfig:
 class CameraConfig:
     """``source`` is a V4L2 device ("/dev/video0" or an index), a GStreamer pipeline (it holds
     " ! " or starts with "gst:"), "picamera2", or a recording, video file or image folder
-    (played as a live camera at its recorded rate, or at ``fps``; ``loop`` restarts it)."""
+    (played as a live camera at its recorded rate, or at ``fps``; ``loop`` restarts it).
+
+    ``readout_ms`` is the sensor's rolling-shutter readout for the frame size in use, first row
+    to last (0: a global shutter). With it the pose models each corner at its own row's instant
+    (:mod:`landing_target.vision.pose_rolling`) and a frame's board is stamped at its own rows'
+    exposure (:mod:`landing_target.frame_time`)."""
 
     calibration_file: Path
     model: CameraModel
@@ -95,6 +100,7 @@ class CameraConfig:
     loop: bool = False
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     exposure: ExposureConfig = field(default_factory=ExposureConfig)
+    readout_ms: float = 0.0
 
 
 NativeRefinement = Literal["lines", "subpix", "none"]

@@ -32,6 +32,7 @@ import numpy.typing as npt
 from landing_target.camera.model import CameraModel, undistort_to_normalized
 from landing_target.config.model import PoseConfig
 from landing_target.types import BoardPose, FloatArray, MarkerDetection, PoseSolution
+from landing_target.vision import pose_rolling
 from landing_target.vision.board import BoardSpec
 
 _NO_DIST = np.zeros(5)
@@ -232,8 +233,12 @@ def estimate_pose(
     camera: CameraModel,
     config: PoseConfig,
     prior: PosePrior | None = None,
+    rolling: pose_rolling.RollingShutter | None = None,
 ) -> PoseOutcome:
-    """Pose of the board from the detections of its markers (foreign ids already removed)."""
+    """Pose of the board from the detections of its markers (foreign ids already removed).
+
+    With ``rolling`` (a rolling-shutter sensor), each corner is taken at its own row's instant
+    and the pose is the board's at the frame's stamp (:mod:`.pose_rolling`)."""
     used = [(d, board.marker(d.marker_id)) for d in detections]
     pairs = [(d, m) for d, m in used if m is not None]
     if not pairs:
@@ -249,6 +254,14 @@ def estimate_pose(
         best, alt, ratio = _single_marker(d, m.size_m, m.center_m, img, k, config, prior)
         gate_rms_px = best.reproj_rms_px
         method = "ippe_square"
+        if rolling is not None and rolling.prior is not None:
+            # One marker cannot tell a shear from a tilt: only a known motion is modelled.
+            rs = pose_rolling.fit(board.corners_by_id_m[m.marker_id], img, corners[:, 1], rolling.height_px,
+                                  rolling.readout_s, k, best.rvec, best.tvec_m, rolling.prior, reweight=False)
+            if rs is not None:
+                best = PoseSolution(rs.rvec, rs.tvec_m, rs.rms_px, best.cov_tvec_m2)
+                gate_rms_px = rs.gate_rms_px
+                method = "ippe_square+rs"
     else:
         by_id = board.corners_by_id_m
         obj = np.concatenate([by_id[m.marker_id] for _, m in pairs])
@@ -265,7 +278,23 @@ def estimate_pose(
         # it for accuracy (a down-weighted marker's residual grows), so with every marker kept
         # the gate is judged on the least-squares fit's RMS.
         gate_rms_px = _rms(obj, img, rvec, tvec, k)
-        if config.reweight_markers:
+        rs = None
+        if rolling is not None:
+            rs = pose_rolling.fit(obj, img, corners[:, 1], rolling.height_px, rolling.readout_s, k, rvec, tvec,
+                                  rolling.prior, reweight=config.reweight_markers)
+        if rs is not None:
+            # The rolling-shutter model replaces the rigid one, gate included (its own residual).
+            rvec, tvec, cov, keep = rs.rvec, rs.tvec_m, rs.cov_tvec_m2, rs.keep
+            gate_rms_px = rs.gate_rms_px
+            if not keep.all():
+                drop = {pairs[i][0].marker_id for i in np.flatnonzero(~keep)}
+                pairs = [p for p in pairs if p[0].marker_id not in drop]
+                ids = tuple(d.marker_id for d, _ in pairs)
+                sel = np.repeat(keep, 4)
+                obj, img, corners = obj[sel], img[sel], corners[sel]
+            method = "sqpnp+rs"
+            best = PoseSolution(rvec, tvec, rs.rms_px, cov)
+        elif config.reweight_markers:
             rvec, tvec, keep, cov = reweighted_fit(obj, img, k, rvec, tvec)
             if not keep.all():
                 drop = {pairs[i][0].marker_id for i in np.flatnonzero(~keep)}
@@ -276,8 +305,9 @@ def estimate_pose(
                 corners = corners[sel]
                 gate_rms_px = float("inf")  # other markers now: judged on this fit alone
             method = "sqpnp+irls"
-        best = PoseSolution(rvec, tvec, _rms(obj, img, rvec, tvec, k), cov)
-        gate_rms_px = min(gate_rms_px, best.reproj_rms_px)
+        if rs is None:
+            best = PoseSolution(rvec, tvec, _rms(obj, img, rvec, tvec, k), cov)
+            gate_rms_px = min(gate_rms_px, best.reproj_rms_px)
         alt, ratio = None, 0.0
     if not (np.all(np.isfinite(best.rvec)) and np.all(np.isfinite(best.tvec_m))):
         return PoseOutcome(None, "non-finite pose")
