@@ -11,7 +11,8 @@ On each: frames with a pose among the eligible frames (a marker of >= 20 px full
 median and p95 position error / range over them, for
 
 * ours: the project's :class:`Pipeline` as the daemon runs it, frame after frame, one pipeline
-  per descent (its tracking carries across frames);
+  per descent (its tracking carries across frames), with ``[camera] readout_ms`` set to the
+  row's readout (the rolling-shutter pose; ``--rigid`` leaves it at 0);
 * baseline: ``cv2.aruco.ArucoDetector`` with default parameters + ``cv2.solvePnP`` (SQPNP) over
   every detected board corner, frame by frame.
 
@@ -119,7 +120,8 @@ def baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_n
     return FrameResult(seq, t_ns, tuple(found), on, foreign, pose, None, None, StageTimes())
 
 
-def measure(config: Config, effects: CameraEffects, seeds: int, frames: int, work: Path, tag: str) -> tuple:
+def measure(config: Config, effects: CameraEffects, seeds: int, frames: int, work: Path, tag: str,
+            rigid: bool = False) -> tuple:
     ours: list[FrameResult] = []
     theirs: list[FrameResult] = []
     truth_all = {}
@@ -131,7 +133,10 @@ def measure(config: Config, effects: CameraEffects, seeds: int, frames: int, wor
                            look=Appearance(noise_sigma=2.0, blur_sigma_px=0.6), effects=effects)
         write_descent(config, spec, rec, supersample=1)
         truth = read_truth(rec)
-        pipe = Pipeline(config)  # one per descent, as the daemon runs one flight
+        # One per descent, as the daemon runs one flight, told its sensor's readout
+        # ([camera] readout_ms, as a user who read the datasheet would; --rigid: not told).
+        told = 0.0 if rigid else effects.readout_ms
+        pipe = Pipeline(replace(config, camera=replace(config.camera, readout_ms=told)))
         for frame in RecordingSource(rec):
             r = pipe.process(frame)
             b = baseline_frame(det, config, frame.image, frame.seq, frame.t_capture_ns)
@@ -189,6 +194,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=75, help="frames per descent (15 fps)")
     ap.add_argument("--png", type=Path, default=Path("degradation.png"))
     ap.add_argument("--only", default="", help="comma-separated effects to run (default: all)")
+    ap.add_argument("--rigid", action="store_true",
+                    help="ours without [camera] readout_ms (a rigid board, as before issue 13 item 3)")
     args = ap.parse_args()
     config = load_config(CONFIG)
     plan: list[tuple[str, str, CameraEffects]] = [("clean", "", CLEAN)]
@@ -206,7 +213,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, lvl, fx) in enumerate(plan):
             t0 = time.perf_counter()
-            o, b = measure(config, fx, args.seeds, args.frames, Path(tmp), f"r{i}")
+            o, b = measure(config, fx, args.seeds, args.frames, Path(tmp), f"r{i}", args.rigid)
             row = Row(name, lvl, o.eligible, o.eligible_with_pose, b.eligible_with_pose,
                       o.median_error_pct, o.p95_error_pct, b.median_error_pct, b.p95_error_pct)
             rows.append(row)

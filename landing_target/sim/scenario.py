@@ -15,7 +15,9 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [pad]        velocity_ne_m_s = [0, 0]  # a slowly moving pad
     [camera]     fps, latency_ms, exposure_ms, processing_ms, supersample, mount_yaw_deg,
                  brightness, brightness_jitter, noise_sigma, blur_sigma_px, gradient,
-                 occlusion, occlusion_is_shadow
+                 occlusion, occlusion_is_shadow,
+                 daemon_readout_ms  # the daemon's [camera] readout_ms (default: the sensor's,
+                                    # camera_effects.readout_ms, unless the daemon config sets it)
     [camera_effects]  preset = "camera_module_3" | "usb_mjpeg", then any field of
                  landing_target.synth.effects.CameraEffects overriding it: readout_ms,
                  exposure_ms, gain, auto_exposure, ae_*, electrons_per_dn, read_noise_e,
@@ -165,7 +167,13 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         occlusion_is_shadow=c.bool("occlusion_is_shadow", True),
     )
     jitter = c.float("brightness_jitter", 0.05, 0.0, 0.5)
+    daemon_readout = c.float("daemon_readout_ms", None, 0.0, 100.0)
     c.finish()
+    if daemon_readout is None and effects is not None and config.camera.readout_ms == 0.0:
+        # The daemon is told its sensor's readout, as a user who read the datasheet would.
+        daemon_readout = effects.readout_ms
+    if daemon_readout is not None:
+        config = replace(config, camera=replace(config.camera, readout_ms=daemon_readout))
     if effects is not None:
         exposure = effects.exposure_ms / 1000.0
     camera = CameraSimParams(fps, latency, exposure, supersample, look, jitter, effects)
