@@ -18,7 +18,7 @@ from dataclasses import replace
 from landing_target.camera.model import CameraModel
 from landing_target.config.model import Config
 from landing_target.errors import FrameSizeError
-from landing_target.frame_time import is_gap
+from landing_target.frame_time import exposure_instant_ns, is_gap
 from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
 from landing_target.vision import pose_filter, pose_rolling
 from landing_target.vision.detect import Detector, make_detector
@@ -110,7 +110,14 @@ class Pipeline:
         outcome = estimate_pose(on_board, self._config.board, camera, self._config.pose, prior, rolling)
         target = None
         filter_event = "off"
+        t_exposure_ns = None
         if outcome.pose is not None:
+            t_exposure_ns = frame.t_capture_ns
+            if rolling is not None and not outcome.pose.method.endswith("+rs"):
+                # A rigid fit of a rolling-shutter frame describes the board when its rows were read.
+                rows = [c[1] for d in on_board if d.marker_id in outcome.pose.marker_ids for c in d.corners_px]
+                t_exposure_ns = exposure_instant_ns(frame.t_capture_ns, rows, frame.height_px,
+                                                    self._config.camera.readout_ms)
             sent = outcome.pose
             if self._config.pose.filter:
                 sent, filter_event = self._filtered(outcome.pose, frame.t_capture_ns)
@@ -133,6 +140,7 @@ class Pipeline:
             rejected_reason=outcome.reason if on_board else None,
             times=StageTimes(decode_ns=decode_ns, detect_ns=t1 - t0, pose_ns=t2 - t1),
             pose_filter=filter_event,
+            t_exposure_ns=t_exposure_ns,
         )
 
 

@@ -161,6 +161,10 @@ class FrameResult:
     target's too). ``pose`` is the pose step's measurement; ``target`` is built from the pose
     filter's landing point when the filter is on. ``pose_filter`` says what the filter did:
     "off", "start", "update", "reset_jump", "reset_drift", "reset_stale" or "rejected".
+    ``t_exposure_ns`` is the instant the pose and target describe, on the same clock: the
+    frame's stamp, except for a board fitted as rigid through a rolling shutter, which was seen
+    at its own rows' exposure (:func:`landing_target.frame_time.exposure_instant_ns`); None
+    when there is no pose.
     """
 
     frame_seq: int
@@ -173,3 +177,9 @@ class FrameResult:
     rejected_reason: str | None
     times: StageTimes = field(default_factory=StageTimes)
     pose_filter: str = "off"
+    t_exposure_ns: int | None = None
+
+    @property
+    def observed_ns(self) -> int:
+        """The instant the target describes (``t_exposure_ns``, else the capture time)."""
+        return self.t_capture_ns if self.t_exposure_ns is None else self.t_exposure_ns

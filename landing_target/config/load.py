@@ -334,6 +334,7 @@ def _mavlink(t: Table) -> MavlinkConfig:
         position_valid=t.bool("position_valid", False),
         heartbeat_rate_hz=t.float("heartbeat_rate_hz", 1.0, 0.1, 10.0),
         state_rate_hz=t.float("state_rate_hz", 50.0, 1.0, 200.0),
+        attitude_compensation=t.bool("attitude_compensation", False),
         signing_key_file=t.path("signing_key_file", None, must_exist=False),
         signing_link_id=t.int("signing_link_id", 0, 0, 255),
         require_signed_incoming=t.bool("require_signed_incoming") if t.has("require_signed_incoming") else None,

@@ -225,6 +225,10 @@ class MavlinkConfig:
       position form (it needs it).
     * ``heartbeat_rate_hz``: our HEARTBEAT rate (1 Hz is what the MAVLink spec asks for).
     * ``state_rate_hz``: the rate asked for LOCAL_POSITION_NED and ATTITUDE_QUATERNION (PX4).
+    * ``attitude_compensation``: ArduPilot only. Re-express each line of sight in the body axes
+      of the instant ArduPilot pairs it with (arrival - PLND_LAG) from the attitude at the
+      board's exposure (:mod:`landing_target.attitude_comp`); the state streams are then asked
+      of ArduPilot too. Without the stream or PLND_LAG a message goes uncompensated.
     * ``signing_key_file``: MAVLink 2 signing (:mod:`landing_target.mavlink.signing_key`): every
       message sent is signed with this key, link id ``signing_link_id``. The file is checked at
       load (owner, mode 0600, form) but the key itself is read by the component, never kept here.
@@ -243,6 +247,7 @@ class MavlinkConfig:
     position_valid: bool = False
     heartbeat_rate_hz: float = 1.0
     state_rate_hz: float = 50.0
+    attitude_compensation: bool = False
     signing_key_file: Path | None = None
     signing_link_id: int = 0
     require_signed_incoming: bool | None = None

@@ -613,7 +613,8 @@ class MavlinkComponent:
         self._last_hb_ns = now
         self._next_timesync_ns = now
         kind = self.encoder_kind
-        self._stream_requests_left = 5 if kind == "px4" else 0
+        wants_state = kind == "px4" or self.config.attitude_compensation  # (ArduPilot: for attitude_comp)
+        self._stream_requests_left = 5 if wants_state else 0
         self._next_stream_ns = now
         self.params.clear()
         self._param_requests = 0

@@ -32,6 +32,7 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import cast
 
+from landing_target import attitude_comp
 from landing_target.clock import Clock, SystemClock
 from landing_target.config.model import AutopilotChoice, MavlinkConfig
 from landing_target.errors import ConfigError
@@ -43,7 +44,7 @@ from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
 from landing_target.mavlink.url import UrlError, parse_url
-from landing_target.types import FrameResult
+from landing_target.types import FrameResult, TargetObservation
 
 log = logging.getLogger(__name__)
 
@@ -107,6 +108,8 @@ class TargetSender:
         self._dropped: Counter[str] = Counter()
         self.submitted = 0
         self.sent = 0
+        self.compensated = 0  # attitude_compensation: messages compensated / sent as measured
+        self.uncompensated = 0
         self._added_ns: deque[int] = deque(maxlen=latency_window)
         self._age_ns: deque[int] = deque(maxlen=latency_window)
         self._lag_checked = False
@@ -143,7 +146,7 @@ class TargetSender:
         age = frame_age_ns(result.t_capture_ns, now)
         if too_old(result.t_capture_ns, now, self.config.max_frame_age_ms):
             return self._drop("stale", f"{age / 1e6:.0f} ms old > {self.config.max_frame_age_ms:g} ms")
-        time_usec = result.t_capture_ns // 1000
+        time_usec = result.observed_ns // 1000  # the board's exposure (frame_time), PX4's time_usec
         if time_usec <= self._last_time_usec:
             return self._drop("non_increasing_time", f"time_usec {time_usec} <= {self._last_time_usec}")
         kind = self.component.encoder_kind
@@ -151,9 +154,11 @@ class TargetSender:
             return self._drop("no_autopilot")
         fields: LandingTargetFields | Skip
         if kind == "ardupilot":
+            if self.config.attitude_compensation:
+                target = self._compensated(target, result.observed_ns, now)
             fields = encode_ardupilot(target, time_usec, self.config.position_valid)
         else:
-            t_remote = self.component.timesync.to_remote_ns(result.t_capture_ns)
+            t_remote = self.component.timesync.to_remote_ns(result.observed_ns)
             if t_remote is None:
                 return self._drop("no_time_sync")
             state = self.component.history.at(t_remote)
@@ -173,6 +178,25 @@ class TargetSender:
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
+
+    def _compensated(self, target: TargetObservation, observed_ns: int, now: int) -> TargetObservation:
+        """The line of sight in the body axes ArduPilot will pair it with (attitude_comp); as
+        measured when the attitude stream, the time sync or PLND_LAG is not known yet."""
+        c = self.component
+        lag = c.params.get("PLND_LAG")
+        t_obs, t_now = c.timesync.to_remote_ns(observed_ns), c.timesync.to_remote_ns(now)
+        if lag is None or t_obs is None or t_now is None:
+            self.uncompensated += 1
+            return target
+        seen, used = c.history.at(t_obs), c.history.at(attitude_comp.use_instant_ns(t_now, float(lag)))
+        out = None
+        if seen is not None and used is not None:
+            out = attitude_comp.compensate(target, seen.q_ned_body_wxyz, used.q_ned_body_wxyz)
+        if out is None:
+            self.uncompensated += 1
+            return target
+        self.compensated += 1
+        return out
 
     def _maybe_summarise(self, now: int) -> None:
         """Every 10 s, one line with what was dropped since the last line (if anything was)."""

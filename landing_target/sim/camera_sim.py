@@ -43,6 +43,7 @@ class CameraSimParams:
     look: Appearance = field(default_factory=Appearance)
     brightness_jitter: float = 0.05
     effects: CameraEffects | None = None
+    latency_jitter_s: float = 0.0  # each frame's latency: latency_s + uniform(0, this)
 
 
 @dataclass(frozen=True)
@@ -128,7 +129,10 @@ class CameraSim:
         )
         frame = Frame(image, s.t_ns, self._seq)
         self._seq += 1
-        return CapturedFrame(frame, rvec, tvec, s.t_ns + round(p.latency_s * 1e9), in_view)
+        latency = p.latency_s
+        if p.latency_jitter_s > 0:  # drawn only then, so scenarios without jitter keep their frames
+            latency += float(self._rng.uniform(0.0, p.latency_jitter_s))
+        return CapturedFrame(frame, rvec, tvec, s.t_ns + round(latency * 1e9), in_view)
 
     def _plain(
         self, s: VehicleState, pad_ned_m: FloatArray, rvec: FloatArray, tvec: FloatArray, look: Appearance

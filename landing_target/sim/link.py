@@ -29,6 +29,9 @@ MAV_STATE_ACTIVE = 4
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 COPTER_MODE_LAND = 9
 MAV_PARAM_TYPE_REAL32 = 9
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MSG_ID_LOCAL_POSITION_NED = 32
+MSG_ID_ATTITUDE_QUATERNION = 31
 
 
 class AutopilotEnd:
@@ -68,6 +71,7 @@ class AutopilotEnd:
         self.params = dict(params or {})
         self.received: dict[str, int] = {}
         self.bytes_received = 0
+        self.streams_requested: set[int] = set()
 
     def _write(self, data: bytes) -> None:
         if self._sock is not None:
@@ -132,7 +136,26 @@ class AutopilotEnd:
                 self._tlog.write(struct.pack(">Q", t_ns // 1000) + bytes(m.get_msgbuf()))
             if name == "PARAM_REQUEST_READ":
                 self._answer_param(m)
+            elif name == "TIMESYNC" and m.tc1 == 0:
+                # As ArduPilot's GCS_MAVLINK::handle_timesync: tc1 = our clock (ns), ts1 echoed.
+                self._write(self._mav.timesync_encode(t_ns, m.ts1).pack(self._mav))
+            elif name == "COMMAND_LONG" and m.command == MAV_CMD_SET_MESSAGE_INTERVAL:
+                self.streams_requested.add(int(m.param1))
+                self._write(self._mav.command_ack_encode(m.command, 0).pack(self._mav))
         return list(msgs)
+
+    def send_state(self, t_ns: int, position_ned_m: Any, velocity_ned_m_s: Any, q_ned_body_wxyz: Any) -> None:
+        """LOCAL_POSITION_NED and ATTITUDE_QUATERNION stamped ``t_ns`` (the autopilot's boot
+        clock), each only once the daemon has asked for it (SET_MESSAGE_INTERVAL)."""
+        ms = t_ns // 1_000_000
+        if MSG_ID_LOCAL_POSITION_NED in self.streams_requested:
+            p, v = position_ned_m, velocity_ned_m_s
+            msg = self._mav.local_position_ned_encode(ms, *(float(x) for x in p), *(float(x) for x in v))
+            self._write(msg.pack(self._mav))
+        if MSG_ID_ATTITUDE_QUATERNION in self.streams_requested:
+            q = [float(x) for x in q_ned_body_wxyz]
+            msg = self._mav.attitude_quaternion_encode(ms, q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0)
+            self._write(msg.pack(self._mav))
 
     def _answer_param(self, req: Any) -> None:
         pid = req.param_id

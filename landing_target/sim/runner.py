@@ -35,10 +35,12 @@ from landing_target.sim.precland import SimAutopilot, TargetMessage
 from landing_target.sim.scenario import Scenario
 from landing_target.sim.vehicle import AirframeParams, calm_wind, initial_state, step, wind_step
 from landing_target.types import FloatArray, FrameResult
+from landing_target.vision.geometry import r_ned_body, rotation_to_quaternion_wxyz
 
 log = logging.getLogger(__name__)
 
 SAMPLE_PERIOD_S = 0.05
+STATE_PERIOD_NS = 20_000_000  # LOCAL_POSITION_NED / ATTITUDE_QUATERNION at 50 Hz, as asked
 OSCILLATION_SETTLE_S = 3.0
 # The wobble is also reported above this height on its own: a PLND_LAG that does not match the
 # delay turns an attitude change into an apparent target move of height x angle, so that is
@@ -268,6 +270,7 @@ def run_scenario(
     samples: list[Sample] = []
     next_sample_ns = 0
     next_heartbeat_ns = 0
+    next_state_ns = 0
     t_ns = 0
     max_ns = round(sc.duration_max_s * 1e9)
     cmd = autopilot.update(state, dt_s)
@@ -280,6 +283,11 @@ def run_scenario(
             if t_ns >= next_heartbeat_ns:
                 end.send_heartbeat()
                 next_heartbeat_ns += 1_000_000_000
+            if t_ns >= next_state_ns:
+                # The autopilot's state streams (sent once asked for): its own attitude estimate.
+                next_state_ns += STATE_PERIOD_NS
+                r_est = r_ned_body(*(float(a) + e for a, e in zip(state.attitude_rad, ahrs_error, strict=True)))
+                end.send_state(t_ns, state.position_ned_m, state.velocity_ned_m_s, rotation_to_quaternion_wxyz(r_est))
             if camera.due(t_ns):
                 cf = camera.capture(state, pad)
                 pending.append(cf)

@@ -16,6 +16,7 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [camera]     fps, latency_ms, exposure_ms, processing_ms, supersample, mount_yaw_deg,
                  brightness, brightness_jitter, noise_sigma, blur_sigma_px, gradient,
                  occlusion, occlusion_is_shadow,
+                 latency_jitter_ms  # each frame's latency: latency_ms + uniform(0, this)
                  daemon_readout_ms  # the daemon's [camera] readout_ms (default: the sensor's,
                                     # camera_effects.readout_ms, unless the daemon config sets it)
     [camera_effects]  preset = "camera_module_3" | "usb_mjpeg", then any field of
@@ -64,6 +65,7 @@ STANDARD_SCENARIOS = (
     "latency_matched",
     "latency_mismatched",
     "latency_default_lag",
+    "latency_jitter",
     "yaw_offset",
     "moving_pad",
     "out_of_view",
@@ -168,6 +170,7 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
     )
     jitter = c.float("brightness_jitter", 0.05, 0.0, 0.5)
     daemon_readout = c.float("daemon_readout_ms", None, 0.0, 100.0)
+    latency_jitter = c.float("latency_jitter_ms", 0.0, 0.0, 1000.0) / 1000.0
     c.finish()
     if daemon_readout is None and effects is not None and config.camera.readout_ms == 0.0:
         # The daemon is told its sensor's readout, as a user who read the datasheet would.
@@ -176,7 +179,7 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         config = replace(config, camera=replace(config.camera, readout_ms=daemon_readout))
     if effects is not None:
         exposure = effects.exposure_ms / 1000.0
-    camera = CameraSimParams(fps, latency, exposure, supersample, look, jitter, effects)
+    camera = CameraSimParams(fps, latency, exposure, supersample, look, jitter, effects, latency_jitter)
     if mount_yaw is not None:
         # The daemon is told the truth about the mount, as a user who measured it would.
         mount = MountConfig(yaw_deg=mount_yaw, offset_frd_m=config.camera.mount.offset_frd_m)

@@ -2,7 +2,7 @@
 
 A rolling-shutter sensor exposes row ``r`` of an ``H``-row frame at
 ``t + tau(r)``, ``tau(r) = ((r + 0.5) / H - 0.5) * readout`` (the frame's stamp ``t`` is the
-mid-exposure of its centre row: :func:`landing_target.frame_time.row_offset_s`). While the
+mid-exposure of its centre row: :func:`landing_target.frame_time.row_offsets_ns`). While the
 vehicle turns, the board moves in the camera frame during the readout, so its image is sheared
 and bent, and a rigid board cannot explain it: the rigid fit leaves pixels of residual (and a
 fixed reprojection gate refuses the frame) and its pose is biased.
@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from landing_target.frame_time import row_offsets_ns
 from landing_target.types import FloatArray
 
 # Prior sigmas of the rate terms: without a previous motion, about what a copter's attitude
@@ -92,8 +93,9 @@ class RollingShutter:
 
 
 def row_offsets_s(rows_px: FloatArray, height_px: int, readout_s: float) -> FloatArray:
-    """Each row's exposure instant relative to the frame's stamp (the centre row), seconds."""
-    return np.asarray(((np.asarray(rows_px, dtype=np.float64) + 0.5) / height_px - 0.5) * readout_s)
+    """Each row's exposure instant relative to the frame's stamp (the centre row), seconds
+    (the rule is :func:`landing_target.frame_time.row_offsets_ns`)."""
+    return row_offsets_ns(rows_px, height_px, readout_s * 1e3) / 1e9
 
 
 def motion_between(
