@@ -111,3 +111,33 @@ def test_the_sender_compensates_over_a_real_link(on: bool) -> None:
     assert got[0].angle_x == pytest.approx(expected, abs=math.radians(0.15))
     assert got[0].angle_y == pytest.approx(0.0, abs=math.radians(0.05))
     assert (sender.compensated, sender.uncompensated) == ((1, 0) if on else (0, 0))
+
+
+def test_scenarios_tell_the_daemon_its_readout_and_jitter_the_latency(tmp_path: Path) -> None:
+    from landing_target.errors import ConfigError
+    from landing_target.sim.camera_sim import CameraSim
+    from landing_target.sim.scenario import load_scenario
+    from landing_target.sim.vehicle import initial_state
+
+    sc = load_scenario(ROOT / "sitl" / "scenarios" / "latency_jitter.toml")
+    assert sc.config.camera.readout_ms == 20.0  # the camera_module_3 preset's readout
+    assert sc.camera.latency_s == pytest.approx(0.06) and sc.camera.latency_jitter_s == pytest.approx(0.1)
+    assert load_scenario(ROOT / "sitl" / "scenarios" / "nominal_global_shutter.toml").config.camera.readout_ms == 0.0
+    text = (ROOT / "sitl" / "scenarios" / "latency_jitter.toml").read_text()
+    text = text.replace('"../pad_640x360.toml"', f'"{ROOT / "sitl" / "pad_640x360.toml"}"')
+    told = text.replace("processing_ms = 15.0", "processing_ms = 15.0\ndaemon_readout_ms = 0")
+    (tmp_path / "told.toml").write_text(told)
+    assert load_scenario(tmp_path / "told.toml").config.camera.readout_ms == 0.0
+    (tmp_path / "bad.toml").write_text(text.replace("latency_jitter_ms = 100.0", "latency_jitter_ms = -5"))
+    with pytest.raises(ConfigError) as info:
+        load_scenario(tmp_path / "bad.toml")
+    assert "camera.latency_jitter_ms" in str(info.value) and "bad.toml" in str(info.value)
+    # Each frame's latency is drawn in [60, 160] ms, and they differ.
+    cam = CameraSim(sc.config, replace(sc.camera, effects=None), np.random.default_rng(1))
+    s = initial_state(np.array([0.0, 0.0, -8.0]), 0.0)
+    lat = []
+    for i in range(6):
+        s = replace(s, t_ns=i * 66_666_667)
+        cf = cam.capture(s, np.zeros(3))
+        lat.append((cf.ready_ns - cf.frame.t_capture_ns) / 1e6)
+    assert all(60.0 <= v <= 160.0 for v in lat) and max(lat) - min(lat) > 20.0, lat
