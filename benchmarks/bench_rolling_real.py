@@ -33,9 +33,9 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_accuracy import REAL, real_config  # noqa: E402
 from bench_degradation import baseline_frame  # noqa: E402
 
-from landing_target.camera.model import project_points  # noqa: E402
 from landing_target.camera.sources import VideoFileSource  # noqa: E402
 from landing_target.config.model import Config  # noqa: E402
+from landing_target.model.camera import project_points  # noqa: E402
 from landing_target.replay import replay  # noqa: E402
 from landing_target.types import MarkerDetection  # noqa: E402
 from landing_target.vision import pose_rolling  # noqa: E402

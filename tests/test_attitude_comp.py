@@ -79,7 +79,8 @@ def test_the_sender_compensates_over_a_real_link(on: bool) -> None:
     end = AutopilotEnd("udp", params={"PLND_LAG": LAG_S})
     clock = ManualClock()
     sender = open_sender(mav, url=end.url, autopilot="auto", clock=clock)
-    got = []
+    got: list = []
+    asked: set[int] = set()  # SET_MESSAGE_INTERVAL's message ids
     try:
         step = 10_000_000
         t = 0
@@ -92,7 +93,10 @@ def test_the_sender_compensates_over_a_real_link(on: bool) -> None:
                 end.send_state(t, np.zeros(3), np.zeros(3), q_of(ROLL_RATE * t / 1e9, 0.0, 0.0))
             sender.poll(t)
             for _ in range(20):  # the loopback is fast, not instant
-                got += [m for m in end.read(t) if m.get_type() == "LANDING_TARGET"]
+                for m in end.read(t):
+                    if m.get_type() == "COMMAND_LONG" and m.command == 511:
+                        asked.add(int(m.param1))
+                    got += [m] if m.get_type() == "LANDING_TARGET" else []
                 if not end.wait_readable(0.002):
                     break
         assert sender.component.encoder_kind == "ardupilot"
@@ -111,6 +115,8 @@ def test_the_sender_compensates_over_a_real_link(on: bool) -> None:
     assert got[0].angle_x == pytest.approx(expected, abs=math.radians(0.15))
     assert got[0].angle_y == pytest.approx(0.0, abs=math.radians(0.05))
     assert (sender.compensated, sender.uncompensated) == ((1, 0) if on else (0, 0))
+    # ArduPilot's dialect asks for no streams of its own; compensation needs the attitude one.
+    assert asked == ({32, 31} if on else set())
 
 
 def test_scenarios_tell_the_daemon_its_readout_and_jitter_the_latency(tmp_path: Path) -> None:

@@ -11,20 +11,20 @@ import cv2
 import numpy as np
 import pytest
 
-from landing_target.camera.model import CameraModel, project_points
 from landing_target.camera.recording import read_truth
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
 from landing_target.config.model import Config, PoseConfig
 from landing_target.errors import ConfigError
 from landing_target.evaluate import summarize
+from landing_target.model.board import BoardSpec, MarkerSpec
+from landing_target.model.camera import CameraModel, project_points
 from landing_target.pipeline import Pipeline
 from landing_target.synth.descent import DescentSpec, write_descent
 from landing_target.synth.effects import CameraEffects
 from landing_target.synth.render import Appearance
 from landing_target.types import MarkerDetection
 from landing_target.vision import pose_rolling
-from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.pose import estimate_pose
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,9 +12,10 @@ occurrence logged):
 * ``stale``: the frame is older than ``max_frame_age_ms`` (default 250 ms) when submitted.
 * ``non_increasing_time``: ``time_usec`` must strictly increase (ArduPilot takes a repeat for a
   duplicate); a frame stamped at or before the last one sent is dropped.
-* ``no_autopilot``: the encoder is not known yet (autopilot = "auto" and no heartbeat heard).
-* ``no_time_sync`` / ``no_vehicle_state`` (PX4): the vehicle's state at the capture instant is
-  unknown - no message rather than a wrong one.
+* ``no_autopilot``: the dialect is not known yet (autopilot = "auto" and no heartbeat heard).
+* what the dialect's encoder skips (:meth:`~.dialect.Dialect.encode`): ``no_time_sync`` /
+  ``no_vehicle_state`` (PX4): the vehicle's state at the capture instant is unknown - no
+  message rather than a wrong one; ``bad_range``, ``target_not_below``, ``bad_state``.
 * ``link_down`` / ``write_failed``: the bytes could not be written.
 
 ``time_usec`` is the capture time on ``clock``'s time base (us). For PX4 that is the clock our
@@ -30,20 +31,18 @@ import statistics
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
-from typing import cast
 
 from landing_target import attitude_comp
 from landing_target.clock import Clock, SystemClock
-from landing_target.config.model import AutopilotChoice, MavlinkConfig
+from landing_target.config.model import MavlinkConfig
 from landing_target.errors import ConfigError
 from landing_target.frame_time import frame_age_ns, too_old
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
-from landing_target.mavlink.encode_ardupilot import encode_ardupilot
-from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
-from landing_target.mavlink.url import UrlError, parse_url
+from landing_target.model.autopilots import AUTOPILOT_CHOICES
+from landing_target.model.link_url import UrlError, parse_url
 from landing_target.types import FrameResult, TargetObservation
 
 log = logging.getLogger(__name__)
@@ -149,22 +148,14 @@ class TargetSender:
         time_usec = result.observed_ns // 1000  # the board's exposure (frame_time), PX4's time_usec
         if time_usec <= self._last_time_usec:
             return self._drop("non_increasing_time", f"time_usec {time_usec} <= {self._last_time_usec}")
-        kind = self.component.encoder_kind
-        if kind is None:
+        dialect = self.component.dialect
+        if dialect is None:
             return self._drop("no_autopilot")
-        fields: LandingTargetFields | Skip
-        if kind == "ardupilot":
-            if self.config.attitude_compensation:
-                target = self._compensated(target, result.observed_ns, now)
-            fields = encode_ardupilot(target, time_usec, self.config.position_valid)
-        else:
-            t_remote = self.component.timesync.to_remote_ns(result.observed_ns)
-            if t_remote is None:
-                return self._drop("no_time_sync")
-            state = self.component.history.at(t_remote)
-            if state is None:
-                return self._drop("no_vehicle_state")
-            fields = encode_px4(target, state, time_usec)
+        if self.config.attitude_compensation and dialect.arrival_lag_param is not None:
+            target = self._compensated(target, result.observed_ns, now, dialect.arrival_lag_param)
+        fields = dialect.encode(
+            target, time_usec=time_usec, t_capture_ns=result.observed_ns, vehicle=self.component, config=self.config
+        )
         if isinstance(fields, Skip):
             return self._drop(fields.reason)
         if not self.link.is_up and not self.link.ensure_open(now):
@@ -179,11 +170,11 @@ class TargetSender:
         self._age_ns.append(age)
         return True
 
-    def _compensated(self, target: TargetObservation, observed_ns: int, now: int) -> TargetObservation:
-        """The line of sight in the body axes ArduPilot will pair it with (attitude_comp); as
-        measured when the attitude stream, the time sync or PLND_LAG is not known yet."""
+    def _compensated(self, target: TargetObservation, observed_ns: int, now: int, lag_param: str) -> TargetObservation:
+        """The line of sight in the body axes the autopilot will pair it with (attitude_comp); as
+        measured when the attitude stream, the time sync or the lag parameter is not known yet."""
         c = self.component
-        lag = c.params.get("PLND_LAG")
+        lag = c.params.get(lag_param)
         t_obs, t_now = c.timesync.to_remote_ns(observed_ns), c.timesync.to_remote_ns(now)
         if lag is None or t_obs is None or t_now is None:
             self.uncompensated += 1
@@ -261,11 +252,14 @@ def restamped(result: FrameResult, t_capture_ns: int) -> FrameResult:
     For replay: recorded frames carry the recording machine's clock, but LANDING_TARGET's
     ``time_usec`` must be on the clock the sender answers TIMESYNC with (and the staleness
     rule compares against it). Shift each frame by (replay start - first recorded capture).
-    The result's capture time is the only one it carries (its target has none of its own).
+    The exposure instant (a rolling shutter's board rows) moves with it, so it keeps its place
+    in the frame; the target has no time of its own.
     """
     from dataclasses import replace
 
-    return replace(result, t_capture_ns=t_capture_ns)
+    shift = t_capture_ns - result.t_capture_ns
+    t_exposure = None if result.t_exposure_ns is None else result.t_exposure_ns + shift
+    return replace(result, t_capture_ns=t_capture_ns, t_exposure_ns=t_exposure)
 
 
 def open_sender(
@@ -282,8 +276,8 @@ def open_sender(
     """
     from dataclasses import replace
 
-    if autopilot is not None and autopilot not in ("auto", "ardupilot", "px4"):
-        raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of auto, ardupilot, px4")
+    if autopilot is not None and autopilot not in AUTOPILOT_CHOICES:
+        raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of {', '.join(AUTOPILOT_CHOICES)}")
     the_url = url or config.url
     if the_url is None:
         raise ConfigError("--mavlink", "", "no MAVLink url given and [mavlink] url is not set")
@@ -293,5 +287,5 @@ def open_sender(
         raise ConfigError("--mavlink", "", str(exc)) from exc
     cfg = replace(config, url=the_url)
     if autopilot is not None:
-        cfg = replace(cfg, autopilot=cast(AutopilotChoice, autopilot))
+        cfg = replace(cfg, autopilot=autopilot)
     return TargetSender(cfg, clock, camera_offset_frd_m=camera_offset_frd_m)
