@@ -49,14 +49,16 @@ def hover_on_late_los(
     start_ne_m: tuple[float, float] = (2.4, 3.2),
     gust_sigma_m_s: float = 0.3,
     noise_rad: float = 1e-3,
+    wind_params: WindParams | None = None,
 ) -> HoverTrace:
     """Hold ``hover_s`` seconds at ``height_m`` from ``start_ne_m`` off the pad in light air (1 m/s
-    mean wind, ``gust_sigma_m_s`` turbulence) with PLND_LAG ``lag_s`` against ``delay_s``."""
+    mean wind, ``gust_sigma_m_s`` turbulence), or in ``wind_params`` (a scenario's wind), with
+    PLND_LAG ``lag_s`` against ``delay_s``."""
     dt = 1.0 / LOOP_RATE_HZ
     rng = np.random.default_rng(seed)
     s = initial_state(np.array([start_ne_m[0], start_ne_m[1], -height_m]))
     ap = ArduCopterFlightModel(PrecLandParams(lag_s=lag_s), LOOP_RATE_HZ, s, Mission(hover_s=hover_s + 1.0))
-    wind_p = WindParams(mean_ned_m_s=(1.0, 0.5, 0.0), gust_sigma_m_s=gust_sigma_m_s)
+    wind_p = wind_params or WindParams(mean_ned_m_s=(1.0, 0.5, 0.0), gust_sigma_m_s=gust_sigma_m_s)
     wind, air = calm_wind(), AirframeParams()
     in_flight: deque[tuple[int, TargetMessage]] = deque()
     sample_every = round(SAMPLE_PERIOD_S * LOOP_RATE_HZ)
