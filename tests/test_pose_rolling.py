@@ -3,7 +3,9 @@ judged on what the camera model explains, the ``[camera] readout_ms`` contract."
 
 from __future__ import annotations
 
+import itertools
 import math
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -171,3 +173,34 @@ def test_a_replay_of_plain_frames_with_readout_ms_set_holds_the_pose(tmp_path: P
     assert rolling.eligible >= 25
     assert rolling.recall >= 0.95 and rolling.recall >= rigid.recall
     assert rolling.median_error_pct < 0.5 * rigid.median_error_pct, (rolling.median_error_pct, rigid.median_error_pct)
+
+
+REAL = ROOT.parent / "shared" / "corpus" / "real"
+REAL_VIDEO = REAL / "videos" / "aruco1_chessboard_original.avi"
+
+
+@pytest.mark.skipif(not REAL_VIDEO.is_file(), reason="../shared/corpus/real is not here")
+def test_real_webcam_frames_keep_every_rigid_pose_with_readout_ms_set(tmp_path: Path) -> None:
+    """The contract on real footage: the corpus's hand-held MJPEG webcam clip (its readout is not
+    published), played in sequence through the daemon's pipeline with ``readout_ms`` = 20, keeps a
+    pose in every frame the rigid board gets one (frames 17-20 sit at the 2 px gate), and the
+    poses agree with the rigid ones to a few percent of range (the board moves slowly)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_accuracy import real_config
+
+    from landing_target.camera.sources import VideoFileSource
+
+    config = real_config(tmp_path, "DICT_ARUCO_ORIGINAL", "boards/aruco1_chessboardinfo_meters.yml",
+                         REAL / "calib/aruco1_chessboard_intrinsics.yml", True)
+    poses = {}
+    for readout in (0.0, 20.0):
+        pipe = Pipeline(_with_readout(config, readout))
+        poses[readout] = [pipe.process(f).pose for f in itertools.islice(VideoFileSource(REAL_VIDEO), 30)]
+    rigid, rolling = poses[0.0], poses[20.0]
+    assert sum(p is not None for p in rigid) >= 20
+    for i, (a, b) in enumerate(zip(rigid, rolling, strict=True)):
+        if a is None:
+            continue
+        assert b is not None, f"frame {i}: the rigid board has a pose, the rolling-shutter one none"
+        rng = float(np.linalg.norm(a.tvec_m))
+        assert float(np.linalg.norm(b.tvec_m - a.tvec_m)) < 0.05 * rng, i

@@ -260,7 +260,7 @@ def estimate_pose(
                                   rolling.readout_s, k, best.rvec, best.tvec_m, rolling.prior, reweight=False)
             if rs is not None:
                 best = PoseSolution(rs.rvec, rs.tvec_m, rs.rms_px, best.cov_tvec_m2)
-                gate_rms_px = rs.gate_rms_px
+                gate_rms_px = min(rs.gate_rms_px, gate_rms_px)  # never stricter than the rigid gate
                 method = "ippe_square+rs"
     else:
         by_id = board.corners_by_id_m
@@ -284,8 +284,11 @@ def estimate_pose(
                                   rolling.prior, reweight=config.reweight_markers)
         if rs is not None:
             # The rolling-shutter model replaces the rigid one, gate included (its own residual).
+            # A rigid board is the model with its rates at zero, so a frame the rigid fit explains
+            # is explained: the gate is never stricter than the rigid one (its re-weighting and
+            # the rates' charged degrees of freedom can put a 2.0 px real frame at 2.1 px).
             rvec, tvec, cov, keep = rs.rvec, rs.tvec_m, rs.cov_tvec_m2, rs.keep
-            gate_rms_px = rs.gate_rms_px
+            gate_rms_px = min(rs.gate_rms_px, gate_rms_px)
             if not keep.all():
                 drop = {pairs[i][0].marker_id for i in np.flatnonzero(~keep)}
                 pairs = [p for p in pairs if p[0].marker_id not in drop]
