@@ -10,6 +10,7 @@ the seeds of: the RMS error of the autopilot's target estimate (est), the horizo
 the pad (wobble) and the furthest swing from it, from 3 s after the vehicle is first within
 0.5 m of the pad to touchdown (as benchmarks/bench_sim.py), and the touchdown error. Then the
 change with compensation on. Target: est and wobble >= 30 % lower, touchdown no worse.
+``--only`` also takes a path (``sitl/studies/gusty_jitter.toml``: gusty's wind with the jittering camera).
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ def main() -> int:
     rows = []
     runs = []
     for name in names:
-        sc = load_scenario(ROOT / "sitl" / "scenarios" / f"{name}.toml")
+        # A name is a shipped scenario; a path (sitl/studies/*.toml) a study.
+        sc = load_scenario(ROOT / name if name.endswith(".toml") else ROOT / "sitl" / "scenarios" / f"{name}.toml")
         cells = {}
         for on in (False, True):
             res: list[SimResult] = []
