@@ -72,7 +72,7 @@ def main() -> int:
                 100 * med([r.touchdown_error_m for r in res]),
                 sum(r.landed for r in res),
             )
-        rows.append((name, cells))
+        rows.append((sc.name, cells))
     print(f"{'scenario':<22}{'comp':>5}{'landed':>7}{'est cm':>8}{'wobble cm':>10}{'swing cm':>9}{'touch cm':>9}")
     for name, cells in rows:
         for on in (False, True):
