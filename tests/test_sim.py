@@ -412,3 +412,17 @@ def test_landing_over_a_pseudo_terminal(tmp_path: Path) -> None:
     r = run_scenario(load_scenario(_short(tmp_path, "pty", transport="pty", alt=3.0)), seed=3)
     assert r.landed and r.touchdown_error_m is not None and r.touchdown_error_m < 0.05
     assert r.messages_received == r.messages_sent > 20
+
+
+def test_gustys_wind_alone_holds_a_perfect_camera_several_cm_off_the_pad() -> None:
+    """bench_wind_floor's premise: on the true line of sight with a matched PLND_LAG, gusty's wind
+    keeps the vehicle far further off the pad than nominal's light air (so gusty's touchdown
+    error is the wind's, README)."""
+    rms = {}
+    for name in ("nominal", "gusty"):
+        sc = load_scenario(ROOT / "sitl" / "scenarios" / f"{name}.toml")
+        tr = hover_on_late_los(1.5, sc.autopilot.lag_s, 0.057, 3, 30.0, 10.0, start_ne_m=(0.0, 0.0),
+                               wind_params=sc.wind)
+        rms[name] = float(np.sqrt(np.mean(tr.distance_m**2)))
+    assert rms["nominal"] < 0.06
+    assert rms["gusty"] > 0.06 and rms["gusty"] > 2.5 * rms["nominal"], rms
