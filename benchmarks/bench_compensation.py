@@ -46,6 +46,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first..first+N-1 (100+: not the tables')")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
@@ -58,7 +59,7 @@ def main() -> int:
         cells = {}
         for on in (False, True):
             res: list[SimResult] = []
-            for seed in range(args.seeds):
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
                 r = run_scenario(with_compensation(sc, on), seed=seed)
                 res.append(r)
                 s = r.summary() | {"compensation": on}

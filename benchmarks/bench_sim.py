@@ -106,6 +106,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first..first+N-1 (100+: not the tables')")
     ap.add_argument("--json", type=Path, default=None, help="also write every run's summary here")
     ap.add_argument("--table-from", type=Path, nargs="*", default=None,
                     help="fly nothing: print the table from these saved runs (--json files)")
@@ -124,7 +125,7 @@ def main() -> int:
     for f in files:
         sc = load_scenario(f)
         res = []
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             r = run_scenario(sc, seed=seed)
             runs.append(r.summary())
             res.append(r.summary())
