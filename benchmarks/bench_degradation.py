@@ -120,14 +120,14 @@ def baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_n
     return FrameResult(seq, t_ns, tuple(found), on, foreign, pose, None, None, StageTimes())
 
 
-def measure(config: Config, effects: CameraEffects, seeds: int, frames: int, work: Path, tag: str,
+def measure(config: Config, effects: CameraEffects, seeds: range, frames: int, work: Path, tag: str,
             rigid: bool = False) -> tuple:
     ours: list[FrameResult] = []
     theirs: list[FrameResult] = []
     truth_all = {}
     det = baseline_detector(config.board)
     offset = 0
-    for seed in range(seeds):
+    for seed in seeds:
         rec = work / f"{tag}_{seed}"
         spec = DescentSpec(start_alt_m=12.0, end_alt_m=1.0, frames=frames, fps=FPS, seed=seed,
                            look=Appearance(noise_sigma=2.0, blur_sigma_px=0.6), effects=effects)
@@ -191,6 +191,7 @@ def plot(rows: list[Row], out: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first..first+N-1 (100+: not the table's)")
     ap.add_argument("--frames", type=int, default=75, help="frames per descent (15 fps)")
     ap.add_argument("--png", type=Path, default=Path("degradation.png"))
     ap.add_argument("--only", default="", help="comma-separated effects to run (default: all)")
@@ -206,14 +207,16 @@ def main() -> int:
             plan.append((name, lvl, replace(CLEAN, **over)))  # type: ignore[arg-type]
     plan.append(("camera_module_3", "", CAMERA_MODULE_3))
     rows: list[Row] = []
-    print(f"{args.seeds} descents x {args.frames} frames, 12 m -> 1 m at {FPS:g} fps, {CONFIG.name}")
+    print(f"{args.seeds} descents (seeds {args.first_seed}..{args.first_seed + args.seeds - 1}) x {args.frames} "
+          f"frames, 12 m -> 1 m at {FPS:g} fps, {CONFIG.name}")
     header = (f"{'effect':16} {'level':8} {'eligible':>8} {'pose ours':>10} {'pose base':>10} "
               f"{'med ours':>9} {'p95 ours':>9} {'med base':>9} {'p95 base':>9}")
     print(header)
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, lvl, fx) in enumerate(plan):
             t0 = time.perf_counter()
-            o, b = measure(config, fx, args.seeds, args.frames, Path(tmp), f"r{i}", args.rigid)
+            seeds = range(args.first_seed, args.first_seed + args.seeds)
+            o, b = measure(config, fx, seeds, args.frames, Path(tmp), f"r{i}", args.rigid)
             row = Row(name, lvl, o.eligible, o.eligible_with_pose, b.eligible_with_pose,
                       o.median_error_pct, o.p95_error_pct, b.median_error_pct, b.p95_error_pct)
             rows.append(row)
