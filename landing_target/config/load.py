@@ -102,6 +102,9 @@ def _camera(t: Table) -> CameraConfig:
     source = t.str("source", None)
     fps = t.float("fps", None, 0.0, 1000.0, min_exclusive=True)
     loop = t.bool("loop", False)
+    readout_ms = t.float("readout_ms", 0.0, 0.0, 100.0)
+    if fps is not None and readout_ms > 1000.0 / fps:
+        raise t.error("readout_ms", f"{readout_ms:g} ms is longer than the frame period at fps = {fps:g}")
     c = t.table("capture")
     fourcc = c.str("fourcc", None)
     if fourcc is not None and (len(fourcc) != 4 or not fourcc.isascii()):
@@ -116,7 +119,7 @@ def _camera(t: Table) -> CameraConfig:
     c.finish()
     exposure = _exposure(t.table("exposure"), fps, capture)
     t.finish()
-    camera = CameraConfig(calib_path, model, scale, mount, source, fps, loop, capture, exposure)
+    camera = CameraConfig(calib_path, model, scale, mount, source, fps, loop, capture, exposure, readout_ms)
     # What each source kind can take is the camera layer's to say (imported here, as it builds
     # on this package's model): an exposure key the configured camera has no control for.
     from landing_target.camera.live.registry import validate_source
@@ -332,6 +335,7 @@ def _mavlink(t: Table) -> MavlinkConfig:
         position_valid=t.bool("position_valid", False),
         heartbeat_rate_hz=t.float("heartbeat_rate_hz", 1.0, 0.1, 10.0),
         state_rate_hz=t.float("state_rate_hz", 50.0, 1.0, 200.0),
+        attitude_compensation=t.bool("attitude_compensation", False),
         signing_key_file=t.path("signing_key_file", None, must_exist=False),
         signing_link_id=t.int("signing_link_id", 0, 0, 255),
         require_signed_incoming=t.bool("require_signed_incoming") if t.has("require_signed_incoming") else None,

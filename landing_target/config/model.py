@@ -77,7 +77,12 @@ class ExposureConfig:
 class CameraConfig:
     """``source`` is a V4L2 device ("/dev/video0" or an index), a GStreamer pipeline (it holds
     " ! " or starts with "gst:"), "picamera2", or a recording, video file or image folder
-    (played as a live camera at its recorded rate, or at ``fps``; ``loop`` restarts it)."""
+    (played as a live camera at its recorded rate, or at ``fps``; ``loop`` restarts it).
+
+    ``readout_ms`` is the sensor's rolling-shutter readout for the frame size in use, first row
+    to last (0: a global shutter). With it the pose models each corner at its own row's instant
+    (:mod:`landing_target.vision.pose_rolling`) and a frame's board is stamped at its own rows'
+    exposure (:mod:`landing_target.frame_time`)."""
 
     calibration_file: Path
     model: CameraModel
@@ -88,6 +93,7 @@ class CameraConfig:
     loop: bool = False
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     exposure: ExposureConfig = field(default_factory=ExposureConfig)
+    readout_ms: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -134,6 +140,10 @@ class MavlinkConfig:
       position form (it needs it).
     * ``heartbeat_rate_hz``: our HEARTBEAT rate (1 Hz is what the MAVLink spec asks for).
     * ``state_rate_hz``: the rate asked for LOCAL_POSITION_NED and ATTITUDE_QUATERNION (PX4).
+    * ``attitude_compensation``: ArduPilot only. Re-express each line of sight in the body axes
+      of the instant ArduPilot pairs it with (arrival - PLND_LAG) from the attitude at the
+      board's exposure (:mod:`landing_target.attitude_comp`); the state streams are then asked
+      of ArduPilot too. Without the stream or PLND_LAG a message goes uncompensated.
     * ``signing_key_file``: MAVLink 2 signing (:mod:`landing_target.mavlink.signing_key`): every
       message sent is signed with this key, link id ``signing_link_id``. The file is checked at
       load (owner, mode 0600, form) but the key itself is read by the component, never kept here.
@@ -152,6 +162,7 @@ class MavlinkConfig:
     position_valid: bool = False
     heartbeat_rate_hz: float = 1.0
     state_rate_hz: float = 50.0
+    attitude_compensation: bool = False
     signing_key_file: Path | None = None
     signing_link_id: int = 0
     require_signed_incoming: bool | None = None

@@ -12,7 +12,8 @@ answering, heartbeats, retries - happens there.
 * Which autopilot: :mod:`.autopilot_choice` (candidates, the choice, the lock to a verified one).
 * TIMESYNC: requests (tc1 == 0) are answered with tc1 = our clock in ns and ts1 echoed, as PX4's
   Timesync::handle_timesync expects; our own requests (1 Hz) feed the offset estimator.
-* The dialect's streams (PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION) are requested with
+* The dialect's streams (PX4: LOCAL_POSITION_NED and ATTITUDE_QUATERNION; ArduPilot the same
+  with ``attitude_compensation``: :meth:`~.dialect.Dialect.streams_for`) are requested with
   MAV_CMD_SET_MESSAGE_INTERVAL (repeated until they arrive) and kept in a
   :class:`~.vehicle_state.VehicleStateHistory`; :meth:`MavlinkComponent.state_at_capture` is
   the vehicle at a capture instant, for the dialects that encode with it.
@@ -365,7 +366,7 @@ class MavlinkComponent(AutopilotChoice, InboundSigning):
         self._next_timesync_ns = now
         # The autopilot being taken: _choose takes it before it clears ``undecided``.
         dialect = self._dialect_of(info)
-        self._stream_requests_left = 5 if dialect is not None and dialect.streams else 0
+        self._stream_requests_left = 5 if dialect is not None and dialect.streams_for(self.config) else 0
         self._next_stream_ns = now
         self.params.clear()
         self._param_requests = 0
@@ -378,7 +379,7 @@ class MavlinkComponent(AutopilotChoice, InboundSigning):
         sysid, compid = self._target()
         interval_us = 1e6 / self.config.state_rate_hz
         dialect = self._dialect_of(self.autopilot)
-        for msg_id in dialect.streams if dialect is not None else ():
+        for msg_id in dialect.streams_for(self.config) if dialect is not None else ():
             cmd = self._mav.command_long_encode(
                 sysid, compid, F.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval_us, 0, 0, 0, 0, 0
             )
@@ -390,7 +391,8 @@ class MavlinkComponent(AutopilotChoice, InboundSigning):
     def _stream_names(self) -> str:
         dialect = self.dialect
         names = {F.MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED", F.MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION"}
-        return "/".join(names.get(m, f"message {m}") for m in (dialect.streams if dialect is not None else ()))
+        streams = dialect.streams_for(self.config) if dialect is not None else ()
+        return "/".join(names.get(m, f"message {m}") for m in streams)
 
     def _param_names(self) -> tuple[str, ...]:
         dialect = self.dialect
@@ -582,7 +584,7 @@ class MavlinkComponent(AutopilotChoice, InboundSigning):
         self._boot_guard.reset()
         self._pending_ts.clear()
         dialect = self.dialect
-        if dialect is not None and dialect.streams and self._stream_requests_left == 0:
+        if dialect is not None and dialect.streams_for(self.config) and self._stream_requests_left == 0:
             self._stream_requests_left = 5
             self._next_stream_ns = now
 

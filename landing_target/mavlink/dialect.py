@@ -28,7 +28,12 @@ from functools import cache
 from typing import Protocol
 
 from landing_target.config.model import MavlinkConfig
-from landing_target.mavlink.fields import LandingTargetFields, Skip
+from landing_target.mavlink.fields import (
+    MSG_ID_ATTITUDE_QUATERNION,
+    MSG_ID_LOCAL_POSITION_NED,
+    LandingTargetFields,
+    Skip,
+)
 from landing_target.mavlink.params import Expectations, ParamAdvice
 from landing_target.mavlink.vehicle_state import VehicleState
 from landing_target.model.autopilots import DIALECT_MODULES
@@ -56,6 +61,11 @@ class Dialect(ABC):
     streams: tuple[int, ...] = ()  # message ids asked for with SET_MESSAGE_INTERVAL (none: not asked)
     needs_vehicle_state: bool = False  # encode() needs the state at the capture instant
     signs: bool = True  # can sign its messages (MAVLink 2 signing); PX4 cannot (docs/mavlink.md)
+    # The parameter holding the lag by which the autopilot looks back from a message's arrival
+    # for the attitude it pairs the line of sight with (ArduPilot: PLND_LAG); None when the
+    # autopilot uses the message's own time_usec instead. With it, ``[mavlink]
+    # attitude_compensation`` re-expresses the line of sight for that instant (attitude_comp).
+    arrival_lag_param: str | None = None
 
     @abstractmethod
     def encode(
@@ -69,8 +79,16 @@ class Dialect(ABC):
     ) -> LandingTargetFields | Skip:
         """The LANDING_TARGET this autopilot acts on, or the reason to send none.
 
-        ``time_usec`` is the capture time in our clock (strictly increasing, checked by the
-        sender); ``t_capture_ns`` the same instant in ns for the vehicle's state."""
+        ``time_usec`` is the board's exposure instant in our clock (strictly increasing, checked
+        by the sender; :func:`~landing_target.frame_time.exposure_instant_ns`); ``t_capture_ns``
+        the same instant in ns for the vehicle's state."""
+
+    def streams_for(self, config: MavlinkConfig) -> tuple[int, ...]:
+        """The streams to ask for under this config: the dialect's own, or, when attitude
+        compensation needs the attitude history, the vehicle-state pair."""
+        if self.streams or not (config.attitude_compensation and self.arrival_lag_param):
+            return self.streams
+        return (MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE_QUATERNION)
 
     @abstractmethod
     def check_params(self, params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:

@@ -2,7 +2,10 @@
 
 * HEARTBEAT.autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA (3).
 * Encoding: :func:`~.encode_ardupilot.encode_ardupilot` (what AC_PrecLand does with the
-  message is written there); no vehicle state needed, no streams asked for.
+  message is written there); no vehicle state needed. It pairs the line of sight with its
+  attitude PLND_LAG before the message arrived (``arrival_lag_param``), so with ``[mavlink]
+  attitude_compensation`` the attitude streams are asked for and the sender re-expresses the
+  line of sight for that instant.
 * Parameters: :data:`~.params.ARDUPILOT_PARAMS`, integers cast to float in PARAM_VALUE, checked
   by :func:`~.params.check_ardupilot`.
 * Modes: custom_mode is the vehicle's mode number; the tables differ per vehicle: Copter, and
@@ -44,6 +47,9 @@ class ArduPilotDialect(Dialect):
     name = "ardupilot"
     mav_autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA
     params = ARDUPILOT_PARAMS
+    # AC_PrecLand pairs each LANDING_TARGET with its attitude PLND_LAG before the arrival and
+    # never reads time_usec (attitude_comp).
+    arrival_lag_param = "PLND_LAG"
 
     def encode(
         self,

@@ -32,6 +32,7 @@ import time
 from collections import Counter, deque
 from dataclasses import dataclass
 
+from landing_target import attitude_comp
 from landing_target.clock import Clock, SystemClock
 from landing_target.config.model import MavlinkConfig
 from landing_target.errors import ConfigError
@@ -42,7 +43,7 @@ from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
 from landing_target.model.autopilots import AUTOPILOT_CHOICES
 from landing_target.model.link_url import UrlError, parse_url
-from landing_target.types import FrameResult
+from landing_target.types import FrameResult, TargetObservation
 
 log = logging.getLogger(__name__)
 
@@ -106,6 +107,8 @@ class TargetSender:
         self._dropped: Counter[str] = Counter()
         self.submitted = 0
         self.sent = 0
+        self.compensated = 0  # attitude_compensation: messages compensated / sent as measured
+        self.uncompensated = 0
         self._added_ns: deque[int] = deque(maxlen=latency_window)
         self._age_ns: deque[int] = deque(maxlen=latency_window)
         self._lag_checked = False
@@ -142,14 +145,16 @@ class TargetSender:
         age = frame_age_ns(result.t_capture_ns, now)
         if too_old(result.t_capture_ns, now, self.config.max_frame_age_ms):
             return self._drop("stale", f"{age / 1e6:.0f} ms old > {self.config.max_frame_age_ms:g} ms")
-        time_usec = result.t_capture_ns // 1000
+        time_usec = result.observed_ns // 1000  # the board's exposure (frame_time), PX4's time_usec
         if time_usec <= self._last_time_usec:
             return self._drop("non_increasing_time", f"time_usec {time_usec} <= {self._last_time_usec}")
         dialect = self.component.dialect
         if dialect is None:
             return self._drop("no_autopilot")
+        if self.config.attitude_compensation and dialect.arrival_lag_param is not None:
+            target = self._compensated(target, result.observed_ns, now, dialect.arrival_lag_param)
         fields = dialect.encode(
-            target, time_usec=time_usec, t_capture_ns=result.t_capture_ns, vehicle=self.component, config=self.config
+            target, time_usec=time_usec, t_capture_ns=result.observed_ns, vehicle=self.component, config=self.config
         )
         if isinstance(fields, Skip):
             return self._drop(fields.reason)
@@ -164,6 +169,25 @@ class TargetSender:
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
+
+    def _compensated(self, target: TargetObservation, observed_ns: int, now: int, lag_param: str) -> TargetObservation:
+        """The line of sight in the body axes the autopilot will pair it with (attitude_comp); as
+        measured when the attitude stream, the time sync or the lag parameter is not known yet."""
+        c = self.component
+        lag = c.params.get(lag_param)
+        t_obs, t_now = c.timesync.to_remote_ns(observed_ns), c.timesync.to_remote_ns(now)
+        if lag is None or t_obs is None or t_now is None:
+            self.uncompensated += 1
+            return target
+        seen, used = c.history.at(t_obs), c.history.at(attitude_comp.use_instant_ns(t_now, float(lag)))
+        out = None
+        if seen is not None and used is not None:
+            out = attitude_comp.compensate(target, seen.q_ned_body_wxyz, used.q_ned_body_wxyz)
+        if out is None:
+            self.uncompensated += 1
+            return target
+        self.compensated += 1
+        return out
 
     def _maybe_summarise(self, now: int) -> None:
         """Every 10 s, one line with what was dropped since the last line (if anything was)."""
@@ -228,11 +252,14 @@ def restamped(result: FrameResult, t_capture_ns: int) -> FrameResult:
     For replay: recorded frames carry the recording machine's clock, but LANDING_TARGET's
     ``time_usec`` must be on the clock the sender answers TIMESYNC with (and the staleness
     rule compares against it). Shift each frame by (replay start - first recorded capture).
-    The result's capture time is the only one it carries (its target has none of its own).
+    The exposure instant (a rolling shutter's board rows) moves with it, so it keeps its place
+    in the frame; the target has no time of its own.
     """
     from dataclasses import replace
 
-    return replace(result, t_capture_ns=t_capture_ns)
+    shift = t_capture_ns - result.t_capture_ns
+    t_exposure = None if result.t_exposure_ns is None else result.t_exposure_ns + shift
+    return replace(result, t_capture_ns=t_capture_ns, t_exposure_ns=t_exposure)
 
 
 def open_sender(
