@@ -363,10 +363,32 @@ def _service(t: Table) -> ServiceConfig:
         camera_lost_restart_s=t.float("camera_lost_restart_s", 20.0, 0.0, 3600.0),
         debug_stream_host=t.str("debug_stream_host", "127.0.0.1"),
         debug_stream_port=t.int("debug_stream_port", 0, 0, 65535),
+        web_host=t.str("web_host", "127.0.0.1"),
+        web_port=t.int("web_port", 0, 0, 65535),
+        web_token_file=t.path("web_token_file", None),
         log_file=t.path("log_file", None, must_exist=False),
     )
     t.finish()
+    if cfg.web_port and cfg.web_port == cfg.debug_stream_port:
+        raise t.error("web_port", f"{cfg.web_port} is also debug_stream_port: expected another port")
+    if cfg.web_port and not _is_loopback(cfg.web_host) and cfg.web_token_file is None:
+        raise t.error(
+            "web_host",
+            f"{cfg.web_host!r} opens the field page beyond this machine: set web_token_file "
+            "(a file of the service user's, mode 0600, holding the token) or use 127.0.0.1",
+        )
     return cfg
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _recording(t: Table) -> RecordingConfig:

@@ -260,6 +260,8 @@ class ServiceConfig:
     ``camera_lost_restart_s``: after the camera has been gone this long, the watchdog is no
     longer fed, so systemd restarts the service.
     ``debug_stream_port``: 0 = off; else an annotated MJPEG stream on ``debug_stream_host``.
+    ``web_port``: 0 = off; else the field page (docs/field-page.md) on ``web_host``, which may
+    be a loopback address only unless ``web_token_file`` names the token every request must carry.
     """
 
     activation: Activation = "always"
@@ -270,6 +272,9 @@ class ServiceConfig:
     camera_lost_restart_s: float = 20.0
     debug_stream_host: str = "127.0.0.1"
     debug_stream_port: int = 0
+    web_host: str = "127.0.0.1"
+    web_port: int = 0
+    web_token_file: Path | None = None
     log_file: Path | None = None
 
 

@@ -3,15 +3,17 @@
 Open ``http://HOST:PORT/`` in a browser (through ``ssh -L`` to the Pi). Frames are annotated
 with the detected markers and their ids, the board's pose axes and the latency. Nothing is
 drawn or encoded while no client is connected, and at most ``max_fps`` frames a second are
-encoded, so the stream costs nothing in flight.
+encoded, on a thread of their own (:class:`FramePublisher`, shared with the field page), so
+the stream costs the pipeline one attribute store per frame.
 """
 
 from __future__ import annotations
 
-import functools
+import contextlib
 import logging
 import threading
 import time
+from collections.abc import Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
@@ -106,6 +108,138 @@ def annotate(
     return img
 
 
+class FramePublisher:
+    """The latest annotated JPEG, for any number of HTTP readers (this stream, the field page).
+
+    The processing thread only hands over references (:meth:`publish`: one attribute store, no
+    lock, no drawing, no encoding): a thread of its own draws and encodes at most ``max_fps``
+    frames a second, and only while someone watches (a stream reader, or a still frame asked for
+    in the last ``still_linger_s``). Readers wait on this object's condition, which the encoder
+    holds only to swap in the new bytes: a slow reader never holds anything the pipeline needs.
+    Memory: the newest frame reference and the newest JPEG, nothing per reader.
+    """
+
+    def __init__(self, config: Config, max_fps: float = 10.0, quality: int = 75, still_linger_s: float = 3.0) -> None:
+        self._config = config
+        self._period_s = 1.0 / max_fps
+        self._quality = quality
+        self._linger_ns = int(still_linger_s * 1e9)
+        self._pending: tuple[Frame, FrameResult | None, Any] | None = None
+        self._cond = threading.Condition()
+        self._jpeg: bytes | None = None
+        self._jpeg_seq = -1
+        self._version = 0
+        self._watchers = 0
+        self._still_ns = 0
+        self._closed = False
+        self._wake = threading.Event()
+        self.encoded = 0
+        self._thread = threading.Thread(target=self._run, name="frame-encoder", daemon=True)
+
+    def start(self) -> None:
+        if not self._thread.is_alive():
+            self._thread.start()
+
+    @property
+    def watchers(self) -> int:
+        return self._watchers
+
+    def publish(self, frame: Frame, result: FrameResult | None, timing: Any) -> None:
+        """The processing thread's hook: keep a reference to the newest frame, nothing more."""
+        self._pending = (frame, result, timing)
+
+    def _wanted(self) -> bool:
+        return self._watchers > 0 or time.monotonic_ns() - self._still_ns < self._linger_ns
+
+    def _run(self) -> None:
+        done: tuple[Frame, FrameResult | None, Any] | None = None
+        while not self._closed:
+            if not self._wanted():
+                self._wake.wait(0.2)
+                self._wake.clear()
+                continue
+            t0 = time.monotonic()
+            item = self._pending
+            if item is not None and item is not done:
+                done = item
+                frame, result, timing = item
+                latency = timing.total_ns / 1e6 if timing is not None else None
+                try:
+                    image = annotate(frame, result, latency, self._config)
+                    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self._quality])
+                except cv2.error as exc:  # a frame the drawing cannot take must not end the encoder
+                    log.warning("frame %d not drawn: %s", frame.seq, exc)
+                    ok = False
+                if ok:
+                    with self._cond:
+                        self._jpeg, self._jpeg_seq = buf.tobytes(), frame.seq
+                        self._version += 1
+                        self.encoded += 1
+                        self._cond.notify_all()
+            self._wake.wait(max(0.0, self._period_s - (time.monotonic() - t0)))
+            self._wake.clear()
+
+    @contextlib.contextmanager
+    def watching(self) -> Iterator[None]:
+        """While inside, frames are encoded (a stream reader)."""
+        with self._cond:
+            self._watchers += 1
+        self._wake.set()
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._watchers -= 1
+
+    def latest(self, wait_s: float = 0.0) -> tuple[int, bytes] | None:
+        """The newest JPEG and its frame number (a still frame); waits up to ``wait_s`` for the
+        first one. Keeps the encoder going for ``still_linger_s``, so a page that polls sees
+        fresh frames."""
+        self._still_ns = time.monotonic_ns()
+        self._wake.set()
+        with self._cond:
+            self._cond.wait_for(lambda: self._jpeg is not None or self._closed, timeout=wait_s)
+            return None if self._jpeg is None else (self._jpeg_seq, self._jpeg)
+
+    def wait_newer(self, seen: int, timeout_s: float = 1.0) -> tuple[int, bytes] | None:
+        """The next JPEG after version ``seen`` as (version, bytes); None on timeout or close."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._version != seen or self._closed, timeout=timeout_s)
+            if self._closed or self._version == seen or self._jpeg is None:
+                return None
+            return self._version, self._jpeg
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+
+
+def write_mjpeg(publisher: FramePublisher, wfile: Any) -> None:
+    """Serve ``multipart/x-mixed-replace`` JPEG parts from ``publisher`` until the reader goes
+    (or stops reading for the socket's timeout) or the publisher closes."""
+    seen = 0
+    with publisher.watching():
+        try:
+            while not publisher.closed:
+                got = publisher.wait_newer(seen)
+                if got is None:
+                    continue
+                seen, jpeg = got
+                head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
+                wfile.write(head.encode() + jpeg + b"\r\n")
+                wfile.flush()
+        except OSError:
+            return
+
+
 class DebugStream:
     def __init__(
         self,
@@ -115,15 +249,11 @@ class DebugStream:
         max_fps: float = 10.0,
         max_clients: int = MAX_CLIENTS,
         idle_timeout_s: float = IDLE_TIMEOUT_S,
+        publisher: FramePublisher | None = None,
     ) -> None:
-        self._config = config
-        self._cond = threading.Condition()
-        self._jpeg: bytes | None = None
-        self._version = 0
-        self._clients = 0
-        self._min_period_ns = int(1e9 / max_fps)
-        self._last_ns = 0
-        self._closed = False
+        # A publisher given is shared (with the field page) and owned by whoever made it.
+        self._own_publisher = publisher is None
+        self.publisher = publisher if publisher is not None else FramePublisher(config, max_fps)
         stream = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -140,13 +270,18 @@ class DebugStream:
                 self.send_header("Content-Type", f"multipart/x-mixed-replace; boundary={BOUNDARY}")
                 self.send_header("Cache-Control", "no-cache")
                 self.end_headers()
-                stream._serve(self)
+                write_mjpeg(stream.publisher, self.wfile)
 
         self._server = _BoundedServer((host, port), Handler, max_clients)
         self.address = self._server.server_address
         self._thread = threading.Thread(target=self._server.serve_forever, name="debug-http", daemon=True)
 
+    @property
+    def _clients(self) -> int:
+        return self.publisher.watchers
+
     def start(self) -> None:
+        self.publisher.start()
         self._thread.start()
         host = str(self.address[0])
         log.warning("debug stream on http://%s:%d/", host, self.address[1])
@@ -155,52 +290,11 @@ class DebugStream:
                 "the debug stream listens beyond this machine (%s): anyone on that network sees it", host
             )
 
-    def _serve(self, handler: BaseHTTPRequestHandler) -> None:
-        with self._cond:
-            self._clients += 1
-            seen = self._version
-        try:
-            while True:
-                with self._cond:
-                    self._cond.wait_for(functools.partial(self._changed, seen), timeout=1.0)
-                    if self._closed:
-                        return
-                    if self._version == seen or self._jpeg is None:
-                        continue
-                    seen, jpeg = self._version, self._jpeg
-                head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
-                handler.wfile.write(head.encode() + jpeg + b"\r\n")
-                handler.wfile.flush()
-        except OSError:
-            return
-        finally:
-            with self._cond:
-                self._clients -= 1
-
-    def _changed(self, seen: int) -> bool:
-        return self._version != seen or self._closed
-
     def publish(self, frame: Frame, result: FrameResult | None, timing: Any) -> None:
-        if self._clients == 0:
-            return
-        now = time.monotonic_ns()
-        if now - self._last_ns < self._min_period_ns:
-            return
-        self._last_ns = now
-        latency = timing.total_ns / 1e6 if timing is not None else None
-        ok, buf = cv2.imencode(
-            ".jpg", annotate(frame, result, latency, self._config), [cv2.IMWRITE_JPEG_QUALITY, 75]
-        )
-        if not ok:
-            return
-        with self._cond:
-            self._jpeg = buf.tobytes()
-            self._version += 1
-            self._cond.notify_all()
+        self.publisher.publish(frame, result, timing)
 
     def close(self) -> None:
-        with self._cond:
-            self._closed = True
-            self._cond.notify_all()
+        if self._own_publisher:
+            self.publisher.close()
         self._server.shutdown()
         self._server.server_close()

@@ -107,6 +107,7 @@ class ProcessingLoop(threading.Thread):
         notifier: Notifier,
         clock: Clock,
         debug_hook: DebugHook | None = None,
+        tick_hook: Callable[[], None] | None = None,
     ) -> None:
         super().__init__(name="processing", daemon=True)
         self._cfg = config
@@ -118,6 +119,8 @@ class ProcessingLoop(threading.Thread):
         self._notifier = notifier
         self._clock = clock
         self._debug_hook = debug_hook
+        # Called on this thread between frames (the field page's snapshot; it rate-limits itself).
+        self._tick_hook = tick_hook
         self._stop_event = threading.Event()
         self._lock = threading.Lock()
         self._events: collections.deque[CaptureStats] = collections.deque(maxlen=64)
@@ -168,6 +171,11 @@ class ProcessingLoop(threading.Thread):
                 c.processed,
                 c.errors,
             )
+
+    @property
+    def link(self) -> LinkState:
+        """The link's last state (replaced whole on this thread; read it from a tick hook)."""
+        return self._link
 
     # -- this thread --------------------------------------------------------------------------
     def _link_word(self) -> str:
@@ -299,6 +307,8 @@ class ProcessingLoop(threading.Thread):
                 )
         if now_ns - self._window_start_ns >= self._svc.stats_interval_s * 1e9:
             self._log_window(now_ns)
+        if self._tick_hook is not None:
+            self._tick_hook()
 
     def _log_window(self, now_ns: int) -> None:
         parts = []

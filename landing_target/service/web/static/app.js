@@ -1,0 +1,144 @@
+// The field page: polls the daemon's read-only JSON endpoints and its newest annotated frame.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const fmt = (v, digits, unit) => (v === null || v === undefined ? "–" : v.toFixed(digits) + (unit || ""));
+
+function setText(id, text, cls) {
+  const el = $(id);
+  el.textContent = text;
+  el.className = cls || "";
+}
+
+async function getJSON(path) {
+  const resp = await fetch(path, { cache: "no-store", credentials: "same-origin" });
+  if (!resp.ok) throw new Error(path + ": HTTP " + resp.status);
+  return resp.json();
+}
+
+function fillRows(table, rows) {
+  const body = table.tBodies[0];
+  body.replaceChildren(...rows.map((cells) => {
+    const tr = document.createElement("tr");
+    for (const cell of cells) {
+      const td = document.createElement("td");
+      if (cell instanceof Node) td.appendChild(cell); else td.textContent = cell;
+      tr.appendChild(td);
+    }
+    return tr;
+  }));
+}
+
+function showStatus(s) {
+  const verdict = $("verdict");
+  if (!s.ready && !s.camera) { verdict.textContent = "starting"; verdict.className = "badge warn"; return; }
+  const t = s.target;
+  const found = t && t.found;
+  const linkUp = s.link.state === "up";
+  verdict.textContent = (found ? "pad seen" : "no pad") + " · " + (linkUp ? "autopilot hears" : "link " + s.link.state);
+  verdict.className = "badge " + (found && linkUp ? "ok" : found || linkUp ? "warn" : "bad");
+  setText("s-target", t ? (found ? "found" : "lost" + (t.rejected ? " (" + t.rejected + ")" : "")) : "no frame yet",
+    found ? "ok" : "bad");
+  setText("s-distance", t && found ? fmt(t.distance_m, 2, " m") + "  (x " + fmt(t.angle_x_deg, 1, "°") +
+    ", y " + fmt(t.angle_y_deg, 1, "°") + ")" : "–");
+  setText("s-markers", t ? (t.marker_ids.join(", ") || "none") + (t.foreign_ids.length ? "; foreign " + t.foreign_ids.join(", ") : "") : "–");
+  setText("s-link", s.link.state + (s.link.detail ? " · " + s.link.detail : ""), linkUp ? "ok" : "bad");
+  setText("s-autopilot", s.autopilot.name ? s.autopilot.name + (s.autopilot.verified ? " (verified)" : " (not verified)") :
+    (s.autopilot.choice || "none heard"), s.autopilot.name ? "ok" : "bad");
+  setText("s-mode", (s.autopilot.flight_mode || "unknown") + (s.active ? " · active" : " · idle"), s.active ? "ok" : "warn");
+  setText("s-camera", s.camera.state + " · " + fmt(s.camera.fps, 1, " fps") + " · " + s.camera.frames + " frames",
+    s.camera.state === "streaming" ? "ok" : "bad");
+  const m = s.messages;
+  setText("s-rate", fmt(m.rate_hz, 1, " Hz") + " · " + m.sent + " sent");
+  const l = m.latency_ms;
+  setText("s-latency", l.samples ? fmt(l.p50, 1) + " / " + fmt(l.p90, 1) + " / " + fmt(l.p99, 1) + " ms (" + l.samples + ")" : "–");
+  const c = s.counters;
+  setText("s-counters", c.processed + " processed, " + c.with_pose + " with pose, " + c.stale_dropped + " stale, " +
+    c.late_not_sent + " late, " + c.errors + " errors", c.errors ? "warn" : "");
+  document.body.dataset.statusLoaded = "1";
+}
+
+async function pollStatus() {
+  try { showStatus(await getJSON("/api/status")); }
+  catch (e) { $("verdict").textContent = "daemon not answering"; $("verdict").className = "badge bad"; }
+  setTimeout(pollStatus, 1000);
+}
+
+async function pollParams() {
+  try {
+    const p = await getJSON("/api/params");
+    $("lag-advice").textContent = p.lag_advice;
+    fillRows($("params"), p.rows.map((r) => [r.name, r.current === null ? "missing" : String(r.current),
+      r.wanted === null ? "" : String(r.wanted), r.reason]));
+    for (const tr of $("params").tBodies[0].rows) if (tr.cells[2].textContent) tr.className = "warn";
+    document.body.dataset.paramsLoaded = String(p.rows.length);
+  } catch (e) { $("lag-advice").textContent = String(e); }
+  setTimeout(pollParams, 5000);
+}
+
+async function runDoctor() {
+  const button = $("doctor-run");
+  button.disabled = true;
+  try {
+    const d = await getJSON("/api/doctor");
+    fillRows($("doctor"), d.checks.map((c) => [c.name, c.verdict, c.detail]));
+    for (const tr of $("doctor").tBodies[0].rows) {
+      const v = tr.cells[1].textContent;
+      tr.cells[1].className = v === "PASS" ? "ok" : v === "FAIL" ? "bad" : "warn";
+    }
+    document.body.dataset.doctorLoaded = String(d.checks.length);
+  } catch (e) { fillRows($("doctor"), [["doctor", "FAIL", String(e)]]); }
+  button.disabled = false;
+}
+
+async function pollLog() {
+  try {
+    const d = await getJSON("/api/log?n=40");
+    const pre = $("log");
+    const atEnd = pre.scrollTop + pre.clientHeight >= pre.scrollHeight - 4;
+    pre.textContent = d.lines.join("\n");
+    if (atEnd) pre.scrollTop = pre.scrollHeight;
+  } catch (e) { /* the status badge says so */ }
+  setTimeout(pollLog, 3000);
+}
+
+function size(bytes) {
+  return bytes >= 1e9 ? (bytes / 1e9).toFixed(2) + " GB" : bytes >= 1e6 ? (bytes / 1e6).toFixed(1) + " MB" : (bytes / 1e3).toFixed(0) + " kB";
+}
+
+async function pollRecordings() {
+  try {
+    const d = await getJSON("/api/recordings");
+    $("rec-dir").textContent = d.directory + (d.recordings.length ? "" : " (none yet)");
+    fillRows($("recordings"), d.recordings.map((r) => {
+      const a = document.createElement("a");
+      a.href = r.download;
+      a.textContent = r.name;
+      a.setAttribute("download", r.name + ".tar");
+      return [a, size(r.size_bytes), String(r.files), r.modified_utc];
+    }));
+  } catch (e) { $("rec-dir").textContent = String(e); }
+  setTimeout(pollRecordings, 10000);
+}
+
+// The live view: one still frame at a time, the next asked for when this one has arrived, so a
+// slow phone link takes fewer frames instead of queueing them.
+function nextFrame() {
+  const img = $("live");
+  img.onload = () => {
+    img.dataset.loaded = String(Number(img.dataset.loaded || 0) + 1);
+    img.dataset.width = String(img.naturalWidth);
+    img.dataset.height = String(img.naturalHeight);
+    $("live-note").textContent = "live · " + img.naturalWidth + "x" + img.naturalHeight;
+    setTimeout(nextFrame, 150);
+  };
+  img.onerror = () => { $("live-note").textContent = "no frame (retrying)"; setTimeout(nextFrame, 1000); };
+  img.src = "/frame.jpg?t=" + Date.now();
+}
+
+$("doctor-run").addEventListener("click", runDoctor);
+pollStatus();
+pollParams();
+pollLog();
+pollRecordings();
+nextFrame();
