@@ -69,7 +69,7 @@ class _BoundedServer(ThreadingHTTPServer):
 def annotate(
     frame: Frame, result: FrameResult | None, latency_ms: float | None, config: Config
 ) -> np.ndarray:
-    """The frame in colour with markers, pose axes and latency drawn on it (pure)."""
+    """The frame in colour with markers, pose axes, the target point and latency drawn on it (pure)."""
     img = cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
     if result is not None:
         for det in result.detections:
@@ -90,10 +90,24 @@ def annotate(
                 (0, 0),
             )
         ):
+            # The board's axes (x red, y green, z blue), projected here rather than by
+            # cv2.drawFrameAxes, which logs a warning whenever an end leaves the frame.
             size = max(m.size_m for m in config.board.markers)
-            cv2.drawFrameAxes(
-                img, cam.camera_matrix, cam.dist_coeffs, result.pose.rvec, result.pose.tvec_m, size, 3
-            )
+            ends = np.array([[0, 0, 0], [size, 0, 0], [0, size, 0], [0, 0, size]], np.float64)
+            proj, _ = cv2.projectPoints(ends, result.pose.rvec, result.pose.tvec_m, cam.camera_matrix, cam.dist_coeffs)
+            p = np.clip(np.asarray(proj).reshape(4, 2), -10_000, 10_000).round().astype(int)
+            for k, color in ((1, (0, 0, 255)), (2, (0, 255, 0)), (3, (255, 0, 0))):
+                cv2.line(img, (int(p[0, 0]), int(p[0, 1])), (int(p[k, 0]), int(p[k, 1])), color, 3)
+        if result.target is not None and cam.lens == "pinhole" and float(result.target.camera_xyz_m[2]) > 0:
+            # The landing point sent (the filtered target), as a magenta cross in a ring.
+            proj, _ = cv2.projectPoints(
+                np.asarray(result.target.camera_xyz_m, np.float64).reshape(1, 1, 3),
+                np.zeros(3), np.zeros(3), cam.camera_matrix, cam.dist_coeffs,
+            )  # fmt: skip
+            x, y = (int(round(float(v))) for v in np.asarray(proj).reshape(2))
+            if -10_000 < x < 10_000 and -10_000 < y < 10_000:
+                cv2.drawMarker(img, (x, y), (255, 0, 255), cv2.MARKER_CROSS, 28, 2)
+                cv2.circle(img, (x, y), 16, (255, 0, 255), 2)
     lines = [f"frame {frame.seq}"]
     if latency_ms is not None:
         lines.append(f"latency {latency_ms:.1f} ms")

@@ -104,9 +104,10 @@ def live_checks(status: LiveStatus | None, config: Config) -> list[Check]:
             why = f" ({t.rejected})" if t.rejected else ""
             checks.append(Check("board in view", "WARN", f"not seen in the last frame{why}"))
     period_ms = 1e3 / snap.fps if snap.fps > 0 else None
-    if t is not None and t.detect_pose_ms is not None and period_ms is not None:
-        per = f"detect+pose {t.detect_pose_ms:.1f} ms per {period_ms:.1f} ms frame"
-        checks.append(Check("pipeline keeps up", "PASS" if t.detect_pose_ms < period_ms else "WARN", per))
+    dp = status.detect_pose_p50_ms
+    if math.isfinite(dp) and period_ms is not None:
+        per = f"detect+pose median {dp:.1f} ms per {period_ms:.1f} ms frame"
+        checks.append(Check("pipeline keeps up", "PASS" if dp < period_ms else "WARN", per))
     p50, p90, p99, _mx = status.latency_ms
     if status.latency_samples:
         limit = config.mavlink.max_frame_age_ms

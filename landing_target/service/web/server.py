@@ -96,7 +96,8 @@ def status_json(status: LiveStatus | None, started_ns: int, now_ns: int) -> dict
         "messages": {"sent": s.sent, "rate_hz": status.message_rate_hz,
                      "latency_ms": {"p50": p50, "p90": p90, "p99": p99, "max": mx, "samples": status.latency_samples}},
         "counters": {"processed": s.processed, "with_pose": s.with_pose, "stale_dropped": s.stale_dropped,
-                     "late_not_sent": s.late_not_sent, "errors": s.errors},
+                     "late_not_sent": s.late_not_sent, "errors": s.errors,
+                     "detect_pose_p50_ms": status.detect_pose_p50_ms},
     })  # fmt: skip
     return out
 

@@ -8,6 +8,7 @@ is shared with the pipeline. Times are on the monotonic clock unless named ``_ut
 
 from __future__ import annotations
 
+import collections
 import logging
 import time
 from dataclasses import dataclass
@@ -42,7 +43,7 @@ class TargetFacts:
     marker_ids: tuple[int, ...]
     foreign_ids: tuple[int, ...]
     rejected: str | None
-    detect_pose_ms: float | None
+    detect_pose_ms: float | None  # this frame's detection + pose
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,7 @@ class LiveStatus:
     link_detail: str
     latency_ms: tuple[float, float, float, float]  # p50, p90, p99, max over LATENCY_WINDOW sent
     latency_samples: int
+    detect_pose_p50_ms: float  # median detection + pose over the last LATENCY_WINDOW frames
     message_rate_hz: float
     camera_frames: int
     camera_fps_expected: float | None
@@ -127,6 +129,7 @@ class StatusBoard:
         self._capture: CaptureThread | None = None
         self._sink: TargetSink | None = None
         self._last_frame: tuple[Frame, FrameResult | None, FrameTiming | None] | None = None
+        self._detect_ns: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
         self._last_tick_ns = 0
         self._last_sent: tuple[int, int] | None = None
         self._rate_hz = 0.0
@@ -140,6 +143,8 @@ class StatusBoard:
     def on_frame(self, frame: Frame, result: FrameResult | None, timing: FrameTiming | None) -> None:
         """Processing thread, every frame: keep a reference (the facts are drawn at the tick)."""
         self._last_frame = (frame, result, timing)
+        if timing is not None:
+            self._detect_ns.append(timing.detect_pose_ns)
 
     def on_tick(self) -> None:
         """Processing thread, between frames: at most once per ``period_s`` build a snapshot."""
@@ -170,6 +175,7 @@ class StatusBoard:
             loop.link.detail,
             (p50, p90, p99, mx),
             len(lat),
+            percentiles_ms(list(self._detect_ns))[0],
             self._rate_hz,
             cs.frames,
             self._fps_expected,

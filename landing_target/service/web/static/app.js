@@ -2,6 +2,7 @@
 "use strict";
 
 const $ = (id) => document.getElementById(id);
+const num = (v) => (v === null || v === undefined ? "missing" : String(Number(v.toPrecision(6))));
 const fmt = (v, digits, unit) => (v === null || v === undefined ? "–" : v.toFixed(digits) + (unit || ""));
 
 function setText(id, text, cls) {
@@ -68,8 +69,7 @@ async function pollParams() {
   try {
     const p = await getJSON("/api/params");
     $("lag-advice").textContent = p.lag_advice;
-    fillRows($("params"), p.rows.map((r) => [r.name, r.current === null ? "missing" : String(r.current),
-      r.wanted === null ? "" : String(r.wanted), r.reason]));
+    fillRows($("params"), p.rows.map((r) => [r.name, num(r.current), r.wanted === null ? "" : num(r.wanted), r.reason]));
     for (const tr of $("params").tBodies[0].rows) if (tr.cells[2].textContent) tr.className = "warn";
     document.body.dataset.paramsLoaded = String(p.rows.length);
   } catch (e) { $("lag-advice").textContent = String(e); }
@@ -137,6 +137,7 @@ function nextFrame() {
 }
 
 $("doctor-run").addEventListener("click", runDoctor);
+if (location.hash === "#doctor") runDoctor();  // a bookmark that runs the checks on opening
 pollStatus();
 pollParams();
 pollLog();

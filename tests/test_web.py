@@ -1,0 +1,433 @@
+"""The field page (issue 18): the daemon on a recorded flight with the simulated ArduPilot on a
+real pseudo-terminal and ``[service] web_port`` set, read over real HTTP on 127.0.0.1 (urllib) and
+in headless Chromium from Debian's packages; and the server's rules (GET only, tokens, hosts,
+bounded and slow clients, path traversal) against a real server on a real socket."""
+
+from __future__ import annotations
+
+import html.parser
+import io
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import tarfile
+import threading
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+from landing_target.config import load_config
+from landing_target.errors import ConfigError
+from landing_target.mavlink.sim_autopilot import SimAutopilot
+from landing_target.service.debug_stream import FramePublisher
+from landing_target.service.recorder import MARKER_NAME
+from landing_target.service.web import WebServer
+from landing_target.service.web.logbuffer import LogBuffer
+from landing_target.service.web.status import StatusBoard
+from landing_target.service.web.token import load_token
+from landing_target.types import Frame
+from tests.service_util import CONFIGS, ROOT, start_daemon, wait_for, write_config
+
+# Where the browser test keeps its screenshot (README, docs/field-page.md).
+ARTEFACTS = Path(os.environ.get("LANDING_TARGET_ARTEFACTS", ROOT / "out" / "test-artefacts"))
+CHROMIUM_FLAGS = (
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--hide-scrollbars",
+)  # fmt: skip
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _get(url: str, headers: dict[str, str] | None = None, method: str = "GET") -> tuple[int, bytes, Any]:
+    req = urllib.request.Request(url, headers=headers or {}, method=method)
+    try:
+        with urllib.request.urlopen(req, timeout=10) as resp:
+            return resp.status, resp.read(), resp.headers
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read(), exc.headers
+
+
+def _json(url: str) -> Any:
+    code, body, _ = _get(url)
+    assert code == 200, (url, code, body[:200])
+    return json.loads(body)
+
+
+@dataclass
+class Field:
+    base: str
+    folder: Path
+    log: Path
+
+
+@pytest.fixture(scope="module")
+def field(tmp_path_factory: pytest.TempPathFactory, flight720: Path) -> Iterator[Field]:
+    """The daemon on the recorded flight (looped), recording, with the page on a free port."""
+    tmp = tmp_path_factory.mktemp("field")
+    (tmp / "dev").mkdir()
+    sim = SimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
+    sim.start()
+    port = _free_port()
+    config = write_config(
+        tmp, flight720, sim.url,
+        f'[recording]\nmode = "always"\ndirectory = "{tmp / "recs"}"\n[service]\nweb_port = {port}\n',
+        loop=True,
+    )  # fmt: skip
+    log = tmp / "daemon.log"
+    proc = start_daemon(config, {}, log)
+    base = f"http://127.0.0.1:{port}"
+
+    def filled() -> bool:
+        try:
+            s = json.loads(_get(base + "/api/status")[1])
+            p = json.loads(_get(base + "/api/params")[1])
+        except (OSError, ValueError):
+            return False
+        return bool(s.get("ready") and s["messages"]["latency_ms"]["samples"] >= 30 and p["params_done"])
+
+    try:
+        assert wait_for(filled, 30.0, 0.2), log.read_text()
+        yield Field(base, tmp, log)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sim.close()
+
+
+# -- the JSON endpoints, read directly -------------------------------------------------------------
+def test_status_says_what_the_daemon_sees_and_sends(field: Field) -> None:
+    s = _json(field.base + "/api/status")
+    assert s["ready"] and s["active"]
+    assert s["camera"]["state"] == "streaming" and s["camera"]["frames"] > 30
+    assert s["link"]["state"] == "up"
+    assert s["autopilot"]["kind"] == "ardupilot" and s["autopilot"]["verified"]
+    assert "system 1" in s["autopilot"]["name"]
+    assert s["autopilot"]["flight_mode"] == "STABILIZE"  # the simulated ArduCopter's mode at start
+    t = s["target"]
+    assert t["state"] == "found" and t["found"]
+    assert 1.0 < t["distance_m"] < 7.0, t  # the recorded descent: 6 m down to 1.2 m
+    assert set(t["marker_ids"]) <= set(range(9)) and t["marker_ids"]
+    assert (t["width_px"], t["height_px"]) == (1280, 720)
+    m = s["messages"]
+    assert m["sent"] >= 30 and m["rate_hz"] > 1.0
+    lat = m["latency_ms"]
+    assert 0 < lat["p50"] <= lat["p90"] <= lat["p99"] <= lat["max"] < 250.0
+    assert s["status_age_s"] < 2.0
+
+
+def test_params_table_and_plnd_lag_advice(field: Field) -> None:
+    p = _json(field.base + "/api/params")
+    assert p["kind"] == "ardupilot" and p["params_done"]
+    rows = {r["name"]: r for r in p["rows"]}
+    assert rows["PLND_ENABLED"]["current"] == 1 and rows["PLND_ORIENT"]["current"] == 25
+    assert rows["PLND_LAG"]["current"] == pytest.approx(0.02, abs=1e-6)  # the simulated autopilot's
+    assert "PLND_LAG" in p["lag_advice"] and f"{p['measured_latency_ms']:.0f} ms" in p["lag_advice"]
+    # the advice is the parameter check's, against the latency measured now
+    lag = rows["PLND_LAG"]
+    wanted = min(max(p["measured_latency_ms"] / 1e3, 0.02), 0.25)
+    if abs(wanted - 0.02) > max(0.02, 0.5 * wanted):
+        assert lag["wanted"] == pytest.approx(round(wanted, 3), abs=2e-3) and "set PLND_LAG" in p["lag_advice"]
+    else:
+        assert lag["wanted"] is None and "matches" in p["lag_advice"]
+
+
+def test_doctor_from_the_running_daemon(field: Field) -> None:
+    checks = {c["name"]: c for c in _json(field.base + "/api/doctor")["checks"]}
+    assert checks["camera rate"]["verdict"] in ("PASS", "WARN")
+    assert checks["calibration size"]["verdict"] == "PASS"
+    assert checks["board in view"]["verdict"] == "PASS"
+    assert checks["link"]["verdict"] == "PASS"
+    assert checks["autopilot"]["verdict"] == "PASS" and "verified" in checks["autopilot"]["detail"]
+    assert checks["signing"]["verdict"] == "PASS"
+    assert checks["recording disk"]["verdict"] == "PASS"
+
+
+def test_log_lines_and_live_frame(field: Field) -> None:
+    lines = _json(field.base + "/api/log?n=200")["lines"]
+    assert any("target found" in line for line in lines), lines
+    assert any("field page on http://127.0.0.1" in line for line in lines)
+    assert len(_json(field.base + "/api/log?n=3")["lines"]) == 3
+    code, body, headers = _get(field.base + "/frame.jpg")
+    assert code == 200 and headers["Content-Type"] == "image/jpeg"
+    img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape == (720, 1280, 3)
+    b, g, r = (img[..., i].astype(int) for i in range(3))
+    assert ((g > 180) & (r < 80) & (b < 80)).sum() > 200, "marker outlines are drawn in green"
+    assert ((r > 200) & (b > 200) & (g < 80)).sum() > 30, "the target point is drawn in magenta"
+
+
+def test_recordings_listed_and_downloaded_but_nothing_else(field: Field) -> None:
+    recs = _json(field.base + "/api/recordings")["recordings"]
+    assert len(recs) == 1 and recs[0]["size_bytes"] > 10_000
+    code, body, headers = _get(field.base + recs[0]["download"])
+    assert code == 200 and headers["Content-Type"] == "application/x-tar"
+    with tarfile.open(fileobj=io.BytesIO(body)) as tar:
+        names = tar.getnames()
+    assert f"{recs[0]['name']}/poses.jsonl" in names and f"{recs[0]['name']}/mavlink.tlog" in names
+    (field.folder / "secret.txt").write_text("not for the page")
+    for path in ("/recordings/..%2Fsecret.txt.tar", "/recordings/../secret.txt.tar", "/recordings/%2E%2E.tar",
+                 "/recordings/..%2F..%2Fetc.tar", "/static/../server.py", "/static/%2e%2e/server.py",
+                 "/../config.toml", "/recordings/" + recs[0]["name"] + "/poses.jsonl"):  # fmt: skip
+        code, body, _ = _get(field.base + path)
+        assert code == 404 and b"not for the page" not in body, path
+
+
+def test_nothing_but_get(field: Field) -> None:
+    for method in ("POST", "PUT", "DELETE", "PATCH", "OPTIONS", "HEAD", "FOO"):
+        code, _, headers = _get(field.base + "/api/status", method=method)
+        assert code == 405 and headers["Allow"] == "GET", method
+    code, _, _ = _get(field.base + "/api/status", headers={"Host": "evil.example:80"})
+    assert code == 403, "a loopback page answers loopback Host names only (DNS rebinding)"
+
+
+# -- in a real browser -----------------------------------------------------------------------------
+class _Dom(html.parser.HTMLParser):
+    """Element text and attributes by id, from Chromium's --dump-dom."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.attrs_by_id: dict[str, dict[str, str]] = {}
+        self.text_by_id: dict[str, str] = {}
+        self._open: list[str | None] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        d = {k: v or "" for k, v in attrs}
+        if tag == "body":
+            self.attrs_by_id["body"] = d
+        if "id" in d:
+            self.attrs_by_id[d["id"]] = d
+            self.text_by_id.setdefault(d["id"], "")
+        if tag not in ("img", "link", "meta", "br", "input"):
+            self._open.append(d.get("id"))
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag not in ("img", "link", "meta", "br", "input") and self._open:
+            self._open.pop()
+
+    def handle_data(self, data: str) -> None:
+        for ident in self._open:
+            if ident is not None:
+                self.text_by_id[ident] += data
+
+
+def _chromium() -> str:
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("no chromium (Debian package `chromium`; .ci/run installs it)")
+    return exe
+
+
+def _browse(exe: str, url: str, profile: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    profile.mkdir()
+    return subprocess.run(
+        [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--window-size=1200,1600",
+         "--virtual-time-budget=6000", *args, url],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+
+
+def test_page_in_headless_chromium(field: Field, tmp_path: Path) -> None:
+    exe = _chromium()
+    proc = _browse(exe, field.base + "/#doctor", tmp_path / "profile-dom", "--dump-dom")
+    assert proc.returncode == 0 and "<html" in proc.stdout, proc.stderr[-2000:]
+    dom = _Dom()
+    dom.feed(proc.stdout)
+    body = dom.attrs_by_id["body"]
+    # the page's own script ran: status, parameters and doctor filled, frames decoded in the page
+    assert body.get("data-status-loaded") == "1"
+    assert int(body.get("data-params-loaded", "0")) == 11  # ArduPilot's PLND_* parameters read
+    assert int(body.get("data-doctor-loaded", "0")) >= 8
+    live = dom.attrs_by_id["live"]
+    assert int(live.get("data-loaded", "0")) >= 1, "the live view showed a frame"
+    assert (live.get("data-width"), live.get("data-height")) == ("1280", "720")
+    text = dom.text_by_id
+    assert text["s-target"].strip() == "found"
+    distance = float(text["s-distance"].split(" m")[0])
+    assert 1.0 < distance < 7.0
+    assert text["s-link"].startswith("up")
+    assert "ardupilot" in text["s-autopilot"] and "(verified)" in text["s-autopilot"]
+    assert text["s-mode"].startswith("STABILIZE")
+    assert text["s-latency"].count("/") == 2 and "ms" in text["s-latency"]
+    assert "Hz" in text["s-rate"]
+    assert "PLND_LAG" in text["lag-advice"]
+    assert "PLND_LAG" in text["params"] and "PLND_ORIENT" in text["params"]
+    assert "board in view" in text["doctor"] and "PASS" in text["doctor"]
+    assert "target found" in text["log"]
+    assert ".tar" not in text["recordings"] and "20" in text["recordings"]  # folder names, UTC times
+
+    ARTEFACTS.mkdir(parents=True, exist_ok=True)
+    shot = ARTEFACTS / "field-page.png"
+    shot.unlink(missing_ok=True)
+    proc = _browse(exe, field.base + "/#doctor", tmp_path / "profile-shot", f"--screenshot={shot}")
+    assert proc.returncode == 0 and shot.exists(), proc.stderr[-2000:]
+    img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape[:2] == (1600, 1200)
+    b, g, r = (img[..., i].astype(int) for i in range(3))
+    assert ((g > 180) & (r < 80) & (b < 80)).sum() > 100, "the annotated frame is in the screenshot"
+
+
+# -- the server's rules, on a real socket, without a daemon ----------------------------------------
+@pytest.fixture
+def server_parts(tmp_path: Path) -> Iterator[tuple[Any, FramePublisher]]:
+    config = load_config(CONFIGS / "nested_pad.toml")
+    frames = FramePublisher(config, max_fps=50.0)
+    yield config, frames
+    frames.close()
+
+
+def _token_file(tmp_path: Path, text: str = "s3cret-token-for-the-field-page", mode: int = 0o600) -> Path:
+    path = tmp_path / "web.token"
+    path.write_text(text + "\n")
+    path.chmod(mode)
+    return path
+
+
+def test_token_required_and_compared(tmp_path: Path, server_parts: tuple[Any, FramePublisher]) -> None:
+    config, frames = server_parts
+    token = load_token(_token_file(tmp_path))
+    web = WebServer(config, "127.0.0.1", 0, StatusBoard(), frames, LogBuffer(), token, tmp_path / "recs")
+    web.start()
+    base = f"http://127.0.0.1:{web.address[1]}"
+    try:
+        assert _get(base + "/api/status")[0] == 401
+        assert _get(base + "/api/status", {"Authorization": "Bearer wrong-token-of-same-len"})[0] == 401
+        assert _get(base + "/api/status", {"Cookie": "lt_token=s3cret-token-for-the-field-pag"})[0] == 401
+        assert _get(base + "/?token=nope")[0] == 401
+        code, body, _ = _get(base + "/api/status", {"Authorization": "Bearer s3cret-token-for-the-field-page"})
+        assert code == 200 and json.loads(body)["ready"] is False  # no loop yet: says so
+        # any Host is fine with a token (the page is meant to be reached from the field network)
+        assert _get(base + "/api/status", {"Cookie": "lt_token=s3cret-token-for-the-field-page",
+                                           "Host": "pi.local:8080"})[0] == 200  # fmt: skip
+        # the token once in the address: a cookie, and the address without it
+        opener = urllib.request.build_opener(_NoRedirect)
+        try:
+            opener.open(base + "/?token=s3cret-token-for-the-field-page&x=1", timeout=5)
+            raise AssertionError("expected a redirect")
+        except urllib.error.HTTPError as exc:
+            assert exc.code == 303 and exc.headers["Location"] == "/?x=1"
+            cookie = exc.headers["Set-Cookie"]
+        assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
+        assert _get(base + "/", {"Cookie": cookie.split(";")[0]})[0] == 200
+        assert web.unauthorized == 4
+    finally:
+        web.close()
+
+
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    def redirect_request(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
+def test_token_file_checked_like_the_signing_key(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="mode 0644 lets group or others in"):
+        load_token(_token_file(tmp_path, mode=0o644))
+    with pytest.raises(ConfigError, match="at least 16 printable"):
+        load_token(_token_file(tmp_path, "short"))
+    with pytest.raises(ConfigError, match="not found"):
+        load_token(tmp_path / "none")
+    link = tmp_path / "link.token"
+    link.symlink_to(_token_file(tmp_path))
+    with pytest.raises(ConfigError, match="cannot open"):
+        load_token(link)
+    assert load_token(_token_file(tmp_path)) == b"s3cret-token-for-the-field-page"
+
+
+def test_config_keys_checked_up_front(tmp_path: Path) -> None:
+    def load(service: str) -> Any:
+        path = write_config(tmp_path, "/dev/video0", "udpout:127.0.0.1:14550", "[service]\n" + service)
+        return load_config(path)
+
+    with pytest.raises(ConfigError, match=r"service\.web_host.*web_token_file"):
+        load('web_port = 8080\nweb_host = "0.0.0.0"\n')
+    with pytest.raises(ConfigError, match=r"service\.web_port.*debug_stream_port"):
+        load("web_port = 8080\ndebug_stream_port = 8080\n")
+    with pytest.raises(ConfigError, match=r"service\.web_port"):
+        load("web_port = 70000\n")
+    with pytest.raises(ConfigError, match=r"service\.web_token_file.*not found"):
+        load('web_port = 8080\nweb_host = "0.0.0.0"\nweb_token_file = "missing.token"\n')
+    _token_file(tmp_path)
+    svc = load('web_port = 8080\nweb_host = "0.0.0.0"\nweb_token_file = "web.token"\n').service
+    assert (svc.web_host, svc.web_port, svc.web_token_file) == ("0.0.0.0", 8080, tmp_path / "web.token")
+    assert load("web_port = 8080\n").service.web_host == "127.0.0.1"
+
+
+def test_bounded_clients_and_a_reader_that_stops(tmp_path: Path, server_parts: tuple[Any, FramePublisher]) -> None:
+    """A stream reader that stops reading is dropped after the idle timeout; connections beyond
+    the bound are refused at once; memory holds one JPEG whatever the readers do."""
+    config, frames = server_parts
+    web = WebServer(config, "127.0.0.1", 0, StatusBoard(), frames, None, None, tmp_path, max_clients=3,
+                    idle_timeout_s=0.5)  # fmt: skip
+    web.start()
+    port = int(web.address[1])
+    base_threads = threading.active_count()
+    stop = threading.Event()
+    rng = np.random.default_rng(1)
+    noise = rng.integers(0, 255, (720, 1280), np.uint8)  # incompressible: ~1 MB JPEGs fill buffers fast
+
+    def feed() -> None:
+        seq = 0
+        while not stop.is_set():
+            seq += 1
+            frames.publish(Frame(np.roll(noise, seq, axis=1), seq, seq), None, None)
+            time.sleep(0.02)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    stalled = socket.create_connection(("127.0.0.1", port), timeout=5)
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stalled.sendall(b"GET /stream.mjpg HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
+    try:
+        assert wait_for(lambda: frames.watchers == 1, 5.0)
+        extra = [socket.create_connection(("127.0.0.1", port), timeout=5) for _ in range(6)]
+        assert wait_for(lambda: web.refused >= 4, 5.0), web.refused
+        for s in extra:
+            s.close()
+        # the stalled reader's writes time out: its thread and its watch end
+        assert wait_for(lambda: frames.watchers == 0, 10.0), "a reader that stops reading is dropped"
+        assert wait_for(lambda: threading.active_count() <= base_threads + 1, 5.0)
+        assert frames.encoded > 5
+        code, body, _ = _get(f"http://127.0.0.1:{port}/frame.jpg")  # and the page is served again
+        assert code == 200 and body[:2] == b"\xff\xd8"
+    finally:
+        stop.set()
+        feeder.join(2)
+        stalled.close()
+        web.close()
+
+
+def test_recordings_only_from_the_listing(tmp_path: Path) -> None:
+    from landing_target.service.web.recordings import find_recording, list_recordings
+
+    root = tmp_path / "recs"
+    good = root / "20261217T101010Z-1-001"
+    good.mkdir(parents=True)
+    (good / MARKER_NAME).write_text("")
+    (good / "poses.jsonl").write_text("{}\n")
+    (good / "escape").symlink_to(tmp_path / "outside.txt")
+    (tmp_path / "outside.txt").write_text("secret")
+    (root / "not-ours").mkdir()  # no marker: not a recording of ours
+    (root / "linked").symlink_to(good)  # a link to a folder is not listed
+    names = [r.name for r in list_recordings(root)]
+    assert names == [good.name]
+    assert list_recordings(root)[0].files == 2  # the marker and poses.jsonl; the symlink is not a file
+    for name in ("..", "../recs/" + good.name, "not-ours", "linked", good.name + "/", ""):
+        assert find_recording(root, name) is None, name
+    assert find_recording(root, good.name) == good
+    assert list_recordings(tmp_path / "absent") == []
