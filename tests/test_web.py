@@ -167,7 +167,7 @@ def test_log_lines_and_live_frame(field: Field) -> None:
     code, body, headers = _get(field.base + "/frame.jpg")
     assert code == 200 and headers["Content-Type"] == "image/jpeg"
     img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
-    assert img is not None and img.shape == (720, 1280, 3)
+    assert img is not None and img.shape == (360, 640, 3), "the page's view: shrunk to at most 640 px wide"
     b, g, r = (img[..., i].astype(int) for i in range(3))
     assert ((g > 180) & (r < 80) & (b < 80)).sum() > 200, "marker outlines are drawn in green"
     assert ((r > 200) & (b > 200) & (g < 80)).sum() > 30, "the target point is drawn in magenta"
@@ -256,7 +256,7 @@ def test_page_in_headless_chromium(field: Field, tmp_path: Path) -> None:
     assert int(body.get("data-doctor-loaded", "0")) >= 8
     live = dom.attrs_by_id["live"]
     assert int(live.get("data-loaded", "0")) >= 1, "the live view showed a frame"
-    assert (live.get("data-width"), live.get("data-height")) == ("1280", "720")
+    assert (live.get("data-width"), live.get("data-height")) == ("640", "360")
     text = dom.text_by_id
     assert text["s-target"].strip() == "found"
     distance = float(text["s-distance"].split(" m")[0])

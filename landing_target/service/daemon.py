@@ -131,7 +131,9 @@ class Daemon:
         if svc.debug_stream_port or svc.web_port:
             from landing_target.service.debug_stream import FramePublisher
 
-            frames = FramePublisher(self.config)  # one encoder for the debug stream and the page
+            # One encoder for the debug stream and the page; the page's view is at most 640 px
+            # wide (a phone's screen; a quarter of the encoding time of a 1280 px frame).
+            frames = FramePublisher(self.config, max_width_px=640 if svc.web_port else None)
         if svc.debug_stream_port:
             from landing_target.service.debug_stream import DebugStream
 

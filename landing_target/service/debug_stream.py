@@ -67,19 +67,27 @@ class _BoundedServer(ThreadingHTTPServer):
 
 
 def annotate(
-    frame: Frame, result: FrameResult | None, latency_ms: float | None, config: Config
+    frame: Frame, result: FrameResult | None, latency_ms: float | None, config: Config, shrink: int = 1
 ) -> np.ndarray:
-    """The frame in colour with markers, pose axes, the target point and latency drawn on it (pure)."""
-    img = cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
+    """The frame in colour with markers, pose axes, the target point and latency drawn on it (pure),
+    ``shrink`` times smaller than the frame (an integer: OpenCV's fast area-averaging path)."""
+    gray: np.ndarray = frame.image
+    if shrink > 1:
+        h, w = gray.shape[:2]
+        gray = cv2.resize(gray, (max(1, w // shrink), max(1, h // shrink)), interpolation=cv2.INTER_AREA)
+    img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    k = 1.0 / shrink
+    thick = 2  # two pixels at any size: one-pixel colour lines blur away in JPEG chroma
+    font = 0.7 if shrink == 1 else 0.5
     if result is not None:
         for det in result.detections:
             on_board = det.marker_id in result.board_marker_ids
             color = (0, 220, 0) if on_board else (0, 140, 255)
-            pts = np.round(det.corners_px).astype(np.int32).reshape(-1, 1, 2)
-            cv2.polylines(img, [pts], True, color, 2)
-            c0 = tuple(int(v) for v in det.corners_px[0])
-            cv2.circle(img, c0, 4, (0, 0, 255), -1)
-            cv2.putText(img, str(det.marker_id), c0, cv2.FONT_HERSHEY_SIMPLEX, 0.7, color, 2)
+            pts = np.round(np.asarray(det.corners_px) * k).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(img, [pts], True, color, thick)
+            c0 = (int(pts[0, 0, 0]), int(pts[0, 0, 1]))
+            cv2.circle(img, c0, 4 // shrink + 1, (0, 0, 255), -1)
+            cv2.putText(img, str(det.marker_id), c0, cv2.FONT_HERSHEY_SIMPLEX, font, color, thick)
         cam = config.camera.model
         if (
             result.pose is not None
@@ -95,19 +103,19 @@ def annotate(
             size = max(m.size_m for m in config.board.markers)
             ends = np.array([[0, 0, 0], [size, 0, 0], [0, size, 0], [0, 0, size]], np.float64)
             proj, _ = cv2.projectPoints(ends, result.pose.rvec, result.pose.tvec_m, cam.camera_matrix, cam.dist_coeffs)
-            p = np.clip(np.asarray(proj).reshape(4, 2), -10_000, 10_000).round().astype(int)
-            for k, color in ((1, (0, 0, 255)), (2, (0, 255, 0)), (3, (255, 0, 0))):
-                cv2.line(img, (int(p[0, 0]), int(p[0, 1])), (int(p[k, 0]), int(p[k, 1])), color, 3)
+            p = np.clip(np.asarray(proj).reshape(4, 2) * k, -10_000, 10_000).round().astype(int)
+            for i, color in ((1, (0, 0, 255)), (2, (0, 255, 0)), (3, (255, 0, 0))):
+                cv2.line(img, (int(p[0, 0]), int(p[0, 1])), (int(p[i, 0]), int(p[i, 1])), color, thick + 1)
         if result.target is not None and cam.lens == "pinhole" and float(result.target.camera_xyz_m[2]) > 0:
             # The landing point sent (the filtered target), as a magenta cross in a ring.
             proj, _ = cv2.projectPoints(
                 np.asarray(result.target.camera_xyz_m, np.float64).reshape(1, 1, 3),
                 np.zeros(3), np.zeros(3), cam.camera_matrix, cam.dist_coeffs,
             )  # fmt: skip
-            x, y = (int(round(float(v))) for v in np.asarray(proj).reshape(2))
+            x, y = (int(round(float(v) * k)) for v in np.asarray(proj).reshape(2))
             if -10_000 < x < 10_000 and -10_000 < y < 10_000:
-                cv2.drawMarker(img, (x, y), (255, 0, 255), cv2.MARKER_CROSS, 28, 2)
-                cv2.circle(img, (x, y), 16, (255, 0, 255), 2)
+                cv2.drawMarker(img, (x, y), (255, 0, 255), cv2.MARKER_CROSS, 28 // shrink + 6, thick)
+                cv2.circle(img, (x, y), 16 // shrink + 4, (255, 0, 255), thick)
     lines = [f"frame {frame.seq}"]
     if latency_ms is not None:
         lines.append(f"latency {latency_ms:.1f} ms")
@@ -118,7 +126,8 @@ def annotate(
     elif result is not None and result.rejected_reason:
         lines.append(f"rejected: {result.rejected_reason}")
     for i, text in enumerate(lines):
-        cv2.putText(img, text, (10, 28 + 26 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 0), 2)
+        step = 26 if shrink == 1 else 17
+        cv2.putText(img, text, (8, step + 2 + step * i), cv2.FONT_HERSHEY_SIMPLEX, font, (255, 255, 0), thick)
     return img
 
 
@@ -130,11 +139,21 @@ class FramePublisher:
     frames a second, and only while someone watches (a stream reader, or a still frame asked for
     in the last ``still_linger_s``). Readers wait on this object's condition, which the encoder
     holds only to swap in the new bytes: a slow reader never holds anything the pipeline needs.
-    Memory: the newest frame reference and the newest JPEG, nothing per reader.
+    Memory: the newest frame reference and the newest JPEG, nothing per reader. With
+    ``max_width_px`` frames are shrunk by the smallest integer factor that fits (a quarter of the
+    encoding time at half size).
     """
 
-    def __init__(self, config: Config, max_fps: float = 10.0, quality: int = 75, still_linger_s: float = 3.0) -> None:
+    def __init__(
+        self,
+        config: Config,
+        max_fps: float = 10.0,
+        quality: int = 75,
+        still_linger_s: float = 3.0,
+        max_width_px: int | None = None,
+    ) -> None:
         self._config = config
+        self._max_width = max_width_px
         self._period_s = 1.0 / max_fps
         self._quality = quality
         self._linger_ns = int(still_linger_s * 1e9)
@@ -179,7 +198,8 @@ class FramePublisher:
                 frame, result, timing = item
                 latency = timing.total_ns / 1e6 if timing is not None else None
                 try:
-                    image = annotate(frame, result, latency, self._config)
+                    shrink = 1 if not self._max_width else -(-frame.width_px // self._max_width)
+                    image = annotate(frame, result, latency, self._config, shrink)
                     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self._quality])
                 except cv2.error as exc:  # a frame the drawing cannot take must not end the encoder
                     log.warning("frame %d not drawn: %s", frame.seq, exc)

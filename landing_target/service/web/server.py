@@ -248,7 +248,10 @@ class WebServer:
             h.end_headers()
             write_mjpeg(self.frames, h.wfile)
         elif path == "/api/status":
-            self._json(h, status_json(self.board.latest, self.board.started_ns, self._clock_ns()))
+            out = status_json(self.board.latest, self.board.started_ns, self._clock_ns())
+            # what building the snapshots costs the processing thread (the longest one so far)
+            out["snapshot_build_max_ms"] = self.board.build_ns_max / 1e6
+            self._json(h, out)
         elif path == "/api/params":
             self._json(h, self.params_json())
         elif path == "/api/doctor":

@@ -1,0 +1,304 @@
+"""What the field page costs the daemon (issue 18).
+
+The real daemon (``python -m landing_target run``) on a looping 1280x720 flight at 30 fps into the
+simulated ArduPilot on a pty, recording on (the per-frame latencies come from its poses.jsonl),
+``[service] web_port`` set. Three measurements:
+
+1. **Hooks** (in this process, exact): what the page adds to the processing thread per frame
+   (the frame publisher's reference store, the status board's, and its snapshot twice a second).
+2. **Latency with and without clients**: phases of ``--phase-s`` alternate, no client / ``--clients``
+   page-like clients (each polls ``/frame.jpg`` after every frame it got plus 150 ms, ``/api/status``
+   every second, ``/api/params`` every 5 s, ``/api/log`` every 3 s, ``/api/recordings`` every 10 s,
+   as the page's script does); capture -> bytes written and detect+pose, per phase, from the
+   recording. Alternating phases spread the load of a shared machine over both.
+3. **Memory** with ``--clients`` clients for ``--memory-s`` (one of them an MJPEG stream reader) and a
+   client that stops reading (a stream opened with a 4 kB receive buffer, never read, opened again
+   whenever the server drops it): the daemon's RSS and threads sampled from /proc.
+
+    nice -n 10 .venv/bin/python benchmarks/bench_web.py                        # all (about 8 min)
+    nice -n 10 .venv/bin/python benchmarks/bench_web.py --memory-s 0 --pairs 2  # latency only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import statistics
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.soak_daemon import proc_sample  # noqa: E402
+from landing_target.mavlink.sim_autopilot import SimAutopilot  # noqa: E402
+from tests.service_util import make_flight, start_daemon, write_config  # noqa: E402
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _fetch(url: str) -> bytes:
+    with urllib.request.urlopen(url, timeout=10) as resp:
+        return bytes(resp.read())
+
+
+class PageClient(threading.Thread):
+    """What one open page asks for (static/app.js's timers)."""
+
+    def __init__(self, base: str, stop: threading.Event) -> None:
+        super().__init__(daemon=True)
+        self.base, self.stop, self.frames, self.requests, self.errors = base, stop, 0, 0, 0
+
+    def run(self) -> None:
+        due = {"/api/status": 0.0, "/api/params": 0.0, "/api/log?n=40": 0.0, "/api/recordings": 0.0}
+        period = {"/api/status": 1.0, "/api/params": 5.0, "/api/log?n=40": 3.0, "/api/recordings": 10.0}
+        while not self.stop.is_set():
+            now = time.monotonic()
+            for path, t in due.items():
+                if now >= t:
+                    due[path] = now + period[path]
+                    self._get(path)
+            if self._get("/frame.jpg"):
+                self.frames += 1
+            self.stop.wait(0.15)
+
+    def _get(self, path: str) -> bool:
+        self.requests += 1
+        try:
+            _fetch(self.base + path)
+            return True
+        except OSError:
+            self.errors += 1
+            return False
+
+
+class StreamClient(threading.Thread):
+    """An MJPEG reader (the debug stream's route on the page's server)."""
+
+    def __init__(self, base: str, stop: threading.Event) -> None:
+        super().__init__(daemon=True)
+        self.base, self.stop, self.bytes = base, stop, 0
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                with urllib.request.urlopen(self.base + "/stream.mjpg", timeout=10) as resp:
+                    while not self.stop.is_set():
+                        self.bytes += len(resp.read1(65536))
+            except OSError:
+                self.stop.wait(0.5)
+
+
+class StalledClient(threading.Thread):
+    """Opens the stream and never reads; opens it again whenever the server drops it."""
+
+    def __init__(self, port: int, stop: threading.Event) -> None:
+        super().__init__(daemon=True)
+        self.port, self.stop, self.connections = port, stop, 0
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                s = socket.socket()
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+                s.connect(("127.0.0.1", self.port))
+                s.sendall(b"GET /stream.mjpg HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
+                self.connections += 1
+                # Never read; notice the server closing (it resets when the buffer is full).
+                while not self.stop.wait(1.0):
+                    try:
+                        s.send(b"")
+                        s.setblocking(False)
+                        if s.recv(1, socket.MSG_PEEK) == b"":
+                            break
+                    except BlockingIOError:
+                        pass
+                    except OSError:
+                        break
+                    finally:
+                        s.setblocking(True)
+                s.close()
+            except OSError:
+                self.stop.wait(0.5)
+
+
+def bench_hooks(frames: int = 3000) -> None:
+    """Per frame on the processing thread: publish + on_frame, and on_tick (snapshot 2/s)."""
+    from landing_target.config import load_config
+    from landing_target.service.debug_stream import FramePublisher
+    from landing_target.service.loop import FrameTiming
+    from landing_target.service.web.status import StatusBoard
+    from landing_target.types import Frame
+
+    config = load_config(ROOT / "configs" / "nested_pad.toml")
+    pub = FramePublisher(config)
+    board = StatusBoard()
+    img = np.zeros((720, 1280), np.uint8)
+    per: list[int] = []
+    timing = FrameTiming(1, 2, 3, 4)
+    for i in range(frames):
+        f = Frame(img, i, i)
+        t0 = time.perf_counter_ns()
+        pub.publish(f, None, timing)
+        board.on_frame(f, None, timing)
+        board.on_tick()  # no loop attached: the rate check only (attached, see build_ns_max below)
+        per.append(time.perf_counter_ns() - t0)
+    pub.close()
+    print(f"hooks per frame (publish + on_frame + on_tick's check), {frames} frames: "
+          f"median {statistics.median(per) / 1e3:.2f} us, p99 {np.percentile(per, 99) / 1e3:.2f} us")  # fmt: skip
+
+
+def _latencies(recs: Path, windows: list[tuple[str, float, float]]) -> dict[str, tuple[list[float], list[float]]]:
+    """Per phase name: (capture -> bytes written ms, detect+pose ms) of frames captured in it."""
+    out: dict[str, tuple[list[float], list[float]]] = {}
+    rows = []
+    for f in sorted(recs.glob("*/poses.jsonl")):
+        for line in f.read_text().splitlines():
+            try:
+                rows.append(json.loads(line))
+            except ValueError:
+                continue
+    for r in rows:
+        if not r.get("sent"):
+            continue
+        t = int(r["t_capture_ns"]) / 1e9
+        for name, a, b in windows:
+            if a <= t < b:
+                tot, det = out.setdefault(name, ([], []))
+                tot.append(int(r["capture_to_send_ns"]) / 1e6)
+                det.append(float(r["times_ms"]["detect"]) + float(r["times_ms"]["pose"]))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--pairs", type=int, default=4, help="no-client / client phase pairs")
+    ap.add_argument("--phase-s", type=float, default=20.0)
+    ap.add_argument("--settle-s", type=float, default=3.0, help="skipped at the start of each phase")
+    ap.add_argument("--clients", type=int, default=5)
+    ap.add_argument("--memory-s", type=float, default=300.0, help="0: no memory run")
+    ap.add_argument("--sample-s", type=float, default=10.0)
+    ap.add_argument("--frames", type=int, default=60, help="frames in the looping flight")
+    args = ap.parse_args()
+    bench_hooks()
+    with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp_s:
+        tmp = Path(tmp_s)
+        flight = make_flight(tmp / "flight", frames=args.frames)
+        (tmp / "dev").mkdir()
+        sim = SimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
+        sim.start()
+        port = _free_port()
+        base = f"http://127.0.0.1:{port}"
+        config = write_config(
+            tmp, flight, sim.url,
+            f'[recording]\nmode = "always"\ndirectory = "{tmp / "recs"}"\nbudget_mb = 400\n'
+            f"[service]\nweb_port = {port}\n",
+            loop=True,
+        )  # fmt: skip
+        proc = start_daemon(config, {}, tmp / "daemon.log")
+        try:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                try:
+                    if json.loads(_fetch(base + "/api/status")).get("ready"):
+                        break
+                except (OSError, ValueError):
+                    pass
+                time.sleep(0.3)
+            else:
+                print((tmp / "daemon.log").read_text()[-3000:])
+                return 1
+            time.sleep(5.0)  # warm
+            windows: list[tuple[str, float, float]] = []
+            for _ in range(args.pairs):
+                for name in ("none", "clients"):
+                    stop = threading.Event()
+                    clients = [PageClient(base, stop) for _ in range(args.clients if name == "clients" else 0)]
+                    for c in clients:
+                        c.start()
+                    t0 = time.monotonic()
+                    time.sleep(args.phase_s)
+                    windows.append((name, t0 + args.settle_s, time.monotonic()))
+                    stop.set()
+                    for c in clients:
+                        c.join(5)
+                    if clients:
+                        got = sum(c.frames for c in clients)
+                        errs = sum(c.errors for c in clients)
+                        print(f"  phase with {len(clients)} clients: {got} frames fetched, {errs} errors", flush=True)
+            time.sleep(2.0)  # the recorder's last rows
+            lat = _latencies(tmp / "recs", windows)
+            print(f"\nper-frame latency, {args.pairs} x {args.phase_s:g} s phases each (first {args.settle_s:g} s "
+                  f"of each skipped), LANDING_TARGET sent:")  # fmt: skip
+            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean")
+            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7}".format(*head))
+            means = {}
+            for name in ("none", "clients"):
+                tot, det = lat.get(name, ([], []))
+                if not tot:
+                    print(f"{name:>8} no frames")
+                    continue
+                means[name] = (statistics.median(tot), statistics.mean(tot))
+                n_cl = 0 if name == "none" else args.clients
+                row = (statistics.median(tot), np.percentile(tot, 90), statistics.mean(tot), statistics.median(det),
+                       statistics.mean(det))  # fmt: skip
+                print(f"{n_cl:>8} {len(tot):>7} " + "{:>10.2f} {:>7.2f} {:>7.2f} {:>16.2f} {:>7.2f}".format(*row))
+            if len(means) == 2:
+                d50 = means["clients"][0] - means["none"][0]
+                dmean = means["clients"][1] - means["none"][1]
+                print(f"difference with clients: median {d50:+.2f} ms, mean {dmean:+.2f} ms (target < 0.5 ms)")
+
+            if args.memory_s > 0:
+                stop = threading.Event()
+                pages = [PageClient(base, stop) for _ in range(max(0, args.clients - 1))]
+                stream = StreamClient(base, stop)
+                stalled = StalledClient(port, stop)
+                for c in (*pages, stream, stalled):
+                    c.start()
+                samples = []
+                t0 = time.monotonic()
+                print(f"\nmemory: {len(pages)} page clients + 1 stream reader + 1 reader that stops reading, "
+                      f"{args.memory_s:g} s", flush=True)  # fmt: skip
+                while time.monotonic() - t0 < args.memory_s:
+                    rss, fds, threads = proc_sample(proc.pid)
+                    samples.append((time.monotonic() - t0, rss, threads, fds))
+                    print(f"  t={samples[-1][0]:5.0f} s rss={rss:6.1f} MB threads={threads} fds={fds}", flush=True)
+                    time.sleep(args.sample_s)
+                stop.set()
+                for c in (*pages, stream, stalled):
+                    c.join(5)
+                rss_v = [s[1] for s in samples]
+                ts = [s[0] for s in samples]
+                pairs = list(zip(ts, rss_v, strict=True))
+                later = [(t, r) for t, r in pairs if t >= 60.0] or pairs
+                slope = 0.0
+                if len(later) > 1:
+                    slope = float(np.polyfit([t for t, _ in later], [r for _, r in later], 1)[0]) * 60
+                print(f"RSS: first {rss_v[0]:.1f} MB, max {max(rss_v):.1f} MB, last {rss_v[-1]:.1f} MB; "
+                      f"after 60 s: {min(r for _, r in later):.1f}-{max(r for _, r in later):.1f} MB, "
+                      f"slope {slope:+.2f} MB/min; threads {min(s[2] for s in samples)}-"
+                      f"{max(s[2] for s in samples)}")  # fmt: skip
+                print(f"clients: {sum(c.frames for c in pages)} page frames fetched ({sum(c.errors for c in pages)} "
+                      f"errors), stream {stream.bytes / 1e6:.1f} MB read, stalled reader connected "
+                      f"{stalled.connections} times (each dropped by the server)")  # fmt: skip
+        finally:
+            proc.terminate()
+            rc = proc.wait(15)
+            sim.close()
+        print(f"daemon exit {rc}")
+        return 0 if rc == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
