@@ -15,14 +15,15 @@ simulated ArduPilot on a pty, recording on (the per-frame latencies come from it
    client that stops reading (a stream opened with a 4 kB receive buffer, never read, opened again
    whenever the server drops it): the daemon's RSS and threads sampled from /proc.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_web.py                        # all (about 8 min)
-    nice -n 10 .venv/bin/python benchmarks/bench_web.py --memory-s 0 --pairs 2  # latency only
+    nice -n 10 .venv/bin/python benchmarks/bench_web.py                  # all (about 10 min)
+    nice -n 10 .venv/bin/python benchmarks/bench_web.py --memory-s 0     # latency only (4 min)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import statistics
 import sys
@@ -183,9 +184,9 @@ def _latencies(recs: Path, windows: list[tuple[str, float, float]]) -> dict[str,
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--pairs", type=int, default=4, help="no-client / client phase pairs")
-    ap.add_argument("--phase-s", type=float, default=20.0)
-    ap.add_argument("--settle-s", type=float, default=3.0, help="skipped at the start of each phase")
+    ap.add_argument("--pairs", type=int, default=20, help="no-client / client phase pairs")
+    ap.add_argument("--phase-s", type=float, default=6.0)
+    ap.add_argument("--settle-s", type=float, default=1.0, help="skipped at the start of each phase")
     ap.add_argument("--clients", type=int, default=5)
     ap.add_argument("--memory-s", type=float, default=300.0, help="0: no memory run")
     ap.add_argument("--sample-s", type=float, default=10.0)
@@ -221,43 +222,53 @@ def main() -> int:
                 return 1
             time.sleep(5.0)  # warm
             windows: list[tuple[str, float, float]] = []
-            for _ in range(args.pairs):
-                for name in ("none", "clients"):
+            order = ("none", "clients")
+            for i in range(args.pairs):
+                # ABBA: neither condition always comes first (the load of a shared machine drifts)
+                for name in order if i % 2 == 0 else order[::-1]:
                     stop = threading.Event()
                     clients = [PageClient(base, stop) for _ in range(args.clients if name == "clients" else 0)]
                     for c in clients:
                         c.start()
                     t0 = time.monotonic()
                     time.sleep(args.phase_s)
-                    windows.append((name, t0 + args.settle_s, time.monotonic()))
+                    windows.append((f"{name}#{i}", t0 + args.settle_s, time.monotonic()))
                     stop.set()
                     for c in clients:
                         c.join(5)
-                    if clients:
-                        got = sum(c.frames for c in clients)
-                        errs = sum(c.errors for c in clients)
-                        print(f"  phase with {len(clients)} clients: {got} frames fetched, {errs} errors", flush=True)
             time.sleep(2.0)  # the recorder's last rows
+            status = json.loads(_fetch(base + "/api/status"))
             lat = _latencies(tmp / "recs", windows)
-            print(f"\nper-frame latency, {args.pairs} x {args.phase_s:g} s phases each (first {args.settle_s:g} s "
-                  f"of each skipped), LANDING_TARGET sent:")  # fmt: skip
+            print(f"\nper-frame latency (capture -> bytes written, LANDING_TARGET sent), {args.pairs} pairs of "
+                  f"{args.phase_s:g} s phases without / with {args.clients} page clients (first {args.settle_s:g} s "
+                  f"of each phase skipped); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores:"
+                  )  # fmt: skip
             head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean")
             print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7}".format(*head))
-            means = {}
-            for name in ("none", "clients"):
-                tot, det = lat.get(name, ([], []))
+            for name in order:
+                tot = [v for k, (t, _d) in lat.items() if k.startswith(name + "#") for v in t]
+                det = [v for k, (_t, d) in lat.items() if k.startswith(name + "#") for v in d]
                 if not tot:
                     print(f"{name:>8} no frames")
                     continue
-                means[name] = (statistics.median(tot), statistics.mean(tot))
                 n_cl = 0 if name == "none" else args.clients
                 row = (statistics.median(tot), np.percentile(tot, 90), statistics.mean(tot), statistics.median(det),
                        statistics.mean(det))  # fmt: skip
                 print(f"{n_cl:>8} {len(tot):>7} " + "{:>10.2f} {:>7.2f} {:>7.2f} {:>16.2f} {:>7.2f}".format(*row))
-            if len(means) == 2:
-                d50 = means["clients"][0] - means["none"][0]
-                dmean = means["clients"][1] - means["none"][1]
-                print(f"difference with clients: median {d50:+.2f} ms, mean {dmean:+.2f} ms (target < 0.5 ms)")
+            diffs = []
+            for i in range(args.pairs):
+                a, b = lat.get(f"none#{i}", ([], [])), lat.get(f"clients#{i}", ([], []))
+                if a[0] and b[0]:
+                    diffs.append(statistics.median(b[0]) - statistics.median(a[0]))
+            if diffs:
+                rng = np.random.default_rng(0)
+                boot = [float(np.median(rng.choice(diffs, len(diffs)))) for _ in range(2000)]
+                lo, hi = np.percentile(boot, [2.5, 97.5])
+                print(f"with clients minus without, per pair of adjacent phases (median latency): median "
+                      f"{statistics.median(diffs):+.2f} ms, 95% interval {lo:+.2f} .. {hi:+.2f} ms over "
+                      f"{len(diffs)} pairs (target < 0.5 ms)")  # fmt: skip
+            print(f"status snapshot on the processing thread: longest {status['snapshot_build_max_ms']:.2f} ms "
+                  "(twice a second)")
 
             if args.memory_s > 0:
                 stop = threading.Event()
