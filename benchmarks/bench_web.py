@@ -160,6 +160,22 @@ def bench_hooks(frames: int = 3000) -> None:
           f"median {statistics.median(per) / 1e3:.2f} us, p99 {np.percentile(per, 99) / 1e3:.2f} us")  # fmt: skip
 
 
+def _cpu_s(pid: int, thread_name: str | None = None) -> float:
+    """User + system CPU seconds of a process, or of its thread named ``thread_name``."""
+    tick = os.sysconf("SC_CLK_TCK")
+    if thread_name is None:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / tick
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            if (task / "comm").read_text().strip() == thread_name:
+                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+                return (int(fields[11]) + int(fields[12])) / tick
+        except OSError:
+            continue
+    return float("nan")
+
+
 def _latencies(recs: Path, windows: list[tuple[str, float, float]]) -> dict[str, tuple[list[float], list[float]]]:
     """Per phase name: (capture -> bytes written ms, detect+pose ms) of frames captured in it."""
     out: dict[str, tuple[list[float], list[float]]] = {}
@@ -203,7 +219,7 @@ def main() -> int:
         base = f"http://127.0.0.1:{port}"
         config = write_config(
             tmp, flight, sim.url,
-            f'[recording]\nmode = "always"\ndirectory = "{tmp / "recs"}"\nbudget_mb = 400\n'
+            f'[recording]\nmode = "always"\ndirectory = "{tmp / "recs"}"\nbudget_mb = 5000\n'
             f"[service]\nweb_port = {port}\n",
             loop=True,
         )  # fmt: skip
@@ -222,6 +238,7 @@ def main() -> int:
                 return 1
             time.sleep(5.0)  # warm
             windows: list[tuple[str, float, float]] = []
+            cpu: dict[str, list[tuple[float, float]]] = {}
             order = ("none", "clients")
             for i in range(args.pairs):
                 # ABBA: neither condition always comes first (the load of a shared machine drifts)
@@ -231,8 +248,14 @@ def main() -> int:
                     for c in clients:
                         c.start()
                     t0 = time.monotonic()
-                    time.sleep(args.phase_s)
-                    windows.append((f"{name}#{i}", t0 + args.settle_s, time.monotonic()))
+                    time.sleep(args.settle_s)
+                    c0, p0 = _cpu_s(proc.pid), _cpu_s(proc.pid, "processing")
+                    time.sleep(args.phase_s - args.settle_s)
+                    t1 = time.monotonic()
+                    cpu.setdefault(name, []).append(
+                        ((_cpu_s(proc.pid) - c0) / (t1 - t0 - args.settle_s), _cpu_s(proc.pid, "processing") - p0)
+                    )
+                    windows.append((f"{name}#{i}", t0 + args.settle_s, t1))
                     stop.set()
                     for c in clients:
                         c.join(5)
@@ -243,8 +266,9 @@ def main() -> int:
                   f"{args.phase_s:g} s phases without / with {args.clients} page clients (first {args.settle_s:g} s "
                   f"of each phase skipped); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores:"
                   )  # fmt: skip
-            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean")
-            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7}".format(*head))
+            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean", "daemon CPU",
+                    "processing ms/frame")  # fmt: skip
+            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7} {:>11} {:>20}".format(*head))
             for name in order:
                 tot = [v for k, (t, _d) in lat.items() if k.startswith(name + "#") for v in t]
                 det = [v for k, (_t, d) in lat.items() if k.startswith(name + "#") for v in d]
@@ -254,7 +278,11 @@ def main() -> int:
                 n_cl = 0 if name == "none" else args.clients
                 row = (statistics.median(tot), np.percentile(tot, 90), statistics.mean(tot), statistics.median(det),
                        statistics.mean(det))  # fmt: skip
-                print(f"{n_cl:>8} {len(tot):>7} " + "{:>10.2f} {:>7.2f} {:>7.2f} {:>16.2f} {:>7.2f}".format(*row))
+                share = 100 * statistics.mean(c for c, _ in cpu[name])
+                # the processing thread's CPU per frame processed (every frame processed has a pose here)
+                per_frame = 1e3 * sum(p for _, p in cpu[name]) / len(tot)
+                print(f"{n_cl:>8} {len(tot):>7} " + "{:>10.2f} {:>7.2f} {:>7.2f} {:>16.2f} {:>7.2f}".format(*row)
+                      + f" {share:>10.0f}% {per_frame:>20.2f}")  # fmt: skip
             diffs = []
             for i in range(args.pairs):
                 a, b = lat.get(f"none#{i}", ([], [])), lat.get(f"clients#{i}", ([], []))
@@ -267,8 +295,8 @@ def main() -> int:
                 print(f"with clients minus without, per pair of adjacent phases (median latency): median "
                       f"{statistics.median(diffs):+.2f} ms, 95% interval {lo:+.2f} .. {hi:+.2f} ms over "
                       f"{len(diffs)} pairs (target < 0.5 ms)")  # fmt: skip
-            print(f"status snapshot on the processing thread: longest {status['snapshot_build_max_ms']:.2f} ms "
-                  "(twice a second)")
+            print(f"status snapshot on the processing thread (twice a second): median "
+                  f"{status['snapshot_build_p50_ms']:.2f} ms, longest {status['snapshot_build_max_ms']:.2f} ms")
 
             if args.memory_s > 0:
                 stop = threading.Event()

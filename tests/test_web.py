@@ -140,12 +140,17 @@ def test_params_table_and_plnd_lag_advice(field: Field) -> None:
     assert rows["PLND_LAG"]["current"] == pytest.approx(0.02, abs=1e-6)  # the simulated autopilot's
     assert "PLND_LAG" in p["lag_advice"] and f"{p['measured_latency_ms']:.0f} ms" in p["lag_advice"]
     # the advice is the parameter check's, against the latency measured now
+    from landing_target.mavlink.params import Expectations, check_params
+
     lag = rows["PLND_LAG"]
-    wanted = min(max(p["measured_latency_ms"] / 1e3, 0.02), 0.25)
-    if abs(wanted - 0.02) > max(0.02, 0.5 * wanted):
-        assert lag["wanted"] == pytest.approx(round(wanted, 3), abs=2e-3) and "set PLND_LAG" in p["lag_advice"]
+    current = {name: r["current"] for name, r in rows.items() if r["current"] is not None}
+    expect = Expectations((0.0, 0.0, 0.0), p["measured_latency_ms"] / 1e3, 0.25)
+    advice = [a for a in check_params("ardupilot", current, expect) if a.param == "PLND_LAG"]
+    if advice:
+        assert lag["wanted"] == advice[0].wanted and f"set PLND_LAG = {advice[0].wanted:g}" in p["lag_advice"]
     else:
         assert lag["wanted"] is None and "matches" in p["lag_advice"]
+    assert 0.02 <= (lag["wanted"] or 0.02) <= 0.25
 
 
 def test_doctor_from_the_running_daemon(field: Field) -> None:
@@ -181,6 +186,9 @@ def test_recordings_listed_and_downloaded_but_nothing_else(field: Field) -> None
     with tarfile.open(fileobj=io.BytesIO(body)) as tar:
         names = tar.getnames()
     assert f"{recs[0]['name']}/poses.jsonl" in names and f"{recs[0]['name']}/mavlink.tlog" in names
+    frames = [n for n in names if n.startswith(f"{recs[0]['name']}/frames/") and n.endswith(".jpg")]
+    assert len(frames) > 30, "the frames come along"
+    assert recs[0]["files"] >= len(frames) + 4
     (field.folder / "secret.txt").write_text("not for the page")
     for path in ("/recordings/..%2Fsecret.txt.tar", "/recordings/../secret.txt.tar", "/recordings/%2E%2E.tar",
                  "/recordings/..%2F..%2Fetc.tar", "/static/../server.py", "/static/%2e%2e/server.py",
@@ -238,7 +246,7 @@ def _browse(exe: str, url: str, profile: Path, *args: str) -> subprocess.Complet
     profile.mkdir()
     return subprocess.run(
         [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--window-size=1200,1600",
-         "--virtual-time-budget=6000", *args, url],
+         "--virtual-time-budget=3000", *args, url],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
 
@@ -413,7 +421,7 @@ def test_bounded_clients_and_a_reader_that_stops(tmp_path: Path, server_parts: t
 
 
 def test_recordings_only_from_the_listing(tmp_path: Path) -> None:
-    from landing_target.service.web.recordings import find_recording, list_recordings
+    from landing_target.service.web.recordings import find_recording, list_recordings, write_tar
 
     root = tmp_path / "recs"
     good = root / "20261217T101010Z-1-001"
@@ -422,12 +430,85 @@ def test_recordings_only_from_the_listing(tmp_path: Path) -> None:
     (good / "poses.jsonl").write_text("{}\n")
     (good / "escape").symlink_to(tmp_path / "outside.txt")
     (tmp_path / "outside.txt").write_text("secret")
+    (good / "frames").mkdir()
+    (good / "frames" / "000001.jpg").write_bytes(b"\xff\xd8 a frame")
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "big.bin").write_bytes(b"x" * 1000)
+    (good / "linked-dir").symlink_to(tmp_path / "elsewhere")
     (root / "not-ours").mkdir()  # no marker: not a recording of ours
     (root / "linked").symlink_to(good)  # a link to a folder is not listed
     names = [r.name for r in list_recordings(root)]
     assert names == [good.name]
-    assert list_recordings(root)[0].files == 2  # the marker and poses.jsonl; the symlink is not a file
+    entry = list_recordings(root)[0]
+    assert entry.files == 3  # the marker, poses.jsonl, frames/000001.jpg; no link is followed
+    assert entry.size_bytes == 3 + 10
+    (good / "frames" / "000002.jpg").write_bytes(b"\xff\xd8 another")
+    assert list_recordings(root)[0].files == 4, "a folder still being written is summed again"
+    buf = io.BytesIO()
+    write_tar(good, buf)
+    with tarfile.open(fileobj=io.BytesIO(buf.getvalue())) as tar:
+        assert sorted(tar.getnames()) == sorted(
+            f"{good.name}/{n}" for n in (MARKER_NAME, "poses.jsonl", "frames/000001.jpg", "frames/000002.jpg")
+        )
     for name in ("..", "../recs/" + good.name, "not-ours", "linked", good.name + "/", ""):
         assert find_recording(root, name) is None, name
     assert find_recording(root, good.name) == good
     assert list_recordings(tmp_path / "absent") == []
+
+
+# -- a real sequence ---------------------------------------------------------------------------------
+REAL = ROOT.parent / "shared" / "corpus" / "real"
+
+
+def test_page_on_a_real_video(tmp_path: Path) -> None:
+    """The daemon plays the corpus's real chessboard-of-markers video as its camera (a board and a
+    calibration not tuned for); the page reports the board it finds and shows it drawn."""
+    video = REAL / "videos" / "aruco1_chessboard_original.avi"
+    if not video.exists():
+        pytest.skip("no ../shared/corpus/real")
+    from benchmarks.bench_accuracy import REAL_SEQUENCES, real_config
+
+    _name, _rel, dictionary, board_file, calib = REAL_SEQUENCES[0]
+    board = real_config(tmp_path, dictionary, board_file, REAL / calib, True).board
+    (tmp_path / "dev").mkdir()
+    sim = SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
+    sim.start()
+    port = _free_port()
+    text = (tmp_path / "real_1.toml").read_text()
+    text = text.replace('calibration = "real.yaml"', f'calibration = "real.yaml"\nsource = "{video}"\nloop = true')
+    text += f'\n[mavlink]\nurl = "{sim.url}"\n[service]\nweb_port = {port}\n'
+    config = tmp_path / "real.toml"
+    config.write_text(text)
+    log = tmp_path / "daemon.log"
+    proc = start_daemon(config, {}, log)
+    base = f"http://127.0.0.1:{port}"
+
+    def found() -> Any:
+        try:
+            s = json.loads(_get(base + "/api/status")[1])
+        except (OSError, ValueError):
+            return None
+        t = s.get("target")
+        return s if t and t["found"] and s["link"]["state"] == "up" and s["messages"]["sent"] > 5 else None
+
+    try:
+        assert wait_for(found, 25.0, 0.2), log.read_text()
+        s = found()
+        t = s["target"]
+        ids = {m.marker_id for m in board.markers}
+        assert t["marker_ids"] and set(t["marker_ids"]) <= ids
+        assert 0.1 < t["distance_m"] < 5.0, t
+        assert s["autopilot"]["verified"]
+        code, body, _ = _get(base + "/frame.jpg")
+        assert code == 200
+        img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
+        b, g, r = (img[..., i].astype(int) for i in range(3))
+        assert ((g > 180) & (r < 80) & (b < 80)).sum() > 100, "the real board's markers are drawn"
+        checks = {c["name"]: c["verdict"] for c in _json(base + "/api/doctor")["checks"]}
+        assert checks["calibration size"] == "PASS" and checks["autopilot"] == "PASS"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sim.close()

@@ -136,6 +136,7 @@ class StatusBoard:
         self.latest: LiveStatus | None = None
         self.started_ns = time.monotonic_ns()
         self.build_ns_max = 0  # the longest a tick took (the cost on the processing thread)
+        self.build_ns: collections.deque[int] = collections.deque(maxlen=100)  # the last ticks
 
     def attach(self, loop: ProcessingLoop, capture: CaptureThread, sink: TargetSink) -> None:
         self._loop, self._capture, self._sink = loop, capture, sink
@@ -156,7 +157,9 @@ class StatusBoard:
             self.latest = self._build(now)
         except Exception:  # the page is never worth the loop: log once per kind, carry on
             log.exception("field page status not updated")
-        self.build_ns_max = max(self.build_ns_max, time.monotonic_ns() - now)
+        took = time.monotonic_ns() - now
+        self.build_ns_max = max(self.build_ns_max, took)
+        self.build_ns.append(took)
 
     def _build(self, now: int) -> LiveStatus:
         assert self._loop is not None and self._capture is not None and self._sink is not None
