@@ -12,8 +12,9 @@ simulated ArduPilot on a pty, recording on (the per-frame latencies come from it
    as the page's script does); capture -> bytes written and detect+pose, per phase, from the
    recording. Alternating phases spread the load of a shared machine over both.
 3. **Memory** with ``--clients`` clients for ``--memory-s`` (one of them an MJPEG stream reader) and a
-   client that stops reading (a stream opened with a 4 kB receive buffer, never read, opened again
-   whenever the server drops it): the daemon's RSS and threads sampled from /proc.
+   client that stops reading (a stream opened with a 4 kB receive buffer and not read for 30 s,
+   then checked for the server having dropped it, and opened again): the daemon's RSS and
+   threads sampled from /proc.
 
     nice -n 10 .venv/bin/python benchmarks/bench_web.py                  # all (about 10 min)
     nice -n 10 .venv/bin/python benchmarks/bench_web.py --memory-s 0     # latency only (4 min)
@@ -102,11 +103,13 @@ class StreamClient(threading.Thread):
 
 
 class StalledClient(threading.Thread):
-    """Opens the stream and never reads; opens it again whenever the server drops it."""
+    """Opens the stream and stops reading; after ``stall_s`` looks whether the server dropped it
+    (end of stream once the buffered bytes are drained), then opens it again."""
 
-    def __init__(self, port: int, stop: threading.Event) -> None:
+    def __init__(self, port: int, stop: threading.Event, stall_s: float = 30.0) -> None:
         super().__init__(daemon=True)
-        self.port, self.stop, self.connections = port, stop, 0
+        self.port, self.stop, self.stall_s = port, stop, stall_s
+        self.connections = self.dropped = self.kept = 0
 
     def run(self) -> None:
         while not self.stop.is_set():
@@ -115,23 +118,30 @@ class StalledClient(threading.Thread):
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
                 s.connect(("127.0.0.1", self.port))
                 s.sendall(b"GET /stream.mjpg HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
-                self.connections += 1
-                # Never read; notice the server closing (it resets when the buffer is full).
-                while not self.stop.wait(1.0):
-                    try:
-                        s.send(b"")
-                        s.setblocking(False)
-                        if s.recv(1, socket.MSG_PEEK) == b"":
-                            break
-                    except BlockingIOError:
-                        pass
-                    except OSError:
-                        break
-                    finally:
-                        s.setblocking(True)
-                s.close()
             except OSError:
                 self.stop.wait(0.5)
+                continue
+            self.connections += 1
+            if self.stop.wait(self.stall_s):
+                s.close()
+                return
+            s.settimeout(2.0)
+            ended = False
+            try:
+                deadline = time.monotonic() + 10.0
+                while time.monotonic() < deadline:
+                    if not s.recv(1 << 20):
+                        ended = True
+                        break
+            except TimeoutError:
+                pass  # still sending: not dropped
+            except OSError:
+                ended = True  # reset
+            s.close()
+            if ended:
+                self.dropped += 1
+            else:
+                self.kept += 1
 
 
 def bench_hooks(frames: int = 3000) -> None:
@@ -329,8 +339,9 @@ def main() -> int:
                       f"slope {slope:+.2f} MB/min; threads {min(s[2] for s in samples)}-"
                       f"{max(s[2] for s in samples)}")  # fmt: skip
                 print(f"clients: {sum(c.frames for c in pages)} page frames fetched ({sum(c.errors for c in pages)} "
-                      f"errors), stream {stream.bytes / 1e6:.1f} MB read, stalled reader connected "
-                      f"{stalled.connections} times (each dropped by the server)")  # fmt: skip
+                      f"errors), stream {stream.bytes / 1e6:.1f} MB read; the reader that stops reading: "
+                      f"{stalled.connections} connections, {stalled.dropped} dropped by the server after "
+                      f"{stalled.stall_s:g} s without reading, {stalled.kept} still served")  # fmt: skip
         finally:
             proc.terminate()
             rc = proc.wait(15)
