@@ -170,20 +170,10 @@ def bench_hooks(frames: int = 3000) -> None:
           f"median {statistics.median(per) / 1e3:.2f} us, p99 {np.percentile(per, 99) / 1e3:.2f} us")  # fmt: skip
 
 
-def _cpu_s(pid: int, thread_name: str | None = None) -> float:
-    """User + system CPU seconds of a process, or of its thread named ``thread_name``."""
-    tick = os.sysconf("SC_CLK_TCK")
-    if thread_name is None:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / tick
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            if (task / "comm").read_text().strip() == thread_name:
-                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
-                return (int(fields[11]) + int(fields[12])) / tick
-        except OSError:
-            continue
-    return float("nan")
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _latencies(recs: Path, windows: list[tuple[str, float, float]]) -> dict[str, tuple[list[float], list[float]]]:
@@ -248,7 +238,7 @@ def main() -> int:
                 return 1
             time.sleep(5.0)  # warm
             windows: list[tuple[str, float, float]] = []
-            cpu: dict[str, list[tuple[float, float]]] = {}
+            cpu: dict[str, list[float]] = {}
             order = ("none", "clients")
             for i in range(args.pairs):
                 # ABBA: neither condition always comes first (the load of a shared machine drifts)
@@ -259,12 +249,10 @@ def main() -> int:
                         c.start()
                     t0 = time.monotonic()
                     time.sleep(args.settle_s)
-                    c0, p0 = _cpu_s(proc.pid), _cpu_s(proc.pid, "processing")
+                    c0 = _cpu_s(proc.pid)
                     time.sleep(args.phase_s - args.settle_s)
                     t1 = time.monotonic()
-                    cpu.setdefault(name, []).append(
-                        ((_cpu_s(proc.pid) - c0) / (t1 - t0 - args.settle_s), _cpu_s(proc.pid, "processing") - p0)
-                    )
+                    cpu.setdefault(name, []).append((_cpu_s(proc.pid) - c0) / (t1 - t0 - args.settle_s))
                     windows.append((f"{name}#{i}", t0 + args.settle_s, t1))
                     stop.set()
                     for c in clients:
@@ -276,9 +264,8 @@ def main() -> int:
                   f"{args.phase_s:g} s phases without / with {args.clients} page clients (first {args.settle_s:g} s "
                   f"of each phase skipped); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores:"
                   )  # fmt: skip
-            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean", "daemon CPU",
-                    "processing ms/frame")  # fmt: skip
-            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7} {:>11} {:>20}".format(*head))
+            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean", "daemon CPU")
+            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7} {:>11}".format(*head))
             for name in order:
                 tot = [v for k, (t, _d) in lat.items() if k.startswith(name + "#") for v in t]
                 det = [v for k, (_t, d) in lat.items() if k.startswith(name + "#") for v in d]
@@ -288,11 +275,9 @@ def main() -> int:
                 n_cl = 0 if name == "none" else args.clients
                 row = (statistics.median(tot), np.percentile(tot, 90), statistics.mean(tot), statistics.median(det),
                        statistics.mean(det))  # fmt: skip
-                share = 100 * statistics.mean(c for c, _ in cpu[name])
-                # the processing thread's CPU per frame processed (every frame processed has a pose here)
-                per_frame = 1e3 * sum(p for _, p in cpu[name]) / len(tot)
+                share = 100 * statistics.mean(cpu[name])  # of one core
                 print(f"{n_cl:>8} {len(tot):>7} " + "{:>10.2f} {:>7.2f} {:>7.2f} {:>16.2f} {:>7.2f}".format(*row)
-                      + f" {share:>10.0f}% {per_frame:>20.2f}")  # fmt: skip
+                      + f" {share:>10.0f}%")  # fmt: skip
             diffs = []
             for i in range(args.pairs):
                 a, b = lat.get(f"none#{i}", ([], [])), lat.get(f"clients#{i}", ([], []))

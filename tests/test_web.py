@@ -512,3 +512,15 @@ def test_page_on_a_real_video(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
         sim.close()
+
+
+def test_quantiles_match_numpy() -> None:
+    from landing_target.service.web.status import quantiles_ms
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7, 300):
+        values = tuple(int(v) for v in rng.integers(1, 10**9, n))
+        got = quantiles_ms(values)
+        want = (*np.percentile(np.asarray(values) / 1e6, (50, 90, 99)), max(values) / 1e6)
+        assert np.allclose(got, want, rtol=1e-12), (n, got, want)
+    assert all(np.isnan(v) for v in quantiles_ms(()))

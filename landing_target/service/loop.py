@@ -14,7 +14,9 @@ while frames flow, or while a lost camera is being retried for less than
 from __future__ import annotations
 
 import collections
+import itertools
 import logging
+import statistics
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -153,11 +155,13 @@ class ProcessingLoop(threading.Thread):
 
     def snapshot(self) -> LoopSnapshot:
         with self._lock:
-            lat = list(self.counters.latency_total_ns)[-300:]
+            # The last 300 without copying all 10000, and their median without numpy: this runs
+            # under the lock every frame takes (twice a second with the field page on).
+            lat = list(itertools.islice(reversed(self.counters.latency_total_ns), 300))
             c = self.counters
             return LoopSnapshot(
                 self._fps,
-                percentiles_ms(lat)[0],
+                statistics.median(lat) / 1e6 if lat else float("nan"),
                 self._target_state,
                 self._capture.stats().state,
                 self._link_word(),

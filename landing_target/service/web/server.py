@@ -30,12 +30,11 @@ from typing import Any
 
 from landing_target.config.model import Config
 from landing_target.service.debug_stream import BOUNDARY, FramePublisher, _BoundedServer, write_mjpeg
-from landing_target.service.loop import percentiles_ms
 from landing_target.service.recorder import default_directory
 from landing_target.service.web.checks import lag_advice, live_checks, param_table
 from landing_target.service.web.logbuffer import LogBuffer
 from landing_target.service.web.recordings import find_recording, list_recordings, write_tar
-from landing_target.service.web.status import LiveStatus, StatusBoard
+from landing_target.service.web.status import LiveStatus, StatusBoard, quantiles_ms
 
 log = logging.getLogger(__name__)
 
@@ -252,7 +251,7 @@ class WebServer:
             out = status_json(self.board.latest, self.board.started_ns, self._clock_ns())
             # what building the snapshots costs the processing thread (the longest one so far)
             out["snapshot_build_max_ms"] = self.board.build_ns_max / 1e6
-            out["snapshot_build_p50_ms"] = _finite(percentiles_ms(list(self.board.build_ns))[0])
+            out["snapshot_build_p50_ms"] = _finite(quantiles_ms(tuple(self.board.build_ns), (50.0,))[0])
             self._json(h, out)
         elif path == "/api/params":
             self._json(h, self.params_json())

@@ -9,6 +9,8 @@ is shared with the pipeline. Times are on the monotonic clock unless named ``_ut
 from __future__ import annotations
 
 import collections
+import functools
+import itertools
 import logging
 import time
 from dataclasses import dataclass
@@ -18,7 +20,7 @@ import numpy as np
 
 from landing_target.service.capture import CaptureThread
 from landing_target.service.doctor import Verdict
-from landing_target.service.loop import FrameTiming, LoopSnapshot, ProcessingLoop, percentiles_ms
+from landing_target.service.loop import FrameTiming, LoopSnapshot, ProcessingLoop
 from landing_target.service.sink import TargetSink
 from landing_target.types import Frame, FrameResult
 
@@ -60,20 +62,51 @@ class LinkFacts:
     signing: tuple[Verdict, str] | None  # (verdict, detail) of the doctor's signing check
 
 
+def quantiles_ms(values: tuple[int, ...], qs: tuple[float, ...] = (50.0, 90.0, 99.0)) -> tuple[float, ...]:
+    """Percentiles (numpy's linear interpolation) and the maximum of ns values, in ms; NaN when
+    empty. Plain Python: a few microseconds for 300 values, where numpy's call costs far more."""
+    if not values:
+        return (*(float("nan") for _ in qs), float("nan"))
+    v = sorted(values)
+    out = []
+    for q in qs:
+        pos = (len(v) - 1) * q / 100.0
+        lo = int(pos)
+        hi = min(lo + 1, len(v) - 1)
+        out.append((v[lo] + (v[hi] - v[lo]) * (pos - lo)) / 1e6)
+    return (*out, v[-1] / 1e6)
+
+
 @dataclass(frozen=True)
 class LiveStatus:
+    """One snapshot. The processing thread fills it with copies only; what takes arithmetic
+    (percentiles) is computed when a reader first asks, on the reader's thread."""
+
     t_ns: int
     loop: LoopSnapshot
     link_detail: str
-    latency_ms: tuple[float, float, float, float]  # p50, p90, p99, max over LATENCY_WINDOW sent
-    latency_samples: int
-    detect_pose_p50_ms: float  # median detection + pose over the last LATENCY_WINDOW frames
+    latency_tail_ns: tuple[int, ...]  # capture -> bytes written of the last LATENCY_WINDOW sent
+    detect_tail_ns: tuple[int, ...]  # detection + pose of the last LATENCY_WINDOW frames
     message_rate_hz: float
     camera_frames: int
     camera_fps_expected: float | None
     camera_detail: str
     target: TargetFacts | None
     link: LinkFacts
+
+    @functools.cached_property
+    def latency_ms(self) -> tuple[float, float, float, float]:
+        """p50, p90, p99 and max, ms."""
+        p50, p90, p99, mx = quantiles_ms(self.latency_tail_ns)
+        return p50, p90, p99, mx
+
+    @property
+    def latency_samples(self) -> int:
+        return len(self.latency_tail_ns)
+
+    @functools.cached_property
+    def detect_pose_p50_ms(self) -> float:
+        return quantiles_ms(self.detect_tail_ns, (50.0,))[0]
 
 
 def target_facts(frame: Frame, result: FrameResult | None, timing: FrameTiming | None) -> TargetFacts:
@@ -165,8 +198,7 @@ class StatusBoard:
         assert self._loop is not None and self._capture is not None and self._sink is not None
         loop = self._loop
         snap = loop.snapshot()
-        lat = list(loop.counters.latency_total_ns)[-LATENCY_WINDOW:]
-        p50, p90, p99, mx = percentiles_ms(lat)
+        lat = tuple(itertools.islice(reversed(loop.counters.latency_total_ns), LATENCY_WINDOW))
         if self._last_sent is not None and now > self._last_sent[1]:
             self._rate_hz = (snap.sent - self._last_sent[0]) * 1e9 / (now - self._last_sent[1])
         self._last_sent = (snap.sent, now)
@@ -176,9 +208,8 @@ class StatusBoard:
             now,
             snap,
             loop.link.detail,
-            (p50, p90, p99, mx),
-            len(lat),
-            percentiles_ms(list(self._detect_ns))[0],
+            lat,
+            tuple(self._detect_ns),
             self._rate_hz,
             cs.frames,
             self._fps_expected,
