@@ -201,6 +201,8 @@ def test_nothing_but_get(field: Field) -> None:
     for method in ("POST", "PUT", "DELETE", "PATCH", "OPTIONS", "HEAD", "FOO"):
         code, _, headers = _get(field.base + "/api/status", method=method)
         assert code == 405 and headers["Allow"] == "GET", method
+    code, _, _ = _get(field.base + "/api/log?" + "&".join(f"k{i}=1" for i in range(20)))
+    assert code == 400
     code, _, _ = _get(field.base + "/api/status", headers={"Host": "evil.example:80"})
     assert code == 403, "a loopback page answers loopback Host names only (DNS rebinding)"
 

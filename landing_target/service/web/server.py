@@ -218,7 +218,11 @@ class WebServer:
     def _get(self, h: BaseHTTPRequestHandler) -> None:
         url = urllib.parse.urlsplit(h.path)
         path = url.path
-        query = urllib.parse.parse_qs(url.query, max_num_fields=8)
+        try:
+            query = urllib.parse.parse_qs(url.query, max_num_fields=8)
+        except ValueError:
+            self._send(h, 400, b"too many query fields\n", "text/plain; charset=utf-8")
+            return
         ok, set_cookie = self._authorized(h, query)
         if not ok:
             self.unauthorized += 1

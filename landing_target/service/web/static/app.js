@@ -38,6 +38,8 @@ function showStatus(s) {
   const linkUp = s.link.state === "up";
   verdict.textContent = (found ? "pad seen" : "no pad") + " · " + (linkUp ? "autopilot hears" : "link " + s.link.state);
   verdict.className = "badge " + (found && linkUp ? "ok" : found || linkUp ? "warn" : "bad");
+  if (s.status_age_s > 3) { verdict.textContent = "status " + s.status_age_s.toFixed(0) + " s old"; verdict.className = "badge bad"; }
+  if (t && t.frame_age_s > 2) $("live-note").textContent = "last frame " + t.frame_age_s.toFixed(0) + " s old (camera " + s.camera.state + ")";
   setText("s-target", t ? (found ? "found" : "lost" + (t.rejected ? " (" + t.rejected + ")" : "")) : "no frame yet",
     found ? "ok" : "bad");
   setText("s-distance", t && found ? fmt(t.distance_m, 2, " m") + "  (x " + fmt(t.angle_x_deg, 1, "°") +
