@@ -18,6 +18,7 @@ simulated ArduPilot on a pty, recording on (the per-frame latencies come from it
 
     nice -n 10 .venv/bin/python benchmarks/bench_web.py                  # all (about 10 min)
     nice -n 10 .venv/bin/python benchmarks/bench_web.py --memory-s 0     # latency only (4 min)
+    nice -n 10 .venv/bin/python benchmarks/bench_web.py --memory-s 0 --real   # on the real video
 """
 
 from __future__ import annotations
@@ -198,6 +199,20 @@ def _latencies(recs: Path, windows: list[tuple[str, float, float]]) -> dict[str,
     return out
 
 
+def _real_config(tmp: Path, url: str, extra: str) -> Path:
+    """The daemon's config for the corpus's real chessboard-of-markers video, looped."""
+    from benchmarks.bench_accuracy import REAL, REAL_SEQUENCES, real_config
+
+    _name, video, dictionary, board_file, calib = REAL_SEQUENCES[0]
+    real_config(tmp, dictionary, board_file, REAL / calib, True)
+    text = (tmp / "real_1.toml").read_text()
+    camera = f'calibration = "real.yaml"\nsource = "{REAL / video}"\nloop = true'
+    text = text.replace('calibration = "real.yaml"', camera)
+    path = tmp / "real.toml"
+    path.write_text(text + f'\n[mavlink]\nurl = "{url}"\n' + extra)
+    return path
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--pairs", type=int, default=20, help="no-client / client phase pairs")
@@ -207,22 +222,24 @@ def main() -> int:
     ap.add_argument("--memory-s", type=float, default=300.0, help="0: no memory run")
     ap.add_argument("--sample-s", type=float, default=10.0)
     ap.add_argument("--frames", type=int, default=60, help="frames in the looping flight")
+    ap.add_argument("--real", action="store_true",
+                    help="play the corpus's real chessboard video (../shared/corpus/real) instead")  # fmt: skip
     args = ap.parse_args()
     bench_hooks()
     with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp_s:
         tmp = Path(tmp_s)
-        flight = make_flight(tmp / "flight", frames=args.frames)
         (tmp / "dev").mkdir()
         sim = SimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
         sim.start()
         port = _free_port()
         base = f"http://127.0.0.1:{port}"
-        config = write_config(
-            tmp, flight, sim.url,
-            f'[recording]\nmode = "always"\ndirectory = "{tmp / "recs"}"\nbudget_mb = 5000\n'
-            f"[service]\nweb_port = {port}\n",
-            loop=True,
-        )  # fmt: skip
+        extra = (f'[recording]\nmode = "always"\ndirectory = "{tmp / "recs"}"\nbudget_mb = 5000\n'
+                 f"[service]\nweb_port = {port}\n")  # fmt: skip
+        if args.real:
+            config = _real_config(tmp, sim.url, extra)
+        else:
+            flight = make_flight(tmp / "flight", frames=args.frames)
+            config = write_config(tmp, flight, sim.url, extra, loop=True)
         proc = start_daemon(config, {}, tmp / "daemon.log")
         try:
             deadline = time.monotonic() + 30
