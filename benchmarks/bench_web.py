@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.soak_daemon import proc_sample  # noqa: E402
-from landing_target.mavlink.sim_autopilot import SimAutopilot  # noqa: E402
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot  # noqa: E402
 from tests.service_util import make_flight, start_daemon, write_config  # noqa: E402
 
 
@@ -229,7 +229,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp_s:
         tmp = Path(tmp_s)
         (tmp / "dev").mkdir()
-        sim = SimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
+        sim = MavlinkSimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
         sim.start()
         port = _free_port()
         base = f"http://127.0.0.1:{port}"

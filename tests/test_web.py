@@ -29,13 +29,13 @@ import pytest
 
 from landing_target.config import load_config
 from landing_target.errors import ConfigError
-from landing_target.mavlink.sim_autopilot import SimAutopilot
 from landing_target.service.debug_stream import FramePublisher
 from landing_target.service.recorder import MARKER_NAME
 from landing_target.service.web import WebServer
 from landing_target.service.web.logbuffer import LogBuffer
 from landing_target.service.web.status import StatusBoard
 from landing_target.service.web.token import load_token
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from landing_target.types import Frame
 from tests.service_util import CONFIGS, ROOT, start_daemon, wait_for, write_config
 
@@ -80,7 +80,7 @@ def field(tmp_path_factory: pytest.TempPathFactory, flight720: Path) -> Iterator
     """The daemon on the recorded flight (looped), recording, with the page on a free port."""
     tmp = tmp_path_factory.mktemp("field")
     (tmp / "dev").mkdir()
-    sim = SimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
+    sim = MavlinkSimAutopilot("ardupilot", "pty", device_dir=tmp / "dev")
     sim.start()
     port = _free_port()
     config = write_config(
@@ -473,7 +473,7 @@ def test_page_on_a_real_video(tmp_path: Path) -> None:
     _name, _rel, dictionary, board_file, calib = REAL_SEQUENCES[0]
     board = real_config(tmp_path, dictionary, board_file, REAL / calib, True).board
     (tmp_path / "dev").mkdir()
-    sim = SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
+    sim = MavlinkSimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
     sim.start()
     port = _free_port()
     text = (tmp_path / "real_1.toml").read_text()
