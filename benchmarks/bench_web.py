@@ -7,7 +7,8 @@ simulated ArduPilot on a pty, recording on (the per-frame latencies come from it
 1. **Hooks** (in this process, exact): what the page adds to the processing thread per frame
    (the frame publisher's reference store, the status board's, and its snapshot twice a second).
 2. **Latency with and without clients**: phases of ``--phase-s`` alternate, no client / ``--clients``
-   page-like clients (each polls ``/frame.jpg`` after every frame it got plus 150 ms, ``/api/status``
+   page-like clients (in a process of their own at nice 19: they stand in for phones, which do not
+   share the Pi's cores; each polls ``/frame.jpg`` after every frame it got plus 150 ms, ``/api/status``
    every second, ``/api/params`` every 5 s, ``/api/log`` every 3 s, ``/api/recordings`` every 10 s,
    as the page's script does); capture -> bytes written and detect+pose, per phase, from the
    recording. Alternating phases spread the load of a shared machine over both.
@@ -28,6 +29,7 @@ import json
 import os
 import socket
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -145,6 +147,63 @@ class StalledClient(threading.Thread):
                 self.kept += 1
 
 
+def client_process() -> int:
+    """``--client-process``: page clients in a process of their own at the lowest CPU priority,
+    started and stopped by lines on stdin ("start BASE N", "stop"). They stand in for phones,
+    which do not share the Pi's cores: here their own CPU must not count as the page's cost.
+    Started in a session of its own: where the kernel groups CPU shares by session (autogroup),
+    their CPU comes out of a group of their own, not out of the daemon's (a group at the lowest
+    weight starved them to a tenth of a page's requests on a loaded machine, so it keeps the
+    default weight); nice 19 for kernels that do not group."""
+    os.nice(19 - os.nice(0))
+    stop: threading.Event | None = None
+    clients: list[PageClient] = []
+    for line in sys.stdin:
+        words = line.split()
+        done = (0, 0, 0)
+        if stop is not None:
+            stop.set()
+            for c in clients:
+                c.join(5)
+            done = (sum(c.frames for c in clients), sum(c.requests for c in clients), sum(c.errors for c in clients))
+            stop, clients = None, []
+        if words[:1] == ["start"]:
+            stop = threading.Event()
+            clients = [PageClient(words[1], stop) for _ in range(int(words[2]))]
+            for c in clients:
+                c.start()
+        print(*done, flush=True)  # what the clients just stopped had done: frames, requests, errors
+    return 0
+
+
+class ClientProcess:
+    """The parent's handle on :func:`client_process`."""
+
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, __file__, "--client-process"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+
+        self.frames = self.requests = self.errors = 0
+
+    def _say(self, line: str) -> None:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        frames, requests, errors = (int(v) for v in self.proc.stdout.readline().split())
+        self.frames, self.requests, self.errors = self.frames + frames, self.requests + requests, self.errors + errors
+
+    def start(self, base: str, n: int) -> None:
+        self._say(f"start {base} {n}")
+
+    def stop(self) -> None:
+        self._say("stop")
+
+    def close(self) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        self.proc.wait(10)
+
+
 def bench_hooks(frames: int = 3000) -> None:
     """Per frame on the processing thread: publish + on_frame, and on_tick (snapshot 2/s)."""
     from landing_target.config import load_config
@@ -175,6 +234,18 @@ def _cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process, from /proc."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _thread_cpu_s(pid: int) -> dict[int, float]:
+    """User + system CPU seconds of each thread of a process, by thread id, from /proc."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # a request thread that just ended
+        out[int(task.name)] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return out
 
 
 def _latencies(recs: Path, windows: list[tuple[str, float, float]]) -> dict[str, tuple[list[float], list[float]]]:
@@ -222,10 +293,16 @@ def main() -> int:
     ap.add_argument("--memory-s", type=float, default=300.0, help="0: no memory run")
     ap.add_argument("--sample-s", type=float, default=10.0)
     ap.add_argument("--frames", type=int, default=60, help="frames in the looping flight")
+    ap.add_argument("--fps", type=float, default=30.0,
+                    help="the flight's frame rate (lower: the daemon further from needing all the CPU it gets)")
     ap.add_argument("--real", action="store_true",
                     help="play the corpus's real chessboard video (../shared/corpus/real) instead")  # fmt: skip
+    ap.add_argument("--client-process", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.client_process:
+        return client_process()
     bench_hooks()
+    pages_proc = ClientProcess()
     with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp_s:
         tmp = Path(tmp_s)
         (tmp / "dev").mkdir()
@@ -238,7 +315,7 @@ def main() -> int:
         if args.real:
             config = _real_config(tmp, sim.url, extra)
         else:
-            flight = make_flight(tmp / "flight", frames=args.frames)
+            flight = make_flight(tmp / "flight", frames=args.frames, fps=args.fps)
             config = write_config(tmp, flight, sim.url, extra, loop=True)
         proc = start_daemon(config, {}, tmp / "daemon.log")
         try:
@@ -253,27 +330,31 @@ def main() -> int:
             else:
                 print((tmp / "daemon.log").read_text()[-3000:])
                 return 1
-            time.sleep(5.0)  # warm
+            # Warm up; the busiest thread meanwhile is the processing thread (detect + pose on
+            # every frame; Python 3.11 does not name threads for /proc).
+            before = _thread_cpu_s(proc.pid)
+            time.sleep(5.0)
+            after = _thread_cpu_s(proc.pid)
+            processing_tid = max(after, key=lambda tid: after[tid] - before.get(tid, 0.0))
+            proc_cpu: dict[str, float] = {}
             windows: list[tuple[str, float, float]] = []
             cpu: dict[str, list[float]] = {}
             order = ("none", "clients")
             for i in range(args.pairs):
                 # ABBA: neither condition always comes first (the load of a shared machine drifts)
                 for name in order if i % 2 == 0 else order[::-1]:
-                    stop = threading.Event()
-                    clients = [PageClient(base, stop) for _ in range(args.clients if name == "clients" else 0)]
-                    for c in clients:
-                        c.start()
+                    if name == "clients":
+                        pages_proc.start(base, args.clients)
                     t0 = time.monotonic()
                     time.sleep(args.settle_s)
-                    c0 = _cpu_s(proc.pid)
+                    c0, p0 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid).get(processing_tid, 0.0)
                     time.sleep(args.phase_s - args.settle_s)
                     t1 = time.monotonic()
                     cpu.setdefault(name, []).append((_cpu_s(proc.pid) - c0) / (t1 - t0 - args.settle_s))
+                    p1 = _thread_cpu_s(proc.pid).get(processing_tid, 0.0)
+                    proc_cpu[name] = proc_cpu.get(name, 0.0) + p1 - p0
                     windows.append((f"{name}#{i}", t0 + args.settle_s, t1))
-                    stop.set()
-                    for c in clients:
-                        c.join(5)
+                    pages_proc.stop()
             time.sleep(2.0)  # the recorder's last rows
             status = json.loads(_fetch(base + "/api/status"))
             lat = _latencies(tmp / "recs", windows)
@@ -281,8 +362,9 @@ def main() -> int:
                   f"{args.phase_s:g} s phases without / with {args.clients} page clients (first {args.settle_s:g} s "
                   f"of each phase skipped); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores:"
                   )  # fmt: skip
-            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean", "daemon CPU")
-            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7} {:>11}".format(*head))
+            head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean", "daemon CPU",
+                    "processing thread CPU/frame")  # fmt: skip
+            print("{:>8} {:>7} {:>10} {:>7} {:>7} {:>16} {:>7} {:>11} {:>28}".format(*head))
             for name in order:
                 tot = [v for k, (t, _d) in lat.items() if k.startswith(name + "#") for v in t]
                 det = [v for k, (_t, d) in lat.items() if k.startswith(name + "#") for v in d]
@@ -293,8 +375,9 @@ def main() -> int:
                 row = (statistics.median(tot), np.percentile(tot, 90), statistics.mean(tot), statistics.median(det),
                        statistics.mean(det))  # fmt: skip
                 share = 100 * statistics.mean(cpu[name])  # of one core
+                per_frame = 1e3 * proc_cpu[name] / len(tot)  # ms per frame sent (in these runs: every frame)
                 print(f"{n_cl:>8} {len(tot):>7} " + "{:>10.2f} {:>7.2f} {:>7.2f} {:>16.2f} {:>7.2f}".format(*row)
-                      + f" {share:>10.0f}%")  # fmt: skip
+                      + f" {share:>10.0f}% {per_frame:>25.2f} ms")  # fmt: skip
             diffs = []
             for i in range(args.pairs):
                 a, b = lat.get(f"none#{i}", ([], [])), lat.get(f"clients#{i}", ([], []))
@@ -307,6 +390,9 @@ def main() -> int:
                 print(f"with clients minus without, per pair of adjacent phases (median latency): median "
                       f"{statistics.median(diffs):+.2f} ms, 95% interval {lo:+.2f} .. {hi:+.2f} ms over "
                       f"{len(diffs)} pairs (target < 0.5 ms)")  # fmt: skip
+            client_s = args.pairs * args.phase_s * args.clients
+            print(f"page clients (a session of their own): {pages_proc.frames / client_s:.1f} frames/s and "
+                  f"{pages_proc.requests / client_s:.1f} requests/s each, {pages_proc.errors} errors")  # fmt: skip
             print(f"status snapshot on the processing thread (twice a second): median "
                   f"{status['snapshot_build_p50_ms']:.2f} ms, longest {status['snapshot_build_max_ms']:.2f} ms")
 
@@ -348,6 +434,7 @@ def main() -> int:
             proc.terminate()
             rc = proc.wait(15)
             sim.close()
+            pages_proc.close()
         print(f"daemon exit {rc}")
         return 0 if rc == 0 else 1
 

@@ -5,6 +5,7 @@ bounded and slow clients, path traversal) against a real server on a real socket
 
 from __future__ import annotations
 
+import contextlib
 import html.parser
 import io
 import json
@@ -73,6 +74,8 @@ class Field:
     base: str
     folder: Path
     log: Path
+    config: Path
+    sim: MavlinkSimAutopilot
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +105,7 @@ def field(tmp_path_factory: pytest.TempPathFactory, flight720: Path) -> Iterator
 
     try:
         assert wait_for(filled, 30.0, 0.2), log.read_text()
-        yield Field(base, tmp, log)
+        yield Field(base, tmp, log, config, sim)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0, log.read_text()
     finally:
@@ -207,6 +210,41 @@ def test_nothing_but_get(field: Field) -> None:
     assert code == 403, "a loopback page answers loopback Host names only (DNS rebinding)"
 
 
+# What the daemon sends an autopilot when it changes something: none of it may follow from the page.
+_CHANGING = ("PARAM_SET", "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SETUP_SIGNING", "MISSION_ITEM_INT",
+             "MISSION_COUNT", "SET_POSITION_TARGET_LOCAL_NED", "PARAM_EXT_SET")  # fmt: skip
+
+
+def test_using_every_route_changes_nothing(field: Field) -> None:
+    """Every route, every method, with bodies: the autopilot hears nothing new from the daemon,
+    nothing that sets a parameter, a mode or a command, and the config file stays as it was."""
+    config_before = field.config.read_bytes()
+    t0 = time.monotonic_ns()
+    types_before = {r.type for r in list(field.sim.received)}
+    recs = _json(field.base + "/api/recordings")["recordings"]
+    routes = ["/", "/static/app.js", "/static/style.css", "/api/status", "/api/params", "/api/doctor",
+              "/api/log?n=200", "/api/recordings", "/frame.jpg", recs[0]["download"],
+              "/api/params?PLND_LAG=0.5&set=1", "/api/doctor?fix=1"]  # fmt: skip
+    for _ in range(3):
+        for path in routes:
+            assert _get(field.base + path)[0] == 200, path
+            for method in ("POST", "PUT", "DELETE", "PATCH"):
+                req = urllib.request.Request(field.base + path, data=b'{"PLND_LAG": 0.5, "mode": "LAND"}',
+                                             headers={"Content-Type": "application/json"}, method=method)  # fmt: skip
+                try:
+                    urllib.request.urlopen(req, timeout=10).close()
+                    raise AssertionError(f"{method} {path} answered 2xx")
+                except urllib.error.HTTPError as exc:
+                    assert exc.code == 405, (method, path, exc.code)
+    time.sleep(1.0)  # anything the requests set off would reach the autopilot within this
+    received = list(field.sim.received)  # a copy: the simulator thread appends
+    during = [r for r in received if r.t_ns >= t0]
+    assert during, "the link was alive while the page was used"
+    assert {r.type for r in during} <= types_before, "the page made the daemon send something new"
+    assert not [r.type for r in received if r.type in _CHANGING]
+    assert field.config.read_bytes() == config_before
+
+
 # -- in a real browser -----------------------------------------------------------------------------
 class _Dom(html.parser.HTMLParser):
     """Element text and attributes by id, from Chromium's --dump-dom."""
@@ -244,10 +282,12 @@ def _chromium() -> str:
     return exe
 
 
-def _browse(exe: str, url: str, profile: Path, *args: str) -> subprocess.CompletedProcess[str]:
+def _browse(
+    exe: str, url: str, profile: Path, *args: str, window: str = "1200,1600"
+) -> subprocess.CompletedProcess[str]:
     profile.mkdir()
     return subprocess.run(
-        [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--window-size=1200,1600",
+        [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--window-size={window}",
          "--virtual-time-budget=3000", *args, url],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
@@ -291,6 +331,29 @@ def test_page_in_headless_chromium(field: Field, tmp_path: Path) -> None:
     assert img is not None and img.shape[:2] == (1600, 1200)
     b, g, r = (img[..., i].astype(int) for i in range(3))
     assert ((g > 180) & (r < 80) & (b < 80)).sum() > 100, "the annotated frame is in the screenshot"
+
+
+def test_page_fits_a_phone(field: Field, tmp_path: Path) -> None:
+    """A 390 px wide window (a phone's CSS width): one column, the live view across the width,
+    nothing wider than the window (no sideways scrolling), with every table filled."""
+    exe = _chromium()
+    proc = _browse(exe, field.base + "/#doctor", tmp_path / "profile-phone", "--dump-dom", window="390,844")
+    assert proc.returncode == 0 and "<html" in proc.stdout, proc.stderr[-2000:]
+    dom = _Dom()
+    dom.feed(proc.stdout)
+    body = dom.attrs_by_id["body"]
+    assert int(body.get("data-doctor-loaded", "0")) >= 8 and int(body.get("data-params-loaded", "0")) == 11
+    window = int(body["data-window-width"])
+    assert window == 390, "Chromium kept the phone's window width"
+    assert int(body["data-page-width"]) <= window, body
+    assert int(body["data-live-width"]) >= window - 40, body  # the view spans the column
+    shot = ARTEFACTS / "field-page-phone.png"
+    ARTEFACTS.mkdir(parents=True, exist_ok=True)
+    shot.unlink(missing_ok=True)
+    proc = _browse(exe, field.base + "/", tmp_path / "profile-phone-shot", f"--screenshot={shot}", window="390,844")
+    assert proc.returncode == 0 and shot.exists(), proc.stderr[-2000:]
+    img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape[:2] == (844, 390)
 
 
 # -- the server's rules, on a real socket, without a daemon ----------------------------------------
@@ -419,6 +482,38 @@ def test_bounded_clients_and_a_reader_that_stops(tmp_path: Path, server_parts: t
         stop.set()
         feeder.join(2)
         stalled.close()
+        web.close()
+
+
+def _nice_of_threads() -> dict[int, int]:
+    """Every thread of this process: native id -> nice value (field 19 of /proc's stat)."""
+    out = {}
+    for task in Path("/proc/self/task").iterdir():
+        with contextlib.suppress(OSError):  # a thread that just ended
+            out[int(task.name)] = int((task / "stat").read_text().rsplit(")", 1)[1].split()[16])
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="per-thread priorities read from Linux's /proc")
+def test_page_threads_yield_the_cpu_to_the_pipeline(tmp_path: Path, server_parts: tuple[Any, FramePublisher]) -> None:
+    """The encoder, the server's thread and each request's thread run 10 nice steps below the
+    thread that started them (the pipeline's priority): on a short CPU they wait, not it."""
+    config, frames = server_parts
+    base = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    web = WebServer(config, "127.0.0.1", 0, StatusBoard(), frames, None, None, tmp_path)
+    web.start()
+    reader = socket.create_connection(("127.0.0.1", int(web.address[1])), timeout=5)
+    try:
+        reader.sendall(b"GET /stream.mjpg HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n")
+        assert wait_for(lambda: frames.watchers == 1, 5.0)
+        nice = _nice_of_threads()
+        helpers = {t.native_id for t in (frames._thread, web._thread)}
+        assert all(nice[tid] == min(19, base + 10) for tid in helpers if tid is not None), nice
+        lowered = [tid for tid, n in nice.items() if n == min(19, base + 10)]
+        assert len(lowered) >= 3, "the request thread inherits the server thread's priority"
+        assert nice[threading.get_native_id()] == base, "the calling thread keeps its own"
+    finally:
+        reader.close()
         web.close()
 
 

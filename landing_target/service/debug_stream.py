@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from landing_target.config.model import Config
+from landing_target.service.thread_priority import lower_this_thread
 from landing_target.types import Frame, FrameResult
 
 log = logging.getLogger(__name__)
@@ -42,6 +43,12 @@ class _BoundedServer(ThreadingHTTPServer):
         self._slots = threading.BoundedSemaphore(max_clients)
         self.refused = 0
         super().__init__(address, handler)
+
+    def serve_in_background(self) -> None:
+        """The server thread's target: below the pipeline's priority, as are the request
+        threads it starts (they inherit it)."""
+        lower_this_thread()
+        self.serve_forever()
 
     def process_request(self, request: Any, client_address: Any) -> None:
         if not self._slots.acquire(blocking=False):
@@ -185,6 +192,7 @@ class FramePublisher:
         return self._watchers > 0 or time.monotonic_ns() - self._still_ns < self._linger_ns
 
     def _run(self) -> None:
+        lower_this_thread()  # drawing and encoding yield the CPU to the pipeline
         done: tuple[Frame, FrameResult | None, Any] | None = None
         while not self._closed:
             if not self._wanted():
@@ -308,7 +316,7 @@ class DebugStream:
 
         self._server = _BoundedServer((host, port), Handler, max_clients)
         self.address = self._server.server_address
-        self._thread = threading.Thread(target=self._server.serve_forever, name="debug-http", daemon=True)
+        self._thread = threading.Thread(target=self._server.serve_in_background, name="debug-http", daemon=True)
 
     @property
     def _clients(self) -> int:

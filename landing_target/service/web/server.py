@@ -149,6 +149,13 @@ class WebServer:
                 raise AttributeError(name)
 
             def _not_allowed(self) -> None:
+                # Read (and drop) a small body first: closing on unread bytes resets the
+                # connection, and the client may then lose the 405 it was sent.
+                with contextlib.suppress(OSError, ValueError):
+                    length = int(self.headers.get("Content-Length") or 0)
+                    if 0 < length <= 65536:
+                        self.rfile.read(length)
+                self.close_connection = True
                 self.send_response(405)
                 self.send_header("Allow", "GET")
                 self.send_header("Content-Length", "0")
@@ -163,7 +170,7 @@ class WebServer:
 
         self._server = _BoundedServer((host, port), Handler, max_clients)
         self.address = self._server.server_address
-        self._thread = threading.Thread(target=self._server.serve_forever, name="web-http", daemon=True)
+        self._thread = threading.Thread(target=self._server.serve_in_background, name="web-http", daemon=True)
 
     @property
     def refused(self) -> int:

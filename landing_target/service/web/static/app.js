@@ -59,6 +59,10 @@ function showStatus(s) {
   setText("s-counters", c.processed + " processed, " + c.with_pose + " with pose, " + c.stale_dropped + " stale, " +
     c.late_not_sent + " late, " + c.errors + " errors", c.errors ? "warn" : "");
   document.body.dataset.statusLoaded = "1";
+  // What the page laid out, for the browser test: wider than the window = sideways scrolling on a phone.
+  document.body.dataset.pageWidth = String(document.documentElement.scrollWidth);
+  document.body.dataset.windowWidth = String(window.innerWidth);
+  document.body.dataset.liveWidth = String($("live").clientWidth);
 }
 
 async function pollStatus() {
