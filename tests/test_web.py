@@ -191,7 +191,9 @@ def test_recordings_listed_and_downloaded_but_nothing_else(field: Field) -> None
     assert f"{recs[0]['name']}/poses.jsonl" in names and f"{recs[0]['name']}/mavlink.tlog" in names
     frames = [n for n in names if n.startswith(f"{recs[0]['name']}/frames/") and n.endswith(".jpg")]
     assert len(frames) > 30, "the frames come along"
-    assert recs[0]["files"] >= len(frames) + 4
+    # the recorder keeps writing: a listing taken after the download holds at least what it had
+    after = next(r for r in _json(field.base + "/api/recordings")["recordings"] if r["name"] == recs[0]["name"])
+    assert after["files"] >= len(frames) + 4
     (field.folder / "secret.txt").write_text("not for the page")
     for path in ("/recordings/..%2Fsecret.txt.tar", "/recordings/../secret.txt.tar", "/recordings/%2E%2E.tar",
                  "/recordings/..%2F..%2Fetc.tar", "/static/../server.py", "/static/%2e%2e/server.py",
