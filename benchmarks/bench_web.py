@@ -390,7 +390,7 @@ def main() -> int:
                 print(f"with clients minus without, per pair of adjacent phases (median latency): median "
                       f"{statistics.median(diffs):+.2f} ms, 95% interval {lo:+.2f} .. {hi:+.2f} ms over "
                       f"{len(diffs)} pairs (target < 0.5 ms)")  # fmt: skip
-            client_s = args.pairs * args.phase_s * args.clients
+            client_s = max(1e-9, args.pairs * args.phase_s * args.clients)
             print(f"page clients (a session of their own): {pages_proc.frames / client_s:.1f} frames/s and "
                   f"{pages_proc.requests / client_s:.1f} requests/s each, {pages_proc.errors} errors")  # fmt: skip
             print(f"status snapshot on the processing thread (twice a second): median "
