@@ -14,7 +14,9 @@ while frames flow, or while a lost camera is being retried for less than
 from __future__ import annotations
 
 import collections
+import itertools
 import logging
+import statistics
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -107,6 +109,7 @@ class ProcessingLoop(threading.Thread):
         notifier: Notifier,
         clock: Clock,
         debug_hook: DebugHook | None = None,
+        tick_hook: Callable[[], None] | None = None,
     ) -> None:
         super().__init__(name="processing", daemon=True)
         self._cfg = config
@@ -118,6 +121,8 @@ class ProcessingLoop(threading.Thread):
         self._notifier = notifier
         self._clock = clock
         self._debug_hook = debug_hook
+        # Called on this thread between frames (the field page's snapshot; it rate-limits itself).
+        self._tick_hook = tick_hook
         self._stop_event = threading.Event()
         self._lock = threading.Lock()
         self._events: collections.deque[CaptureStats] = collections.deque(maxlen=64)
@@ -150,11 +155,13 @@ class ProcessingLoop(threading.Thread):
 
     def snapshot(self) -> LoopSnapshot:
         with self._lock:
-            lat = list(self.counters.latency_total_ns)[-300:]
+            # The last 300 without copying all 10000, and their median without numpy: this runs
+            # under the lock every frame takes (twice a second with the field page on).
+            lat = list(itertools.islice(reversed(self.counters.latency_total_ns), 300))
             c = self.counters
             return LoopSnapshot(
                 self._fps,
-                percentiles_ms(lat)[0],
+                statistics.median(lat) / 1e6 if lat else float("nan"),
                 self._target_state,
                 self._capture.stats().state,
                 self._link_word(),
@@ -168,6 +175,11 @@ class ProcessingLoop(threading.Thread):
                 c.processed,
                 c.errors,
             )
+
+    @property
+    def link(self) -> LinkState:
+        """The link's last state (replaced whole on this thread; read it from a tick hook)."""
+        return self._link
 
     # -- this thread --------------------------------------------------------------------------
     def _link_word(self) -> str:
@@ -299,6 +311,8 @@ class ProcessingLoop(threading.Thread):
                 )
         if now_ns - self._window_start_ns >= self._svc.stats_interval_s * 1e9:
             self._log_window(now_ns)
+        if self._tick_hook is not None:
+            self._tick_hook()
 
     def _log_window(self, now_ns: int) -> None:
         parts = []
