@@ -23,11 +23,17 @@ from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
 from landing_target.vision import pose_filter
 from landing_target.vision.detect import Detector, make_detector
 from landing_target.vision.geometry import observe
+from landing_target.vision.pads import PadSelector
 from landing_target.vision.pose import PosePrior, estimate_pose
 
 
 class Pipeline:
-    """Runs detection and pose for one configured board and camera."""
+    """Runs detection and pose for one configured board and camera.
+
+    With several pads (``[landing]``), the detector looks for all of them and the pose is
+    fitted to the one :attr:`pads` says now; the other pads' markers are ignored and counted
+    (``other_pad_ids``). A switch of pad forgets the previous pose and the filter's track (they
+    were another pad's)."""
 
     def __init__(self, config: Config, detector: Detector | None = None) -> None:
         self._config = config
@@ -41,7 +47,10 @@ class Pipeline:
         self._filter_params = pose_filter.FilterParams(max_coast_s=max(config.pose.max_prior_age_s, 1e-3))
         self._last_t_ns: int | None = None
         self.foreign_ids_seen = 0
+        self.other_pad_ids_seen = 0
         self.resets = 0
+        self.pads = PadSelector(config.pad_set)
+        self._pad_name = self.pads.current.name
 
     @property
     def detector(self) -> Detector | None:
@@ -63,7 +72,7 @@ class Pipeline:
             )
         self._camera, self._size = cam, (width_px, height_px)
         if self._detector_given is None:
-            self._detector = make_detector(self._config.detector, self._config.board, cam)
+            self._detector = make_detector(self._config.detector, self.pads.pads.detection_board, cam)
         return cam
 
     def reset(self) -> None:
@@ -94,21 +103,30 @@ class Pipeline:
         t0 = time.perf_counter_ns()
         detections = self._detector.detect(frame.image)
         t1 = time.perf_counter_ns()
-        board_ids = self._config.board.ids
+        pad = self.pads.current
+        if pad.name != self._pad_name:
+            self._pad_name = pad.name
+            self._prior = None
+            self._track = None
+        board = pad.board
+        board_ids = board.ids
+        all_ids = self.pads.pads.all_ids
         on_board = tuple(d for d in detections if d.marker_id in board_ids)
-        foreign = tuple(d.marker_id for d in detections if d.marker_id not in board_ids)
+        other_pads = tuple(d.marker_id for d in detections if d.marker_id in all_ids and d.marker_id not in board_ids)
+        foreign = tuple(d.marker_id for d in detections if d.marker_id not in all_ids)
         self.foreign_ids_seen += len(foreign)
+        self.other_pad_ids_seen += len(other_pads)
         prior = self._prior
         if prior is not None and frame.t_capture_ns - prior.t_capture_ns > self._config.pose.max_prior_age_s * 1e9:
             prior = None
-        outcome = estimate_pose(on_board, self._config.board, camera, self._config.pose, prior)
+        outcome = estimate_pose(on_board, board, camera, self._config.pose, prior)
         target = None
         filter_event = "off"
         if outcome.pose is not None:
             sent = outcome.pose
             if self._config.pose.filter:
                 sent, filter_event = self._filtered(outcome.pose, frame.t_capture_ns)
-            target = observe(sent, self._config.board, self._config.camera.mount)
+            target = observe(sent, board, self._config.camera.mount)
             self._prior = PosePrior(outcome.pose.rvec, outcome.pose.tvec_m, frame.t_capture_ns)
         t2 = time.perf_counter_ns()
         return FrameResult(
@@ -122,6 +140,8 @@ class Pipeline:
             rejected_reason=outcome.reason if on_board else None,
             times=StageTimes(decode_ns=decode_ns, detect_ns=t1 - t0, pose_ns=t2 - t1),
             pose_filter=filter_event,
+            pad=pad.name,
+            other_pad_ids=other_pads,
         )
 
 

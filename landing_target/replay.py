@@ -47,6 +47,8 @@ def result_to_json(result: FrameResult) -> dict[str, Any]:
         "t_s": _r(result.t_capture_ns / 1e9, 6),
         "markers": list(result.board_marker_ids),
         "foreign_ids": list(result.foreign_ids),
+        "pad": result.pad,
+        "other_pad_ids": list(result.other_pad_ids),
         "target": target,
         "rejected": result.rejected_reason,
         "times_ms": {

@@ -161,6 +161,8 @@ class FrameResult:
     target's too). ``pose`` is the pose step's measurement; ``target`` is built from the pose
     filter's landing point when the filter is on. ``pose_filter`` says what the filter did:
     "off", "start", "update", "reset_jump", "reset_drift", "reset_stale" or "rejected".
+    ``pad`` is the name of the pad the pose was sought for; ``other_pad_ids`` the markers of
+    the config's other pads in view (ignored, as ``foreign_ids`` are).
     """
 
     frame_seq: int
@@ -173,3 +175,5 @@ class FrameResult:
     rejected_reason: str | None
     times: StageTimes = field(default_factory=StageTimes)
     pose_filter: str = "off"
+    pad: str = ""
+    other_pad_ids: tuple[int, ...] = ()

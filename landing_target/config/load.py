@@ -15,6 +15,7 @@ from typing import Any
 import cv2
 
 from landing_target.camera.calibration import load_calibration
+from landing_target.config.landing import parse_landing
 from landing_target.config.model import (
     CameraConfig,
     CaptureConfig,
@@ -68,6 +69,7 @@ def parse_config(data: dict[str, Any], file: Path) -> Config:
     mavlink = _mavlink(root.table("mavlink"))
     service = _service(root.table("service"))
     recording = _recording(root.table("recording"))
+    landing = parse_landing(root.table("landing"), board, _board) if root.has("landing") else None
     root.finish()
     return Config(
         file=file,
@@ -78,6 +80,7 @@ def parse_config(data: dict[str, Any], file: Path) -> Config:
         mavlink=mavlink,
         service=service,
         recording=recording,
+        landing=landing,
     )
 
 

@@ -11,6 +11,7 @@ from typing import Literal
 
 from landing_target.camera.model import CameraModel
 from landing_target.vision.board import BoardSpec
+from landing_target.vision.pads import PadSet
 
 CornerRefinement = Literal["none", "subpix", "contour", "apriltag", "lines"]
 
@@ -294,6 +295,16 @@ class RecordingConfig:
 
 
 @dataclass(frozen=True)
+class LandingConfig:
+    """``[landing]`` (see :mod:`landing_target.config.landing`): every pad the config describes
+    and the one chosen at start-up (``pads``), and ``pad_file``, a file whose pad name switches
+    the pad while the daemon runs (None: no file watched)."""
+
+    pads: PadSet
+    pad_file: Path | None = None
+
+
+@dataclass(frozen=True)
 class Config:
     file: Path
     camera: CameraConfig
@@ -303,3 +314,9 @@ class Config:
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    landing: LandingConfig | None = None  # None: [board] is the only pad
+
+    @property
+    def pad_set(self) -> PadSet:
+        """The pads to choose from: ``[landing]``'s, else ``[board]`` alone."""
+        return self.landing.pads if self.landing is not None else PadSet.single(self.board)

@@ -146,6 +146,11 @@ class Table:
         """The keys not read yet."""
         return list(self._data)
 
+    def take_rest(self) -> dict[builtins.str, Any]:
+        """Every key not read yet, removed (to hand them on to another table's reader)."""
+        rest, self._data = self._data, {}
+        return rest
+
     def strs(self, name: builtins.str, default: Any = _MISSING) -> Any:
         value = self._take(name, default)
         if value is default and default is not _MISSING:

@@ -32,6 +32,7 @@ from landing_target.service.notify import Notifier
 from landing_target.service.recorder import Recorder
 from landing_target.service.sink import MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING, LinkState, TargetSink
 from landing_target.types import Frame, FrameResult
+from landing_target.vision.pads import PadFileWatcher
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +140,11 @@ class ProcessingLoop(threading.Thread):
         self._fail_streak = 0
         self._failing_since_ns: int | None = None
         self.all_failing = False
+        # [landing] pad_file: the pad to land on, switched while flying (read after the frame).
+        landing = config.landing
+        self._pad_watcher = (
+            PadFileWatcher(landing.pad_file, pipeline.pads) if landing is not None and landing.pad_file else None
+        )
 
     # -- called from other threads ------------------------------------------------------------
     def on_camera_state(self, stats: CaptureStats) -> None:
@@ -278,6 +284,8 @@ class ProcessingLoop(threading.Thread):
             )  # fmt: skip
 
     def _tick(self, now_ns: int) -> None:
+        if self._pad_watcher is not None:
+            self._pad_watcher.poll(now_ns / 1e9)
         if not self._ready and self._link.connected and self._capture.stats().frames > 0:
             self._ready = True
             self.ready_at_ns = now_ns

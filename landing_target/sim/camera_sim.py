@@ -27,6 +27,7 @@ from landing_target.synth.effects import CameraEffects
 from landing_target.synth.realcam import EffectsCamera
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import FloatArray, Frame, ImageU8
+from landing_target.vision.board import BoardSpec
 
 MAX_MOTION_BLUR_PX = 25.0
 
@@ -74,11 +75,15 @@ def _extrapolate(s: VehicleState, dt_s: float) -> VehicleState:
 class CameraSim:
     """Renders one frame per camera period; the caller asks :meth:`due` every loop."""
 
-    def __init__(self, config: Config, params: CameraSimParams, rng: np.random.Generator) -> None:
+    def __init__(
+        self, config: Config, params: CameraSimParams, rng: np.random.Generator, scene: BoardSpec | None = None
+    ) -> None:
+        """``scene``: what lies on the ground, in the pad's board frame (default: the config's
+        board; :func:`landing_target.sim.scene_pads.scene_board` for several pads)."""
         self.config = config
         self.params = params
         self.camera = config.camera.model
-        self.renderer = BoardRenderer(self.camera, config.board, supersample=params.supersample)
+        self.renderer = BoardRenderer(self.camera, scene or config.board, supersample=params.supersample)
         self._rng = rng
         self._period_ns = round(1e9 / params.fps)
         self.next_capture_ns = 0

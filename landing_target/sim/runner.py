@@ -33,6 +33,7 @@ from landing_target.sim.camera_sim import CameraSim, CapturedFrame
 from landing_target.sim.link import AutopilotEnd
 from landing_target.sim.precland import SimAutopilot, TargetMessage
 from landing_target.sim.scenario import Scenario
+from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.vehicle import AirframeParams, calm_wind, initial_state, step, wind_step
 from landing_target.types import FloatArray, FrameResult
 
@@ -107,6 +108,9 @@ class SimResult:
     status: list[tuple[float, str]] = field(default_factory=list)
     advice: list[str] = field(default_factory=list)  # the daemon's parameter advice
     trajectory: list[Sample] = field(default_factory=list)
+    pad: str = ""  # the pad landed on ([landing] pad), at pad_ne_m
+    other_pads_m: dict[str, float] = field(default_factory=dict)  # touchdown to each other pad placed
+    other_pad_ids_seen: int = 0  # markers of the other pads the pipeline saw (and ignored)
 
     def summary(self) -> dict[str, Any]:
         def r(v: float | None, nd: int = 4) -> float | None:
@@ -137,6 +141,9 @@ class SimResult:
             "retries": self.retries,
             "sim_s": r(self.sim_s, 2),
             "wall_s": r(self.wall_s, 2),
+            "pad": self.pad,
+            "other_pads_m": self.other_pads_m,
+            "other_pad_ids_seen": self.other_pad_ids_seen,
         }
 
 
@@ -240,7 +247,7 @@ def run_scenario(
     pad_vel = np.array([*sc.pad_velocity_ne_m_s, 0.0])
     state = initial_state(np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad)
     wind = calm_wind()
-    camera = CameraSim(sc.config, sc.camera, cam_rng)
+    camera = CameraSim(sc.config, sc.camera, cam_rng, scene_board(sc.config, sc.other_pads_ne_m))
     pipeline = Pipeline(sc.config)
     autopilot = SimAutopilot(
         sc.autopilot,
@@ -366,6 +373,12 @@ def run_scenario(
         status=list(autopilot.status.entries),
         advice=advice,
         trajectory=samples,
+        pad=pipeline.pads.current.name,
+        other_pads_m={
+            name: round(float(np.linalg.norm(touchdown - pad_final[:2] - np.array(ne))), 4)
+            for name, ne in sc.other_pads_ne_m
+        } if touchdown is not None else {},
+        other_pad_ids_seen=pipeline.other_pad_ids_seen,
     )
 
 

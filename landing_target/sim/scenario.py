@@ -13,6 +13,8 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [mission]    land_at_ne_m = [n, e]     # fly there first (AUTO), then LAND; absent: LAND at once
                  speed_m_s = 5.0, hover_s = 0.0  # LAND holds its height this long first
     [pad]        velocity_ne_m_s = [0, 0]  # a slowly moving pad
+    [pads]       NAME = [n, e]             # another pad of the config ([[landing.pads]]), placed
+                                           # north/east of the chosen one (which is at the origin)
     [camera]     fps, latency_ms, exposure_ms, processing_ms, supersample, mount_yaw_deg,
                  brightness, brightness_jitter, noise_sigma, blur_sigma_px, gradient,
                  occlusion, occlusion_is_shadow
@@ -90,6 +92,7 @@ class Scenario:
     ahrs_yaw_sigma_rad: float = math.radians(1.0)
     transport: Literal["udp", "pty"] = "udp"
     link_delay_s: float = 0.002
+    other_pads_ne_m: tuple[tuple[str, tuple[float, float]], ...] = ()
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -133,6 +136,7 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
     pad = root.table("pad")
     pad_vel = pad.floats("velocity_ne_m_s", 2, (0.0, 0.0))
     pad.finish()
+    others = _other_pads(root.table("pads"), config)
 
     effects = None
     if root.has("camera_effects"):
@@ -232,4 +236,21 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         ahrs_yaw_sigma_rad=ahrs_yaw,
         transport=transport,
         link_delay_s=delay,
+        other_pads_ne_m=others,
     )
+
+
+def _other_pads(t: Table, config: Config) -> tuple[tuple[str, tuple[float, float]], ...]:
+    pads = config.pad_set
+    out = []
+    for name in t.keys():  # noqa: SIM118 - Table.keys() lists the unread keys
+        if pads.pad(name) is None:
+            raise t.error(name, f"not a pad of {config.file.name}: expected one of {', '.join(pads.names)}")
+        if name == pads.initial:
+            raise t.error(name, "is the chosen pad ([landing] pad), which lies at the origin")
+        ne: tuple[float, float] = t.floats(name, 2)
+        if any(abs(v) > 100.0 for v in ne):
+            raise t.error(name, f"{list(ne)} is out of range: each within +-100 m")
+        out.append((name, ne))
+    t.finish()
+    return tuple(out)
