@@ -4,6 +4,11 @@
     board_name = "home"          # the name of the [board] pad (default "board")
     pad = "dock2"                # the pad to land on at start-up (default: the [board] pad)
     pad_file = "/run/landing-target/pad"   # optional: a file holding a pad name, watched
+    align_yaw = false            # land with the nose along the pad's heading (ArduPilot only)
+    align_heading_deg = 0.0      # that heading, clockwise from the board's +y seen from above
+    align_rate_deg_s = 20.0      # the turn rate asked for
+    align_tolerance_deg = 2.0    # no turn asked while the pad is within this
+    align_modes = ["LAND", "RTL"]  # the flight modes in which turns are asked for
 
     [[landing.pads]]             # more pads: each a board as [board] describes one, with a name;
     name = "dock2"               # the dictionary is [board]'s (one detector finds them all) and
@@ -20,7 +25,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 
-from landing_target.config.model import LandingConfig
+from landing_target.config.model import LandingConfig, YawAlignConfig
 from landing_target.config.reader import Table
 from landing_target.vision.board import BoardSpec
 from landing_target.vision.pads import NamedPad, PadSet
@@ -68,5 +73,22 @@ def parse_landing(t: Table, board: BoardSpec, parse_board: Callable[[Table], Boa
     pad_file = t.path("pad_file", None, must_exist=False)
     if pad_file is not None and not pad_file.parent.is_dir():
         raise t.error("pad_file", f"its folder {pad_file.parent} does not exist")
+    align = _align(t)
     t.finish()
-    return LandingConfig(pads=PadSet(tuple(pads), pad), pad_file=pad_file)
+    return LandingConfig(pads=PadSet(tuple(pads), pad), pad_file=pad_file, align=align)
+
+
+def _align(t: Table) -> YawAlignConfig | None:
+    on = t.bool("align_yaw", False)
+    d = YawAlignConfig()
+    cfg = YawAlignConfig(
+        heading_deg=t.float("align_heading_deg", d.heading_deg, -180.0, 180.0),
+        rate_deg_s=t.float("align_rate_deg_s", d.rate_deg_s, 1.0, 90.0),
+        tolerance_deg=t.float("align_tolerance_deg", d.tolerance_deg, 0.5, 20.0),
+        modes=tuple(m.strip().upper() for m in t.strs("align_modes", d.modes)),
+    )
+    if not cfg.modes or any(not m for m in cfg.modes):
+        raise t.error("align_modes", f"expected a non-empty list of flight mode names, got {list(cfg.modes)}")
+    if cfg.tolerance_deg >= cfg.override_deg:
+        raise t.error("align_tolerance_deg", f"{cfg.tolerance_deg:g} must be below {cfg.override_deg:g} deg")
+    return cfg if on else None

@@ -295,13 +295,33 @@ class RecordingConfig:
 
 
 @dataclass(frozen=True)
+class YawAlignConfig:
+    """``[landing] align_*`` keys (docs/landing.md; the rules in landing_target/mavlink/yaw_align.py).
+
+    ``heading_deg``: the direction of the pad the nose should point along, clockwise from the
+    board's +y seen from above (0: the board's +y, "up" on the printed board, toward the nose;
+    90: its +x)."""
+
+    heading_deg: float = 0.0
+    rate_deg_s: float = 20.0
+    tolerance_deg: float = 2.0
+    modes: tuple[str, ...] = ("LAND", "RTL")
+    min_track_frames: int = 5
+    lost_s: float = 1.0
+    settle_s: float = 1.5
+    override_deg: float = 10.0
+
+
+@dataclass(frozen=True)
 class LandingConfig:
     """``[landing]`` (see :mod:`landing_target.config.landing`): every pad the config describes
-    and the one chosen at start-up (``pads``), and ``pad_file``, a file whose pad name switches
-    the pad while the daemon runs (None: no file watched)."""
+    and the one chosen at start-up (``pads``), ``pad_file``, a file whose pad name switches
+    the pad while the daemon runs (None: no file watched), and ``align``, landing aligned with
+    the pad's heading (None: off)."""
 
     pads: PadSet
     pad_file: Path | None = None
+    align: YawAlignConfig | None = None  # None: no yaw alignment (align_yaw = false)
 
 
 @dataclass(frozen=True)

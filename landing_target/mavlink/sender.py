@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import cast
 
 from landing_target.clock import Clock, SystemClock
-from landing_target.config.model import AutopilotChoice, MavlinkConfig
+from landing_target.config.model import AutopilotChoice, MavlinkConfig, YawAlignConfig
 from landing_target.errors import ConfigError
 from landing_target.frame_time import frame_age_ns, too_old
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
@@ -43,6 +43,7 @@ from landing_target.mavlink.fields import LandingTargetFields, Skip
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
 from landing_target.mavlink.url import UrlError, parse_url
+from landing_target.mavlink.yaw_align import ModeNamer, YawAlignLink
 from landing_target.types import FrameResult
 
 log = logging.getLogger(__name__)
@@ -90,6 +91,8 @@ class TargetSender:
         transport: Transport | None = None,
         camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         latency_window: int = 1000,
+        yaw_align: YawAlignConfig | None = None,
+        mode_namer: ModeNamer | None = None,
     ) -> None:
         the_url = url or config.url
         if the_url is None:
@@ -114,12 +117,19 @@ class TargetSender:
         self._summary_at_ns: int | None = None
         self._summarised: Counter[str] = Counter()
         self._summarised_sent = 0
+        # [landing] align_yaw: turns asked of the autopilot (mavlink/yaw_align.py); it needs the
+        # flight mode's name, which the caller's table gives.
+        self.yaw = (
+            YawAlignLink(yaw_align, self.component, mode_namer) if yaw_align is not None and mode_namer else None
+        )
 
     # -- the two calls of the main loop ----------------------------------------------------------
     def poll(self, now_ns: int | None = None) -> None:
         """Service the link: read, answer, heartbeat, retry. Never raises for link trouble."""
         now = self.clock.monotonic_ns() if now_ns is None else now_ns
-        self.component.poll(now)
+        msgs = self.component.poll(now)
+        if self.yaw is not None:
+            self.yaw.on_messages(msgs)
         self._maybe_summarise(now)
         if (
             not self._lag_checked
@@ -138,6 +148,8 @@ class TargetSender:
         now = self.clock.monotonic_ns() if now_ns is None else now_ns
         self.submitted += 1
         target = result.target
+        if self.yaw is not None and not too_old(result.t_capture_ns, now, self.config.max_frame_age_ms):
+            self.yaw.on_frame(result.t_capture_ns, None if target is None else target.q_body_board_wxyz, now)
         if target is None:
             return self._drop("rejected" if result.rejected_reason else "no_target")
         age = frame_age_ns(result.t_capture_ns, now)
@@ -250,6 +262,8 @@ def open_sender(
     autopilot: str | None = None,
     clock: Clock | None = None,
     camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    yaw_align: YawAlignConfig | None = None,
+    mode_namer: ModeNamer | None = None,
 ) -> TargetSender:
     """A sender for ``url`` (else ``config.url``), the encoder forced by ``autopilot`` unless None.
 
@@ -270,4 +284,6 @@ def open_sender(
     cfg = replace(config, url=the_url)
     if autopilot is not None:
         cfg = replace(cfg, autopilot=cast(AutopilotChoice, autopilot))
-    return TargetSender(cfg, clock, camera_offset_frd_m=camera_offset_frd_m)
+    return TargetSender(
+        cfg, clock, camera_offset_frd_m=camera_offset_frd_m, yaw_align=yaw_align, mode_namer=mode_namer
+    )

@@ -171,6 +171,8 @@ class SimAutopilot:
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] | None = None
         self.received: list[Received] = []
+        self.custom_mode = 0  # the flight mode its HEARTBEAT reports (ArduCopter 9 = LAND)
+        self.command_results: dict[int, int] = {}  # other COMMAND_LONGs answered with these results
         self.stats = SimStats()
         self._faults = _Faults()
         self._boot_ns = self.clock.monotonic_ns()
@@ -342,7 +344,7 @@ class SimAutopilot:
         boot = now - self._boot_ns
         if self._due("hb", _S, now):
             autopilot = F.MAV_AUTOPILOT_ARDUPILOTMEGA if self.kind == "ardupilot" else F.MAV_AUTOPILOT_PX4
-            self._send(self._mav.heartbeat_encode(2, autopilot, 0, 0, F.MAV_STATE_ACTIVE))
+            self._send(self._mav.heartbeat_encode(2, autopilot, 0, self.custom_mode, F.MAV_STATE_ACTIVE))
         p, v, q = self.trajectory(boot / _S)
         ms = boot // 1_000_000
         for msg_id, period in list(self._intervals_ns.items()):
@@ -378,6 +380,8 @@ class SimAutopilot:
                 else:
                     self._intervals_ns[msg_id] = int((interval_us or 20000.0) * 1000)
             self._send(self._mav.command_ack_encode(F.MAV_CMD_SET_MESSAGE_INTERVAL, 0 if ok else 3))
+        elif mtype == "COMMAND_LONG" and int(msg.command) in self.command_results:
+            self._send(self._mav.command_ack_encode(int(msg.command), self.command_results[int(msg.command)]))
         elif mtype == "PARAM_REQUEST_READ":
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
             names = list(self.params)

@@ -87,9 +87,12 @@ class MavlinkSink:
         except UrlError as exc:
             raise ConfigError(str(config.file), "mavlink.url", str(exc)) from exc
         self._tap = TappedTransport(make_transport(parsed), packet_hook)
+        from landing_target.service.modes import mode_name
+
         self.sender = TargetSender(
-            config.mavlink, clock, transport=self._tap, camera_offset_frd_m=config.camera.mount.offset_frd_m
-        )
+            config.mavlink, clock, transport=self._tap, camera_offset_frd_m=config.camera.mount.offset_frd_m,
+            yaw_align=config.landing.align if config.landing is not None else None, mode_namer=mode_name,
+        )  # fmt: skip
         if packet_hook is not None:
             hook = packet_hook
             self.sender.component.rx_hook = lambda raw: hook(raw, False)

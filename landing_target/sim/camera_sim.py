@@ -58,10 +58,16 @@ class CapturedFrame:
     pad_in_view: bool
 
 
-def vehicle_pose_over_pad(s: VehicleState, pad_ned_m: FloatArray) -> VehiclePose:
-    rel_enu = R_ENU_NED @ (s.position_ned_m - np.asarray(pad_ned_m, dtype=np.float64))
+def vehicle_pose_over_pad(s: VehicleState, pad_ned_m: FloatArray, pad_yaw_rad: float = 0.0) -> VehiclePose:
+    """The vehicle in the pad's frame. ``pad_yaw_rad``: the pad turned clockwise seen from above
+    (its board +y then points at that heading instead of north)."""
+    rel_ned = s.position_ned_m - np.asarray(pad_ned_m, dtype=np.float64)
+    if pad_yaw_rad:
+        c, sn = math.cos(pad_yaw_rad), math.sin(pad_yaw_rad)
+        rel_ned = np.array([c * rel_ned[0] + sn * rel_ned[1], -sn * rel_ned[0] + c * rel_ned[1], rel_ned[2]])
+    rel_enu = R_ENU_NED @ rel_ned
     roll, pitch, yaw = (float(a) for a in s.attitude_rad)
-    return VehiclePose(rel_enu, roll, pitch, yaw)
+    return VehiclePose(rel_enu, roll, pitch, yaw - pad_yaw_rad)
 
 
 def _extrapolate(s: VehicleState, dt_s: float) -> VehicleState:
@@ -76,10 +82,17 @@ class CameraSim:
     """Renders one frame per camera period; the caller asks :meth:`due` every loop."""
 
     def __init__(
-        self, config: Config, params: CameraSimParams, rng: np.random.Generator, scene: BoardSpec | None = None
+        self,
+        config: Config,
+        params: CameraSimParams,
+        rng: np.random.Generator,
+        scene: BoardSpec | None = None,
+        pad_yaw_rad: float = 0.0,
     ) -> None:
         """``scene``: what lies on the ground, in the pad's board frame (default: the config's
-        board; :func:`landing_target.sim.scene_pads.scene_board` for several pads)."""
+        board; :func:`landing_target.sim.scene_pads.scene_board` for several pads), turned by
+        ``pad_yaw_rad`` (clockwise seen from above; 0: the board's +y north)."""
+        self.pad_yaw_rad = pad_yaw_rad
         self.config = config
         self.params = params
         self.camera = config.camera.model
@@ -96,7 +109,7 @@ class CameraSim:
         return t_ns >= self.next_capture_ns
 
     def _project_pad(self, s: VehicleState, pad_ned_m: FloatArray) -> FloatArray | None:
-        _, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m))
+        _, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m, self.pad_yaw_rad))
         if tvec[2] <= 0.05:
             return None
         return np.asarray(project_points(self.camera, tvec.reshape(1, 3))[0], dtype=np.float64)
@@ -110,7 +123,7 @@ class CameraSim:
         """The frame whose mid-exposure instant is ``s.t_ns``."""
         p = self.params
         self.next_capture_ns = s.t_ns + self._period_ns
-        rvec, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m))
+        rvec, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m, self.pad_yaw_rad))
         look = p.look
         if p.brightness_jitter:
             look = replace(look, brightness=look.brightness * (1.0 + self._rng.uniform(-1, 1) * p.brightness_jitter))
@@ -119,7 +132,8 @@ class CameraSim:
 
             def pose_at(t_s: float) -> tuple[FloatArray, FloatArray]:
                 # Within a frame's readout and exposure (tens of ms) the motion is the state's rates.
-                return camera_pose(self.config, vehicle_pose_over_pad(_extrapolate(s, t_s - t0_s), pad_ned_m))
+                moved = _extrapolate(s, t_s - t0_s)
+                return camera_pose(self.config, vehicle_pose_over_pad(moved, pad_ned_m, self.pad_yaw_rad))
 
             with np.errstate(invalid="ignore"):  # rays parallel to the ground at the image's edge
                 shot = self._real.capture(pose_at, t0_s, look, self._rng)

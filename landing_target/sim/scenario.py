@@ -13,6 +13,8 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [mission]    land_at_ne_m = [n, e]     # fly there first (AUTO), then LAND; absent: LAND at once
                  speed_m_s = 5.0, hover_s = 0.0  # LAND holds its height this long first
     [pad]        velocity_ne_m_s = [0, 0]  # a slowly moving pad
+                 yaw_deg = 0.0             # the pad turned clockwise seen from above (board +y
+                                           # toward that heading; 0: north)
     [pads]       NAME = [n, e]             # another pad of the config ([[landing.pads]]), placed
                                            # north/east of the chosen one (which is at the origin)
     [camera]     fps, latency_ms, exposure_ms, processing_ms, supersample, mount_yaw_deg,
@@ -93,6 +95,7 @@ class Scenario:
     transport: Literal["udp", "pty"] = "udp"
     link_delay_s: float = 0.002
     other_pads_ne_m: tuple[tuple[str, tuple[float, float]], ...] = ()
+    pad_yaw_rad: float = 0.0
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -135,6 +138,7 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
 
     pad = root.table("pad")
     pad_vel = pad.floats("velocity_ne_m_s", 2, (0.0, 0.0))
+    pad_yaw = math.radians(pad.float("yaw_deg", 0.0, -180.0, 360.0))
     pad.finish()
     others = _other_pads(root.table("pads"), config)
 
@@ -237,6 +241,7 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         transport=transport,
         link_delay_s=delay,
         other_pads_ne_m=others,
+        pad_yaw_rad=pad_yaw,
     )
 
 

@@ -46,6 +46,7 @@ import numpy as np
 from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.pipeline import Pipeline
+from landing_target.service.modes import mode_name
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
@@ -122,6 +123,10 @@ class BridgeResult:
     blank_below_m: float = 0.0
     dropped: dict[str, int] = field(default_factory=dict)
     commands: list[str] = field(default_factory=list)
+    touchdown_yaw_deg: float | None = None  # the simulator's own heading at touchdown
+    landing_start_yaw_deg: float | None = None  # ... and as the landing mode was entered
+    yaw_turns: list[str] = field(default_factory=list)  # [landing] align_yaw: turns asked, acks
+    pad_yaw_deg: float = 0.0  # the pad's board +y heading (scenario [pad] yaw_deg)
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -158,6 +163,15 @@ class BridgeResult:
             "seed": self.seed,
             "pad_ne_m": list(self.pad_ne_m),
             "blank_below_m": self.blank_below_m,
+            "landing_start_yaw_deg": self.landing_start_yaw_deg,
+            "touchdown_yaw_deg": self.touchdown_yaw_deg,
+            "pad_yaw_deg": self.pad_yaw_deg,
+            # The heading at touchdown against the pad's (its board +y), wrapped to +-180.
+            "touchdown_heading_error_deg": (
+                None if self.touchdown_yaw_deg is None
+                else (self.touchdown_yaw_deg - self.pad_yaw_deg + 180.0) % 360.0 - 180.0
+            ),
+            "yaw_turns": list(self.yaw_turns),
         }
 
 
@@ -575,13 +589,17 @@ class SitlBridge:
         gcs = mavutil.mavlink_connection(ap.gcs_url, source_system=255, source_component=190)
         if gcs.wait_heartbeat(timeout=60) is None:
             raise SitlStartFault("the SITL sent no HEARTBEAT within 60 s")
+        landing_cfg = self.sc.config.landing
         sender = open_sender(
             self.sc.config.mavlink, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
+            yaw_align=landing_cfg.align if landing_cfg is not None else None, mode_namer=mode_name,
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
-        camera = CameraSim(self.sc.config, replace(self.sc.camera, latency_s=0.0), rng)
+        camera = CameraSim(
+            self.sc.config, replace(self.sc.camera, latency_s=0.0), rng, pad_yaw_rad=self.sc.pad_yaw_rad
+        )
         camera.renderer = BoundedRenderer(camera.renderer, rng)  # type: ignore[assignment]
         pipeline = Pipeline(self.sc.config)
         pad = np.array([self.pad_ne[0], self.pad_ne[1], 0.0])
@@ -658,6 +676,7 @@ class SitlBridge:
             if self.hold_s > 0:
                 self._hold(gcs, tick)
             t_land = self.now_s()
+            self.result.landing_start_yaw_deg = math.degrees(float(self._att[2]))
             self._landing = True
             last_tick[0] = time.monotonic()
             self._set_mode(ap.landing_mode, f"entering {ap.mode_name(ap.landing_mode)}")
@@ -693,6 +712,8 @@ class SitlBridge:
             r.landed = True
             r.time_to_land_s = self.now_s() - t_land
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
+            r.touchdown_yaw_deg = math.degrees(float(self._att[2]))
+            r.pad_yaw_deg = math.degrees(self.sc.pad_yaw_rad)
             if self._est_ne is not None:
                 r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
             # ArduPilot says "PrecLand: Target Found"; PX4's console "switching to horizontal approach".
@@ -704,6 +725,10 @@ class SitlBridge:
             raise FlightFailed(str(exc)) from exc
         finally:
             self.result.dropped = dict(sender.stats().dropped)
+            if sender.yaw is not None:
+                al = sender.yaw.aligner
+                self.result.yaw_turns = [f"{al.turns_sent} turns, state {al.state} {al.stop_reason}".strip(),
+                                         *sender.yaw.acks]  # fmt: skip
             sender.close()
             gcs.close()
         return self.result
