@@ -9,6 +9,7 @@
     align_rate_deg_s = 20.0      # the turn rate asked for
     align_tolerance_deg = 2.0    # no turn asked while the pad is within this
     align_modes = ["LAND", "RTL"]  # the flight modes in which turns are asked for
+    distance_sensor = false      # also send DISTANCE_SENSOR (down) from the pose, beside LANDING_TARGET
 
     [[landing.pads]]             # more pads: each a board as [board] describes one, with a name;
     name = "dock2"               # the dictionary is [board]'s (one detector finds them all) and
@@ -74,8 +75,9 @@ def parse_landing(t: Table, board: BoardSpec, parse_board: Callable[[Table], Boa
     if pad_file is not None and not pad_file.parent.is_dir():
         raise t.error("pad_file", f"its folder {pad_file.parent} does not exist")
     align = _align(t)
+    distance = t.bool("distance_sensor", False)
     t.finish()
-    return LandingConfig(pads=PadSet(tuple(pads), pad), pad_file=pad_file, align=align)
+    return LandingConfig(pads=PadSet(tuple(pads), pad), pad_file=pad_file, align=align, distance_sensor=distance)
 
 
 def _align(t: Table) -> YawAlignConfig | None:

@@ -322,6 +322,7 @@ class LandingConfig:
     pads: PadSet
     pad_file: Path | None = None
     align: YawAlignConfig | None = None  # None: no yaw alignment (align_yaw = false)
+    distance_sensor: bool = False  # DISTANCE_SENSOR from the pose (mavlink/distance_sensor.py)
 
 
 @dataclass(frozen=True)

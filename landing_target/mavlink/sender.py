@@ -37,6 +37,7 @@ from landing_target.config.model import AutopilotChoice, MavlinkConfig, YawAlign
 from landing_target.errors import ConfigError
 from landing_target.frame_time import frame_age_ns, too_old
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
+from landing_target.mavlink.distance_sensor import DistanceFields, distance_fields, distance_sensor_message
 from landing_target.mavlink.encode_ardupilot import encode_ardupilot
 from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
@@ -93,6 +94,7 @@ class TargetSender:
         latency_window: int = 1000,
         yaw_align: YawAlignConfig | None = None,
         mode_namer: ModeNamer | None = None,
+        distance_range_m: tuple[float, float] | None = None,
     ) -> None:
         the_url = url or config.url
         if the_url is None:
@@ -122,6 +124,10 @@ class TargetSender:
         self.yaw = (
             YawAlignLink(yaw_align, self.component, mode_namer) if yaw_align is not None and mode_namer else None
         )
+        # [landing] distance_sensor: a DISTANCE_SENSOR beside each LANDING_TARGET (its min/max).
+        self.distance_range_m = distance_range_m
+        self.distance_sent = 0
+        self.last_distance: DistanceFields | None = None
 
     # -- the two calls of the main loop ----------------------------------------------------------
     def poll(self, now_ns: int | None = None) -> None:
@@ -182,9 +188,18 @@ class TargetSender:
         self._last_time_usec = time_usec
         self.sent += 1
         self.last_fields = fields
+        if self.distance_range_m is not None:
+            self._send_distance(result, now)
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
+
+    def _send_distance(self, result: FrameResult, now: int) -> None:
+        assert self.distance_range_m is not None
+        d = distance_fields(result, self.distance_range_m, result.t_capture_ns // 1_000_000)
+        if d is not None and self.link.write(self.component.pack(distance_sensor_message(d)), now):
+            self.distance_sent += 1
+            self.last_distance = d
 
     def _maybe_summarise(self, now: int) -> None:
         """Every 10 s, one line with what was dropped since the last line (if anything was)."""
@@ -264,6 +279,7 @@ def open_sender(
     camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
     yaw_align: YawAlignConfig | None = None,
     mode_namer: ModeNamer | None = None,
+    distance_range_m: tuple[float, float] | None = None,
 ) -> TargetSender:
     """A sender for ``url`` (else ``config.url``), the encoder forced by ``autopilot`` unless None.
 
@@ -285,5 +301,6 @@ def open_sender(
     if autopilot is not None:
         cfg = replace(cfg, autopilot=cast(AutopilotChoice, autopilot))
     return TargetSender(
-        cfg, clock, camera_offset_frd_m=camera_offset_frd_m, yaw_align=yaw_align, mode_namer=mode_namer
-    )
+        cfg, clock, camera_offset_frd_m=camera_offset_frd_m, yaw_align=yaw_align, mode_namer=mode_namer,
+        distance_range_m=distance_range_m,
+    )  # fmt: skip

@@ -87,11 +87,13 @@ class MavlinkSink:
         except UrlError as exc:
             raise ConfigError(str(config.file), "mavlink.url", str(exc)) from exc
         self._tap = TappedTransport(make_transport(parsed), packet_hook)
+        from landing_target.mavlink.distance_sensor import distance_range_for
         from landing_target.service.modes import mode_name
 
         self.sender = TargetSender(
             config.mavlink, clock, transport=self._tap, camera_offset_frd_m=config.camera.mount.offset_frd_m,
             yaw_align=config.landing.align if config.landing is not None else None, mode_namer=mode_name,
+            distance_range_m=distance_range_for(config),
         )  # fmt: skip
         if packet_hook is not None:
             hook = packet_hook

@@ -88,7 +88,7 @@ class ArduPilotSitl(SitlAutopilot):
     def start(self, binary: Path, work: Path, home: tuple[float, float, float]) -> tuple[list[str], dict[str, str]]:
         parm = work / "precland.parm"
         lines = ["# Precision landing over MAVLink for the landing-target SITL bridge (written by the bridge)."]
-        lines += [f"{k} {v:g}" for k, v in self._params.items()]
+        lines += [f"{k} {v:.10g}" for k, v in self._params.items()]  # :g would round 1015806 to 1.01581e+06
         parm.write_text("\n".join(lines) + "\n", encoding="utf-8")
         defaults = ",".join(str(p) for p in (*sitl_defaults(binary, work), parm))
         cmd = [str(binary), "--model", "quad", "--speedup", "1", "-I0",

@@ -45,6 +45,7 @@ import numpy as np
 
 from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
+from landing_target.mavlink.distance_sensor import distance_range_for
 from landing_target.pipeline import Pipeline
 from landing_target.service.modes import mode_name
 from landing_target.sim.camera_sim import CameraSim
@@ -126,6 +127,10 @@ class BridgeResult:
     touchdown_yaw_deg: float | None = None  # the simulator's own heading at touchdown
     landing_start_yaw_deg: float | None = None  # ... and as the landing mode was entered
     yaw_turns: list[str] = field(default_factory=list)  # [landing] align_yaw: turns asked, acks
+    # [landing] distance_sensor: (sent - true) range along the body's down axis to the pad's plane,
+    # per DISTANCE_SENSOR sent; and the autopilot's own RANGEFINDER reading against the same truth.
+    distance_errors_m: list[tuple[float, float]] = field(default_factory=list)  # (true range, error)
+    autopilot_range_errors_m: list[tuple[float, float]] = field(default_factory=list)
     pad_yaw_deg: float = 0.0  # the pad's board +y heading (scenario [pad] yaw_deg)
 
     def summary(self) -> dict[str, Any]:
@@ -172,7 +177,34 @@ class BridgeResult:
                 else (self.touchdown_yaw_deg - self.pad_yaw_deg + 180.0) % 360.0 - 180.0
             ),
             "yaw_turns": list(self.yaw_turns),
+            "distance_sensor": _range_errors(self.distance_errors_m),
+            "autopilot_rangefinder": _range_errors(self.autopilot_range_errors_m),
         }
+
+
+def _range_errors(pairs: list[tuple[float, float]]) -> dict[str, Any] | None:
+    """Error figures of (true range, error) pairs, overall and by true range band."""
+    if not pairs:
+        return None
+    err = np.abs(np.array([e for _, e in pairs]))
+    rng = np.array([r for r, _ in pairs])
+    out: dict[str, Any] = {"n": len(pairs), "abs_median_m": round(float(np.median(err)), 4),
+                           "abs_p95_m": round(float(np.percentile(err, 95)), 4),
+                           "bias_m": round(float(np.mean([e for _, e in pairs])), 4)}  # fmt: skip
+    bands = {}
+    for lo, hi in ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 1e9)):
+        sel = err[(rng >= lo) & (rng < hi)]
+        if sel.size:
+            bands[f"{lo:g}-{hi:g}" if hi < 1e9 else f">{lo:g}"] = round(float(np.median(sel)), 4)
+    out["abs_median_by_range_m"] = bands
+    return out
+
+
+def _true_range_m(position_ned_m: FloatArray, attitude_rad: FloatArray) -> float:
+    """From the simulator's truth: the range along the body's down axis to the ground plane
+    (the pad lies on it, at the home height)."""
+    roll, pitch = float(attitude_rad[0]), float(attitude_rad[1])
+    return float(-position_ned_m[2]) / (math.cos(roll) * math.cos(pitch))
 
 
 def ne_from_latlon(lat_deg: float, lon_deg: float, home: tuple[float, float, float]) -> FloatArray:
@@ -392,6 +424,9 @@ class SitlBridge:
                 self._hold_est.append((self.now_s(), m.x, m.y))
         elif t == "POSITION_TARGET_LOCAL_NED" and self._holding:
             self._hold_sp.append((self.now_s(), m.x, m.y))
+        elif t == "RANGEFINDER" and self._landing and self._pose_t_ns and m.distance > 0:
+            truth = _true_range_m(self._pos_ned, self._att)
+            self.result.autopilot_range_errors_m.append((truth, float(m.distance) - truth))
         elif t == "EXTENDED_SYS_STATE":
             self._landed_state = m.landed_state
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
@@ -594,6 +629,7 @@ class SitlBridge:
             self.sc.config.mavlink, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
             yaw_align=landing_cfg.align if landing_cfg is not None else None, mode_namer=mode_name,
+            distance_range_m=distance_range_for(self.sc.config),
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
@@ -634,7 +670,12 @@ class SitlBridge:
             self.result.frames_with_target += result.target is not None
             if self._landing:
                 stats.add_frame(h)
+            n_dist = sender.distance_sent
             if sender.submit(result):
+                if sender.distance_sent > n_dist and sender.last_distance is not None:
+                    truth = _true_range_m(state.position_ned_m, state.attitude_rad)
+                    sent_m = sender.last_distance.current_distance_cm / 100.0
+                    self.result.distance_errors_m.append((truth, sent_m - truth))
                 self.result.messages_sent += 1
                 if self._landing:
                     stats.add_sent(self.now_s(), h)
