@@ -239,3 +239,32 @@ def test_align_keys_load(tmp_path: Path) -> None:
     (tmp_path / "c.toml").write_text(BASE + "align_heading_deg = 10\n")
     off = load_config(tmp_path / "c.toml")
     assert off.landing is not None and off.landing.align is None
+
+
+@pytest.mark.parametrize("kind", ["ardupilot", "px4"])
+def test_check_autopilot_says_what_each_firmware_offers(
+    tmp_path: Path, kind: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import argparse
+
+    from landing_target.cli import check_autopilot
+
+    text = (ROOT / "sitl" / "nested_pad_align.toml").read_text()
+    text = text.replace('"../configs/camera_1280x720.yaml"', f'"{ROOT / "configs" / "camera_1280x720.yaml"}"')
+    (tmp_path / "c.toml").write_text(text + "distance_sensor = true\n")
+    parser = argparse.ArgumentParser()
+    check_autopilot.add_parser(parser.add_subparsers())
+    with SimAutopilot(kind, "pty") as sim:  # type: ignore[arg-type]
+        sim.start()
+        args = parser.parse_args(["check-autopilot", "--config", str(tmp_path / "c.toml"), "--mavlink", sim.url,
+                                  "--timeout", "5", "--latency-ms", "25", "--target-lost-below", "0"])  # fmt: skip
+        code = args.run(args)
+    out = capsys.readouterr().out
+    if kind == "px4":
+        assert code == 1
+        assert "WARNING: [landing] align_yaw: PX4 honours no heading command" in out
+        assert "PX4's use of it has not been checked" in out
+    else:
+        assert "align_yaw: turns are asked with MAV_CMD_CONDITION_YAW during LAND, RTL" in out
+        assert "set RNGFND1_TYPE = 10 (MAVLink), RNGFND1_ORIENT = 25 (down), RNGFND1_MAX = 62 m" in out
+        assert "align_yaw" not in "".join(line for line in out.splitlines() if line.startswith("WARNING"))

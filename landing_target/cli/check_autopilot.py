@@ -12,7 +12,7 @@ import argparse
 import time
 from pathlib import Path
 
-from landing_target.config import load_config
+from landing_target.config import Config, load_config
 from landing_target.errors import InputError, LinkError
 from landing_target.mavlink.params import Expectations, param_names
 from landing_target.mavlink.sender import open_sender
@@ -79,10 +79,47 @@ def run(args: argparse.Namespace) -> int:
             print("  (PLND_LAG not checked: give --latency-ms)")
         for advice in comp.advice:
             print(f"WARNING: {advice.line()}")
-        if comp.advice:
-            print(f"{len(comp.advice)} parameter(s) contradict the config")
+        notes, contradictions = landing_feature_lines(config, kind)
+        for line in notes:
+            print(line)
+        if comp.advice or contradictions:
+            print(f"{len(comp.advice) + contradictions} setting(s) contradict the config")
             return 1
         print("OK: the autopilot's precision-landing parameters agree with the config")
         return 0
     finally:
         sender.close()
+
+
+def landing_feature_lines(config: Config, kind: str) -> tuple[list[str], int]:
+    """What ``[landing]``'s link features need of this autopilot (docs/landing.md), and how many
+    of them it cannot do (each a WARNING line)."""
+    landing = config.landing
+    if landing is None:
+        return [], 0
+    out: list[str] = []
+    bad = 0
+    if landing.align is not None:
+        if kind == "px4":
+            bad += 1
+            out.append("WARNING: [landing] align_yaw: PX4 honours no heading command during precision landing "
+                       "(navigator/precland.cpp sets no yaw; nothing handles MAV_CMD_CONDITION_YAW): the vehicle "
+                       "lands at the heading it arrives with; set align_yaw = false")  # fmt: skip
+        else:
+            out.append("align_yaw: turns are asked with MAV_CMD_CONDITION_YAW during "
+                       f"{', '.join(landing.align.modes)} (ArduCopter takes it in every mode; pilot yaw input "
+                       "takes the heading back)")  # fmt: skip
+    if landing.distance_sensor:
+        if kind == "px4":
+            out.append("distance_sensor: DISTANCE_SENSOR (down) is sent; PX4's use of it has not been "
+                       "checked by this project")  # fmt: skip
+        else:
+            from landing_target.mavlink.distance_sensor import distance_range_for
+
+            rng = distance_range_for(config)
+            hi = f"{rng[1]:.0f}" if rng is not None else "?"
+            out.append(f"distance_sensor: set RNGFND1_TYPE = 10 (MAVLink), RNGFND1_ORIENT = 25 (down), "
+                       f"RNGFND1_MAX = {hi} m or less (the pad's readable range); on the ground there is no "
+                       "pose, so ArduPilot's rangefinder pre-arm check fails: clear bit 15 of ARMING_CHECK"
+                       )  # fmt: skip
+    return out, bad
