@@ -95,6 +95,7 @@ def _camera(t: Table) -> CameraConfig:
     mount = MountConfig(
         yaw_deg=m.float("yaw_deg", 0.0, -180.0, 180.0),
         offset_frd_m=m.floats("offset_frd_m", 3, (0.0, 0.0, 0.0)),
+        stabilised=m.bool("stabilised", False),
     )
     if any(abs(v) > 10.0 for v in mount.offset_frd_m):
         raise m.error("offset_frd_m", f"{list(mount.offset_frd_m)} is out of range: each within +-10 m")

@@ -28,6 +28,10 @@ class MountConfig:
 
     yaw_deg: float = 0.0
     offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # A gimbal holds the camera level, its yaw following the vehicle's: the camera's frame is
+    # then fixed in the level, heading-aligned frame (not the body), pointing straight down,
+    # turned yaw_deg about its axis (docs/landing.md, "Gimbal-stabilised camera").
+    stabilised: bool = False
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ import numpy as np
 from landing_target.mavlink.fields import (
     LANDING_TARGET_TYPE_VISION_FIDUCIAL,
     MAV_FRAME_BODY_FRD,
+    MAV_FRAME_LOCAL_FRD,
     LandingTargetFields,
     Skip,
 )
@@ -46,13 +47,16 @@ from landing_target.types import TargetObservation
 
 
 def encode_ardupilot(
-    obs: TargetObservation, time_usec: int, position_valid: bool = False
+    obs: TargetObservation, time_usec: int, position_valid: bool = False, stabilised: bool = False
 ) -> LandingTargetFields | Skip:
     """The LANDING_TARGET ArduPilot acts on for this observation.
 
     ``time_usec`` is the frame's capture time in our clock (the sender makes it strictly
     increasing). With ``position_valid`` the body-FRD vector is sent as well, and
-    ``distance`` is then exactly its norm (which ArduPilot divides by).
+    ``distance`` is then exactly its norm (which ArduPilot divides by). With ``stabilised`` (a
+    gimbal-held camera, ``[camera.mount] stabilised``) the observation's vectors are in the level,
+    heading-aligned frame and the frame sent is MAV_FRAME_LOCAL_FRD (ArduPilot 4.7 and later
+    rotate it by the heading only, no roll or pitch).
     """
     los = np.asarray(obs.camera_los_frd_m, dtype=np.float64).reshape(3)
     x, y, z = (float(v) for v in los)
@@ -67,7 +71,7 @@ def encode_ardupilot(
     q = tuple(float(v) for v in obs.q_body_board_wxyz)
     return LandingTargetFields(
         time_usec=int(time_usec),
-        frame=MAV_FRAME_BODY_FRD,
+        frame=MAV_FRAME_LOCAL_FRD if stabilised else MAV_FRAME_BODY_FRD,
         angle_x_rad=ax,
         angle_y_rad=ay,
         distance_m=distance,

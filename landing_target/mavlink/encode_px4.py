@@ -38,17 +38,25 @@ from landing_target.types import TargetObservation
 from landing_target.vision.geometry import quaternion_to_rotation, rotation_to_quaternion_wxyz
 
 
-def encode_px4(obs: TargetObservation, state: VehicleState, time_usec: int) -> LandingTargetFields | Skip:
+def encode_px4(
+    obs: TargetObservation, state: VehicleState, time_usec: int, stabilised: bool = False
+) -> LandingTargetFields | Skip:
     """The LANDING_TARGET PX4 acts on: the target in local NED at the frame's capture time.
 
     ``state`` must be the vehicle's position and attitude *at the capture instant* (see
-    :meth:`~landing_target.mavlink.vehicle_state.VehicleStateHistory.at`).
+    :meth:`~landing_target.mavlink.vehicle_state.VehicleStateHistory.at`). With ``stabilised``
+    (a gimbal-held camera) the observation is in the level, heading-aligned frame, so it is
+    turned into NED by the vehicle's heading alone: the gimbal, not the vehicle, sets its tilt.
     """
     los = np.asarray(obs.camera_los_frd_m, dtype=np.float64).reshape(3)
     distance = float(np.linalg.norm(los))
     if not math.isfinite(distance) or distance <= 0.0:
         return Skip("bad_range")
     r_ned_body = quaternion_to_rotation(state.q_ned_body_wxyz)
+    if stabilised:
+        yaw = math.atan2(float(r_ned_body[1, 0]), float(r_ned_body[0, 0]))
+        c, s = math.cos(yaw), math.sin(yaw)
+        r_ned_body = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     target_ned = state.position_ned_m + r_ned_body @ np.asarray(obs.body_frd_m, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(target_ned)):
         return Skip("bad_state")

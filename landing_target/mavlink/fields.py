@@ -11,6 +11,7 @@ from dataclasses import dataclass
 # MAV_FRAME
 MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_BODY_FRD = 12
+MAV_FRAME_LOCAL_FRD = 20  # level, heading-aligned (ArduPilot 4.7+: a gimbal-stabilised camera)
 # LANDING_TARGET_TYPE
 LANDING_TARGET_TYPE_VISION_FIDUCIAL = 2
 # MAV_TYPE / MAV_AUTOPILOT / MAV_STATE / MAV_COMPONENT

@@ -95,6 +95,7 @@ class TargetSender:
         yaw_align: YawAlignConfig | None = None,
         mode_namer: ModeNamer | None = None,
         distance_range_m: tuple[float, float] | None = None,
+        stabilised: bool = False,
     ) -> None:
         the_url = url or config.url
         if the_url is None:
@@ -126,6 +127,7 @@ class TargetSender:
         )
         # [landing] distance_sensor: a DISTANCE_SENSOR beside each LANDING_TARGET (its min/max).
         self.distance_range_m = distance_range_m
+        self.stabilised = stabilised  # [camera.mount] stabilised: the level frame (LOCAL_FRD)
         self.distance_sent = 0
         self.last_distance: DistanceFields | None = None
 
@@ -169,7 +171,7 @@ class TargetSender:
             return self._drop("no_autopilot")
         fields: LandingTargetFields | Skip
         if kind == "ardupilot":
-            fields = encode_ardupilot(target, time_usec, self.config.position_valid)
+            fields = encode_ardupilot(target, time_usec, self.config.position_valid, self.stabilised)
         else:
             t_remote = self.component.timesync.to_remote_ns(result.t_capture_ns)
             if t_remote is None:
@@ -177,7 +179,7 @@ class TargetSender:
             state = self.component.history.at(t_remote)
             if state is None:
                 return self._drop("no_vehicle_state")
-            fields = encode_px4(target, state, time_usec)
+            fields = encode_px4(target, state, time_usec, self.stabilised)
         if isinstance(fields, Skip):
             return self._drop(fields.reason)
         if not self.link.is_up and not self.link.ensure_open(now):
@@ -280,6 +282,7 @@ def open_sender(
     yaw_align: YawAlignConfig | None = None,
     mode_namer: ModeNamer | None = None,
     distance_range_m: tuple[float, float] | None = None,
+    stabilised: bool = False,
 ) -> TargetSender:
     """A sender for ``url`` (else ``config.url``), the encoder forced by ``autopilot`` unless None.
 
@@ -302,5 +305,5 @@ def open_sender(
         cfg = replace(cfg, autopilot=cast(AutopilotChoice, autopilot))
     return TargetSender(
         cfg, clock, camera_offset_frd_m=camera_offset_frd_m, yaw_align=yaw_align, mode_namer=mode_namer,
-        distance_range_m=distance_range_m,
+        distance_range_m=distance_range_m, stabilised=stabilised,
     )  # fmt: skip

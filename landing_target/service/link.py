@@ -93,7 +93,7 @@ class MavlinkSink:
         self.sender = TargetSender(
             config.mavlink, clock, transport=self._tap, camera_offset_frd_m=config.camera.mount.offset_frd_m,
             yaw_align=config.landing.align if config.landing is not None else None, mode_namer=mode_name,
-            distance_range_m=distance_range_for(config),
+            distance_range_m=distance_range_for(config), stabilised=config.camera.mount.stabilised,
         )  # fmt: skip
         if packet_hook is not None:
             hook = packet_hook

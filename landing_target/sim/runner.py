@@ -161,6 +161,7 @@ class SenderCompanion:
             autopilot="auto",
             clock=self.clock,
             camera_offset_frd_m=scenario.config.camera.mount.offset_frd_m,
+            stabilised=scenario.config.camera.mount.stabilised,
         )
 
     @property

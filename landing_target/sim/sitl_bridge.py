@@ -68,6 +68,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_GLOBAL_POSITION_INT = 33
+MSG_RANGEFINDER = 173  # ArduPilot's dialect
 MSG_EXTENDED_SYS_STATE = 245
 MSG_LOCAL_POSITION_NED = 32
 MSG_POSITION_TARGET_LOCAL_NED = 85
@@ -629,7 +630,7 @@ class SitlBridge:
             self.sc.config.mavlink, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
             yaw_align=landing_cfg.align if landing_cfg is not None else None, mode_namer=mode_name,
-            distance_range_m=distance_range_for(self.sc.config),
+            distance_range_m=distance_range_for(self.sc.config), stabilised=self.sc.config.camera.mount.stabilised,
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
@@ -718,6 +719,10 @@ class SitlBridge:
                 self._hold(gcs, tick)
             t_land = self.now_s()
             self.result.landing_start_yaw_deg = math.degrees(float(self._att[2]))
+            if self.sc.config.landing is not None and self.sc.config.landing.distance_sensor:
+                # The autopilot's own rangefinder reading, to hold against the truth (not part of
+                # the confirmed handshakes: an autopilot without a rangefinder sends none).
+                send(MAV_CMD_SET_MESSAGE_INTERVAL, (MSG_RANGEFINDER, 1e6 / 10.0))
             self._landing = True
             last_tick[0] = time.monotonic()
             self._set_mode(ap.landing_mode, f"entering {ap.mode_name(ap.landing_mode)}")
