@@ -47,6 +47,18 @@ class CameraSimParams:
 
 
 @dataclass(frozen=True)
+class GimbalParams:
+    """A gimbal holding the camera level (``[camera.mount] stabilised``), its yaw following the
+    vehicle's: it measures the tilt with a first-order lag of ``lag_s`` and removes what it
+    measured, so the camera keeps the tilt change of the last ``lag_s`` plus a fixed ``bias_deg``
+    (roll, pitch) and a random ``noise_deg`` per frame."""
+
+    lag_s: float = 0.05
+    bias_deg: tuple[float, float] = (0.3, -0.2)
+    noise_deg: float = 0.1
+
+
+@dataclass(frozen=True)
 class CapturedFrame:
     """A frame and what the simulator knows about it: the true board -> camera pose, when the
     companion gets it, and whether the pad centre was in the picture."""
@@ -88,11 +100,16 @@ class CameraSim:
         rng: np.random.Generator,
         scene: BoardSpec | None = None,
         pad_yaw_rad: float = 0.0,
+        gimbal: GimbalParams | None = None,
     ) -> None:
         """``scene``: what lies on the ground, in the pad's board frame (default: the config's
         board; :func:`landing_target.sim.scene_pads.scene_board` for several pads), turned by
         ``pad_yaw_rad`` (clockwise seen from above; 0: the board's +y north)."""
         self.pad_yaw_rad = pad_yaw_rad
+        self.gimbal = gimbal
+        self._gimbal_tilt: FloatArray | None = None  # the gimbal's lagged measure of (roll, pitch)
+        self._gimbal_t_ns = 0
+        self._gimbal_noise = np.zeros(2)
         self.config = config
         self.params = params
         self.camera = config.camera.model
@@ -105,11 +122,36 @@ class CameraSim:
         self.last_exposure_ms = params.exposure_s * 1000.0
         self.last_gain = 1.0
 
+    def _over_pad(self, s: VehicleState, pad_ned_m: FloatArray) -> VehiclePose:
+        """The pose the camera is carried at: the vehicle's, or with a gimbal, level but for its
+        residual tilt (the lever arm is small beside that and taken at the vehicle's attitude)."""
+        v = vehicle_pose_over_pad(s, pad_ned_m, self.pad_yaw_rad)
+        g = self.gimbal
+        if g is None or self._gimbal_tilt is None:
+            return v
+        tilt = np.array([v.roll_rad, v.pitch_rad])
+        res = tilt - self._gimbal_tilt + np.radians(np.asarray(g.bias_deg)) + self._gimbal_noise
+        return replace(v, roll_rad=float(res[0]), pitch_rad=float(res[1]))
+
+    def _gimbal_step(self, s: VehicleState) -> None:
+        g = self.gimbal
+        if g is None:
+            return
+        tilt = np.asarray(s.attitude_rad[:2], dtype=np.float64)
+        if self._gimbal_tilt is None:
+            self._gimbal_tilt = tilt.copy()
+        else:
+            dt = max(0.0, (s.t_ns - self._gimbal_t_ns) / 1e9)
+            a = 1.0 - math.exp(-dt / g.lag_s) if g.lag_s > 0 else 1.0
+            self._gimbal_tilt = self._gimbal_tilt + a * (tilt - self._gimbal_tilt)
+        self._gimbal_t_ns = s.t_ns
+        self._gimbal_noise = self._rng.normal(0.0, math.radians(g.noise_deg), 2)
+
     def due(self, t_ns: int) -> bool:
         return t_ns >= self.next_capture_ns
 
     def _project_pad(self, s: VehicleState, pad_ned_m: FloatArray) -> FloatArray | None:
-        _, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m, self.pad_yaw_rad))
+        _, tvec = camera_pose(self.config, self._over_pad(s, pad_ned_m))
         if tvec[2] <= 0.05:
             return None
         return np.asarray(project_points(self.camera, tvec.reshape(1, 3))[0], dtype=np.float64)
@@ -123,7 +165,8 @@ class CameraSim:
         """The frame whose mid-exposure instant is ``s.t_ns``."""
         p = self.params
         self.next_capture_ns = s.t_ns + self._period_ns
-        rvec, tvec = camera_pose(self.config, vehicle_pose_over_pad(s, pad_ned_m, self.pad_yaw_rad))
+        self._gimbal_step(s)
+        rvec, tvec = camera_pose(self.config, self._over_pad(s, pad_ned_m))
         look = p.look
         if p.brightness_jitter:
             look = replace(look, brightness=look.brightness * (1.0 + self._rng.uniform(-1, 1) * p.brightness_jitter))
@@ -133,7 +176,7 @@ class CameraSim:
             def pose_at(t_s: float) -> tuple[FloatArray, FloatArray]:
                 # Within a frame's readout and exposure (tens of ms) the motion is the state's rates.
                 moved = _extrapolate(s, t_s - t0_s)
-                return camera_pose(self.config, vehicle_pose_over_pad(moved, pad_ned_m, self.pad_yaw_rad))
+                return camera_pose(self.config, self._over_pad(moved, pad_ned_m))
 
             with np.errstate(invalid="ignore"):  # rays parallel to the ground at the image's edge
                 shot = self._real.capture(pose_at, t0_s, look, self._rng)

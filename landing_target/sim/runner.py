@@ -248,7 +248,8 @@ def run_scenario(
     pad_vel = np.array([*sc.pad_velocity_ne_m_s, 0.0])
     state = initial_state(np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad)
     wind = calm_wind()
-    camera = CameraSim(sc.config, sc.camera, cam_rng, scene_board(sc.config, sc.other_pads_ne_m), sc.pad_yaw_rad)
+    scene = scene_board(sc.config, sc.other_pads_ne_m)
+    camera = CameraSim(sc.config, sc.camera, cam_rng, scene, sc.pad_yaw_rad, sc.gimbal)
     pipeline = Pipeline(sc.config)
     autopilot = SimAutopilot(
         sc.autopilot,

@@ -32,6 +32,8 @@ Layout (every table and key is optional except ``config``; units are in the key 
                  land_speed_high_m_s, land_alt_low_m, rangefinder,
                  ahrs_tilt_sigma_deg = 0.3, ahrs_yaw_sigma_deg = 1.0  # the AHRS's attitude error
     [link]       transport = "udp" | "pty", delay_ms = 2.0
+    [gimbal]     lag_s = 0.05, bias_deg = [0.3, -0.2], noise_deg = 0.1  # a gimbal holds the camera
+                 # level (the config's [camera.mount] stabilised = true must say so)
 
 The frames: north/east/down around the pad's starting point on the ground.
 """
@@ -48,7 +50,7 @@ from landing_target.config import load_config
 from landing_target.config.model import Config, MountConfig
 from landing_target.config.reader import Table
 from landing_target.errors import ConfigError
-from landing_target.sim.camera_sim import CameraSimParams
+from landing_target.sim.camera_sim import CameraSimParams, GimbalParams
 from landing_target.sim.precland import Mission, PrecLandParams
 from landing_target.sim.vehicle import WindParams
 from landing_target.synth.effects import EffectsError, effects_from_table
@@ -96,6 +98,7 @@ class Scenario:
     link_delay_s: float = 0.002
     other_pads_ne_m: tuple[tuple[str, tuple[float, float]], ...] = ()
     pad_yaw_rad: float = 0.0
+    gimbal: GimbalParams | None = None
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -214,6 +217,21 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
     ahrs_yaw = math.radians(a.float("ahrs_yaw_sigma_deg", 1.0, 0.0, 20.0))
     a.finish()
 
+    gimbal = None
+    if root.has("gimbal"):
+        gt = root.table("gimbal")
+        d = GimbalParams()
+        bias: tuple[float, float] = gt.floats("bias_deg", 2, d.bias_deg)
+        if any(abs(v) > 10.0 for v in bias):
+            raise gt.error("bias_deg", f"{list(bias)} is out of range: each within +-10 deg")
+        gimbal = GimbalParams(gt.float("lag_s", d.lag_s, 0.0, 2.0), bias, gt.float("noise_deg", d.noise_deg, 0.0, 5.0))
+        gt.finish()
+    if (gimbal is not None) != config.camera.mount.stabilised:
+        raise root.error(
+            "gimbal",
+            "a [gimbal] table needs a config with [camera.mount] stabilised = true, and such a config a [gimbal] table"
+            f" ({config.file.name} has stabilised = {str(config.camera.mount.stabilised).lower()})",
+        )
     ln = root.table("link")
     transport = ln.str("transport", "udp", choices=("udp", "pty"))
     delay = ln.float("delay_ms", 2.0, 0.0, 500.0) / 1000.0
@@ -242,6 +260,7 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         link_delay_s=delay,
         other_pads_ne_m=others,
         pad_yaw_rad=pad_yaw,
+        gimbal=gimbal,
     )
 
 

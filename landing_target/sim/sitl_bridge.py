@@ -635,7 +635,8 @@ class SitlBridge:
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
         camera = CameraSim(
-            self.sc.config, replace(self.sc.camera, latency_s=0.0), rng, pad_yaw_rad=self.sc.pad_yaw_rad
+            self.sc.config, replace(self.sc.camera, latency_s=0.0), rng, pad_yaw_rad=self.sc.pad_yaw_rad,
+            gimbal=self.sc.gimbal,
         )
         camera.renderer = BoundedRenderer(camera.renderer, rng)  # type: ignore[assignment]
         pipeline = Pipeline(self.sc.config)

@@ -1,0 +1,125 @@
+"""Gimbal-stabilised camera (issue 15, item 1): the contract (a level camera, ArduPilot gets
+MAV_FRAME_LOCAL_FRD with the line of sight in the level, heading-aligned frame), PX4's vector
+turned by the heading alone, and the scenario's checks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from landing_target.config import load_config
+from landing_target.errors import ConfigError
+from landing_target.mavlink.encode_ardupilot import encode_ardupilot
+from landing_target.mavlink.encode_px4 import encode_px4
+from landing_target.mavlink.fields import MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_FRD, LandingTargetFields
+from landing_target.mavlink.vehicle_state import VehicleState as LinkState
+from landing_target.pipeline import Pipeline
+from landing_target.sim.camera_sim import CameraSim, CameraSimParams, GimbalParams
+from landing_target.sim.scenario import load_scenario, parse_scenario
+from landing_target.sim.vehicle import initial_state
+from landing_target.vision.geometry import r_ned_body
+
+ROOT = Path(__file__).resolve().parents[1]
+PAD_NE = np.array([1.2, -0.8])  # the pad from the vehicle, north/east (m)
+HEIGHT = 5.0
+
+
+def _frames(stabilised: bool, roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[LandingTargetFields]:
+    name = "pad_640x360_stabilised.toml" if stabilised else "pad_640x360.toml"
+    cfg = load_config(ROOT / "sitl" / name)
+    gimbal = GimbalParams(lag_s=0.0, bias_deg=(0.0, 0.0), noise_deg=0.0) if stabilised else None
+    cam = CameraSim(cfg, CameraSimParams(), np.random.default_rng(2), gimbal=gimbal)
+    pipe = Pipeline(cfg)
+    out = []
+    for i in range(4):
+        s = initial_state(np.array([-PAD_NE[0], -PAD_NE[1], -HEIGHT]), math.radians(yaw_deg), t_ns=i * 66_666_667)
+        s = replace(s, attitude_rad=np.radians([roll_deg, pitch_deg, yaw_deg]))
+        r = pipe.process(cam.capture(s, np.zeros(3)).frame)
+        assert r.target is not None
+        f = encode_ardupilot(r.target, i + 1, stabilised=cfg.camera.mount.stabilised)
+        assert isinstance(f, LandingTargetFields)
+        out.append(f)
+    return out
+
+
+def _level_angles(yaw_deg: float) -> tuple[float, float]:
+    """The truth: the pad's line of sight in the level, heading-aligned frame (FRD)."""
+    a = math.radians(yaw_deg)
+    fwd = PAD_NE[0] * math.cos(a) + PAD_NE[1] * math.sin(a)
+    right = -PAD_NE[0] * math.sin(a) + PAD_NE[1] * math.cos(a)
+    return math.atan2(right, HEIGHT), -math.atan2(fwd, HEIGHT)
+
+
+@pytest.mark.parametrize(
+    ("roll_deg", "pitch_deg", "yaw_deg"), [(0.0, 0.0, 0.0), (8.0, -6.0, 40.0), (-5.0, 10.0, -150.0)]
+)
+def test_contract_stabilised_level_camera_sends_local_frd_angles(
+    roll_deg: float, pitch_deg: float, yaw_deg: float
+) -> None:
+    got = _frames(True, roll_deg, pitch_deg, yaw_deg)
+    want_x, want_y = _level_angles(yaw_deg)
+    for f in got:
+        assert f.frame == MAV_FRAME_LOCAL_FRD
+        # Whatever the vehicle's tilt: the angles are the level frame's (the gimbal took the tilt).
+        assert f.angle_x_rad == pytest.approx(want_x, abs=2e-3)
+        assert f.angle_y_rad == pytest.approx(want_y, abs=2e-3)
+
+
+def test_a_rigid_camera_on_a_tilted_vehicle_sends_body_angles_instead() -> None:
+    got = _frames(False, 8.0, -6.0, 40.0)
+    want_x, _ = _level_angles(40.0)
+    assert all(f.frame == MAV_FRAME_BODY_FRD for f in got)
+    # The body frame's angles differ from the level frame's by about the tilt.
+    assert abs(got[-1].angle_x_rad - want_x) > math.radians(5)
+
+
+def test_px4_stabilised_target_is_turned_by_the_heading_alone() -> None:
+    """A tilted vehicle, the level-frame observation of a pad: with stabilised the target lands in
+    NED where the pad is; taken as a body vector (the rigid path), it would be off by the tilt."""
+    cfg = load_config(ROOT / "sitl" / "pad_640x360_stabilised.toml")
+    gimbal = GimbalParams(lag_s=0.0, bias_deg=(0.0, 0.0), noise_deg=0.0)
+    cam = CameraSim(cfg, CameraSimParams(), np.random.default_rng(2), gimbal=gimbal)
+    roll, pitch, yaw = 7.0, -9.0, 65.0
+    s = initial_state(np.array([-PAD_NE[0], -PAD_NE[1], -HEIGHT]), math.radians(yaw))
+    s = replace(s, attitude_rad=np.radians([roll, pitch, yaw]))
+    r = Pipeline(cfg).process(cam.capture(s, np.zeros(3)).frame)
+    assert r.target is not None
+    from landing_target.vision.geometry import rotation_to_quaternion_wxyz
+
+    q = rotation_to_quaternion_wxyz(r_ned_body(*np.radians([roll, pitch, yaw])))
+    state = LinkState(0, s.position_ned_m.copy(), q)
+    good = encode_px4(r.target, state, 1, stabilised=True)
+    bad = encode_px4(r.target, state, 1, stabilised=False)
+    assert isinstance(good, LandingTargetFields) and isinstance(bad, LandingTargetFields)
+    assert np.hypot(good.x_m, good.y_m) < 0.02  # the pad is at the origin
+    assert np.hypot(bad.x_m, bad.y_m) > 0.5
+
+
+def test_scenario_and_config_must_agree_on_the_gimbal(tmp_path: Path) -> None:
+    sc = load_scenario(ROOT / "sitl" / "scenarios" / "stabilised.toml")
+    assert sc.gimbal is not None and sc.config.camera.mount.stabilised
+    with pytest.raises(ConfigError) as exc:
+        parse_scenario({"config": str(ROOT / "sitl" / "pad_640x360.toml"), "gimbal": {"lag_s": 0.05}},
+                       tmp_path / "s.toml")  # fmt: skip
+    assert exc.value.key == "gimbal" and "stabilised = false" in str(exc.value)
+    with pytest.raises(ConfigError) as exc:
+        parse_scenario({"config": str(ROOT / "sitl" / "pad_640x360_stabilised.toml")}, tmp_path / "s.toml")
+    assert exc.value.key == "gimbal"
+    with pytest.raises(ConfigError) as exc:
+        parse_scenario({"config": str(ROOT / "sitl" / "pad_640x360_stabilised.toml"),
+                        "gimbal": {"bias_deg": [20.0, 0.0]}}, tmp_path / "s.toml")  # fmt: skip
+    assert exc.value.key == "gimbal.bias_deg"
+
+
+def test_stabilised_is_a_checked_bool(tmp_path: Path) -> None:
+    text = (ROOT / "sitl" / "pad_640x360_stabilised.toml").read_text()
+    calib = ROOT / "sitl" / "camera_640x360.yaml"
+    text = text.replace('calibration = "camera_640x360.yaml"', f'calibration = "{calib}"')
+    (tmp_path / "c.toml").write_text(text.replace("stabilised = true", 'stabilised = "yes"'))
+    with pytest.raises(ConfigError) as exc:
+        load_config(tmp_path / "c.toml")
+    assert exc.value.key == "camera.mount.stabilised"
