@@ -123,3 +123,28 @@ def test_stabilised_is_a_checked_bool(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as exc:
         load_config(tmp_path / "c.toml")
     assert exc.value.key == "camera.mount.stabilised"
+
+
+@pytest.mark.parametrize(("version", "code", "words"), [
+    ((4 << 24) | (6 << 16) | (2 << 8), 1, "this one is 4.6.2 and drops it"),
+    ((4 << 24) | (7 << 16), 0, "stabilised: ArduPilot 4.7.0 takes MAV_FRAME_LOCAL_FRD"),
+    (None, 1, "did not say its version"),
+])  # fmt: skip
+def test_check_autopilot_warns_when_arducopter_is_older_than_4_7(
+    version: int | None, code: int, words: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import argparse
+
+    from landing_target.cli import check_autopilot
+    from landing_target.mavlink.sim_autopilot import SimAutopilot
+
+    parser = argparse.ArgumentParser()
+    check_autopilot.add_parser(parser.add_subparsers())
+    with SimAutopilot("ardupilot", "pty") as sim:
+        sim.flight_sw_version = version
+        sim.start()
+        args = parser.parse_args(["check-autopilot", "--config", str(ROOT / "sitl" / "pad_640x360_stabilised.toml"),
+                                  "--mavlink", sim.url, "--timeout", "5", "--latency-ms", "20",
+                                  "--target-lost-below", "0"])  # fmt: skip
+        assert args.run(args) == code
+    assert words in capsys.readouterr().out

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 from landing_target.config import Config, load_config
 from landing_target.errors import InputError, LinkError
@@ -80,6 +81,10 @@ def run(args: argparse.Namespace) -> int:
         for advice in comp.advice:
             print(f"WARNING: {advice.line()}")
         notes, contradictions = landing_feature_lines(config, kind)
+        if config.camera.mount.stabilised and kind == "ardupilot":
+            line, old = _local_frd_check(sender, min(3.0, args.timeout))
+            notes.append(line)
+            contradictions += old
         for line in notes:
             print(line)
         if comp.advice or contradictions:
@@ -123,3 +128,31 @@ def landing_feature_lines(config: Config, kind: str) -> tuple[list[str], int]:
                        "pose, so ArduPilot's rangefinder pre-arm check fails: clear bit 15 of ARMING_CHECK"
                        )  # fmt: skip
     return out, bad
+
+
+def _local_frd_check(sender: Any, timeout_s: float) -> tuple[str, int]:
+    """``[camera.mount] stabilised`` on ArduPilot: LANDING_TARGET in MAV_FRAME_LOCAL_FRD needs
+    4.7 or later (AC_PrecLand_MAVLink: "support LOCAL_FRD frame"); older firmware drops it with
+    "Plnd: Frame not supported". The version from AUTOPILOT_VERSION (asked for once)."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    comp = sender.component
+    ap = comp.autopilot
+    comp.send(mavlink2.MAVLink_command_long_message(ap.system_id, ap.component_id, 512, 0, 148, 0, 0, 0, 0, 0, 0),
+              time.monotonic_ns())  # fmt: skip
+    deadline = time.monotonic() + timeout_s
+    version = None
+    while time.monotonic() < deadline and version is None:
+        for m in comp.poll():
+            if m.get_type() == "AUTOPILOT_VERSION" and m.get_srcSystem() == ap.system_id:
+                version = int(m.flight_sw_version)
+        time.sleep(0.01)
+    if version is None:
+        return ("WARNING: [camera.mount] stabilised sends MAV_FRAME_LOCAL_FRD, which ArduPilot takes from 4.7 on; "
+                "the autopilot did not say its version (AUTOPILOT_VERSION): check it"), 1  # fmt: skip
+    major, minor, patch = (version >> 24) & 0xFF, (version >> 16) & 0xFF, (version >> 8) & 0xFF
+    if (major, minor) < (4, 7):
+        return (f"WARNING: [camera.mount] stabilised sends MAV_FRAME_LOCAL_FRD, which ArduPilot takes from 4.7 on; "
+                f"this one is {major}.{minor}.{patch} and drops it (\"Plnd: Frame not supported\"): update the "
+                "firmware or set stabilised = false"), 1  # fmt: skip
+    return f"stabilised: ArduPilot {major}.{minor}.{patch} takes MAV_FRAME_LOCAL_FRD (4.7 and later)", 0

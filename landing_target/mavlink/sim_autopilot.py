@@ -173,6 +173,7 @@ class SimAutopilot:
         self.received: list[Received] = []
         self.custom_mode = 0  # the flight mode its HEARTBEAT reports (ArduCopter 9 = LAND)
         self.command_results: dict[int, int] = {}  # other COMMAND_LONGs answered with these results
+        self.flight_sw_version: int | None = None  # AUTOPILOT_VERSION's, sent when requested (None: not)
         self.stats = SimStats()
         self._faults = _Faults()
         self._boot_ns = self.clock.monotonic_ns()
@@ -380,6 +381,13 @@ class SimAutopilot:
                 else:
                     self._intervals_ns[msg_id] = int((interval_us or 20000.0) * 1000)
             self._send(self._mav.command_ack_encode(F.MAV_CMD_SET_MESSAGE_INTERVAL, 0 if ok else 3))
+        elif mtype == "COMMAND_LONG" and int(msg.command) == 512 and int(msg.param1) == 148:
+            if self.flight_sw_version is None:  # MAV_CMD_REQUEST_MESSAGE AUTOPILOT_VERSION: not supported
+                self._send(self._mav.command_ack_encode(512, 3))
+            else:
+                self._send(self._mav.command_ack_encode(512, 0))
+                self._send(self._mav.autopilot_version_encode(0, self.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8,
+                                                              [0] * 8, 0, 0, 0))  # fmt: skip
         elif mtype == "COMMAND_LONG" and int(msg.command) in self.command_results:
             self._send(self._mav.command_ack_encode(int(msg.command), self.command_results[int(msg.command)]))
         elif mtype == "PARAM_REQUEST_READ":
