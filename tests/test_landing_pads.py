@@ -7,6 +7,7 @@ import itertools
 import os
 import subprocess
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -310,3 +311,45 @@ def test_real_video_two_pads_each_lands_where_the_whole_board_puts_it(
     # Half a board fitted alone agrees with the whole board to within a few tenths of a percent
     # of the range (a pose from fewer markers, on a real lens).
     assert float(np.median(rel)) < 0.005, np.median(rel)
+
+
+def test_the_daemon_switches_pad_when_the_pad_file_changes(tmp_path: Path, flight720: Path) -> None:
+    """The daemon as a real process, a recorded flight over the nested pad ("board"), a second pad
+    ("dock", ids 40-41) not in view: LANDING_TARGETs flow; the pad file says "dock" and they stop
+    (its pad is nowhere in the picture, the board's markers are now another pad's); it says "board"
+    again and they come back. Each switch is logged once."""
+    import signal
+
+    from landing_target.mavlink.sim_autopilot import SimAutopilot
+    from tests.service_util import start_daemon, wait_for, write_config
+
+    pad_file = tmp_path / "pad"
+    extra = (f'[landing]\npad_file = "{pad_file}"\n[[landing.pads]]\nname = "dock"\n'
+             "[[landing.pads.markers]]\nid = 40\ncenter_m = [0.0, 0.0]\nsize_m = 0.3\n"
+             "[[landing.pads.markers]]\nid = 41\ncenter_m = [0.4, 0.0]\nsize_m = 0.2\n")  # fmt: skip
+    (tmp_path / "dev").mkdir()
+    sim = SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
+    sim.start()
+    config = write_config(tmp_path, flight720, sim.url, extra, loop=True)
+    log = tmp_path / "daemon.log"
+    proc = start_daemon(config, {}, log)
+    try:
+        assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= 20, 30.0), log.read_text()
+        pad_file.write_text("dock\n")
+        assert wait_for(lambda: "to 'dock'" in log.read_text(), 10.0), log.read_text()
+        time.sleep(0.5)
+        n = len(sim.messages("LANDING_TARGET"))
+        time.sleep(1.5)
+        assert len(sim.messages("LANDING_TARGET")) == n, "no LANDING_TARGET while the chosen pad is not in view"
+        pad_file.write_text("board")
+        assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= n + 10, 10.0), log.read_text()
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sim.close()
+    text = log.read_text()
+    assert text.count("landing pad switched from 'board' to 'dock'") == 1
+    assert text.count("landing pad switched from 'dock' to 'board'") == 1
+    assert "Traceback" not in text

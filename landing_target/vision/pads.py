@@ -117,7 +117,7 @@ class PadSelector:
                 return True
             old, self._current = self._current, name
             self.switches += 1
-        log.info("landing pad switched from %r to %r%s", old, name, where)
+        log.warning("landing pad switched from %r to %r%s", old, name, where)  # an operator event: always shown
         return True
 
 
