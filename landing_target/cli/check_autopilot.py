@@ -155,4 +155,7 @@ def _local_frd_check(sender: Any, timeout_s: float) -> tuple[str, int]:
         return (f"WARNING: [camera.mount] stabilised sends MAV_FRAME_LOCAL_FRD, which ArduPilot takes from 4.7 on; "
                 f"this one is {major}.{minor}.{patch} and drops it (\"Plnd: Frame not supported\"): update the "
                 "firmware or set stabilised = false"), 1  # fmt: skip
-    return f"stabilised: ArduPilot {major}.{minor}.{patch} takes MAV_FRAME_LOCAL_FRD (4.7 and later)", 0
+    return (f"stabilised: ArduPilot {major}.{minor}.{patch} takes MAV_FRAME_LOCAL_FRD (4.7 and later); but builds "
+            "without the fix of ArduPilot issue #31651 turn it by minus the heading (AC_PrecLand.cpp rotate_xy(-yaw)): "
+            "landings diverge whenever the nose is not north (a SITL landing here at heading 60 ended 15 m off). "
+            "Check that your build has the fix"), 0  # fmt: skip

@@ -56,7 +56,8 @@ def encode_ardupilot(
     ``distance`` is then exactly its norm (which ArduPilot divides by). With ``stabilised`` (a
     gimbal-held camera, ``[camera.mount] stabilised``) the observation's vectors are in the level,
     heading-aligned frame and the frame sent is MAV_FRAME_LOCAL_FRD (ArduPilot 4.7 and later
-    rotate it by the heading only, no roll or pitch).
+    rotate it by the heading only, no roll or pitch; builds before the fix of ArduPilot issue
+    #31651 rotate it by minus the heading, which diverges away from north: docs/landing.md).
     """
     los = np.asarray(obs.camera_los_frd_m, dtype=np.float64).reshape(3)
     x, y, z = (float(v) for v in los)
