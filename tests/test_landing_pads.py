@@ -353,3 +353,38 @@ def test_the_daemon_switches_pad_when_the_pad_file_changes(tmp_path: Path, fligh
     assert text.count("landing pad switched from 'board' to 'dock'") == 1
     assert text.count("landing pad switched from 'dock' to 'board'") == 1
     assert "Traceback" not in text
+
+
+def test_the_pad_command_over_udp_switches_and_acks(tmp_path: Path) -> None:
+    """MAV_CMD_USER_1 to our component, param1 = the pad's number, from the other end of a real
+    UDP link: ACCEPTED and switched; a number naming no pad DENIED; one for another component
+    not answered."""
+    from landing_target.clock import ManualClock
+    from landing_target.config.model import MavlinkConfig
+    from landing_target.mavlink.pad_command import MAV_CMD_USER_1
+    from landing_target.mavlink.sender import open_sender
+    from landing_target.mavlink.sim_autopilot import SimAutopilot
+
+    cfg = load_config(write(tmp_path, TWO))
+    sel = PadSelector(cfg.pad_set)
+    ms = 1_000_000
+    clock = ManualClock(10_000 * ms)
+    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
+        sender.attach_pads(sel)
+
+        def spin(n: int = 100) -> None:
+            for _ in range(n):
+                clock.advance(5 * ms)
+                sim.step()
+                sender.poll()
+
+        spin(300)  # heartbeats both ways: the link is up
+        for target_comp, number in ((191, 1.0), (191, 7.0), (190, 2.0), (191, 2.0)):
+            sim._send(sim._mav.command_long_encode(1, target_comp, MAV_CMD_USER_1, 0, number, 0, 0, 0, 0, 0, 0))
+            spin()
+        acks = [(r.msg.command, r.msg.result) for r in sim.messages("COMMAND_ACK") if r.msg.command == MAV_CMD_USER_1]
+        assert acks == [(MAV_CMD_USER_1, 0), (MAV_CMD_USER_1, 2), (MAV_CMD_USER_1, 0)]
+        assert sel.current.name == "dock"  # pad 2 ([[landing.pads]]'s first), after home (pad 1)
+        assert sel.switches == 2
+        sender.close()

@@ -41,11 +41,13 @@ from landing_target.mavlink.distance_sensor import DistanceFields, distance_fiel
 from landing_target.mavlink.encode_ardupilot import encode_ardupilot
 from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import LandingTargetFields, Skip
+from landing_target.mavlink.pad_command import PadCommand
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
 from landing_target.mavlink.url import UrlError, parse_url
 from landing_target.mavlink.yaw_align import ModeNamer, YawAlignLink
 from landing_target.types import FrameResult
+from landing_target.vision.pads import PadSelector
 
 log = logging.getLogger(__name__)
 
@@ -128,6 +130,7 @@ class TargetSender:
         # [landing] distance_sensor: a DISTANCE_SENSOR beside each LANDING_TARGET (its min/max).
         self.distance_range_m = distance_range_m
         self.stabilised = stabilised  # [camera.mount] stabilised: the level frame (LOCAL_FRD)
+        self.pad_command: PadCommand | None = None  # set by attach_pads (several pads)
         self.distance_sent = 0
         self.last_distance: DistanceFields | None = None
 
@@ -138,6 +141,8 @@ class TargetSender:
         msgs = self.component.poll(now)
         if self.yaw is not None:
             self.yaw.on_messages(msgs)
+        if self.pad_command is not None:
+            self.pad_command.on_messages(msgs, now)
         self._maybe_summarise(now)
         if (
             not self._lag_checked
@@ -195,6 +200,10 @@ class TargetSender:
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
+
+    def attach_pads(self, selector: PadSelector) -> None:
+        """Answer MAV_CMD_USER_1 (switch the landing pad) for this selector (mavlink/pad_command.py)."""
+        self.pad_command = PadCommand(self.component, selector)
 
     def _send_distance(self, result: FrameResult, now: int) -> None:
         assert self.distance_range_m is not None

@@ -81,6 +81,9 @@ class Daemon:
             on_hup: Callable[[], None] | None = None) -> RunSummary:  # fmt: skip
         notifier = Notifier(self._environ)
         pipeline = Pipeline(self.config)
+        sender = getattr(self.sink, "sender", None)  # the MAVLink sink's: answers the pad command
+        if sender is not None and len(self.config.pad_set.pads) > 1:
+            sender.attach_pads(pipeline.pads)
         debug = None
         svc = self.config.service
         if svc.debug_stream_port:
