@@ -16,6 +16,7 @@ Coordinate frames used throughout the project:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -122,6 +123,9 @@ class BoardPose:
         return self.solution.reproj_rms_px
 
 
+ObservationFrame = Literal["body", "level"]  # see TargetObservation.frame
+
+
 @dataclass(frozen=True)
 class TargetObservation:
     """The landing point as seen from the vehicle, for one frame.
@@ -136,6 +140,11 @@ class TargetObservation:
     * ``distance_m``: slant range from the camera to the landing point.
     * ``size_x_rad``, ``size_y_rad``: angular size of the visible board's extent.
     * ``q_body_board_wxyz``: rotation of the board frame into the body frame (Hamilton, w first).
+    * ``frame``: the frame all of the "body" vectors and the rotation are in: ``"body"`` (the
+      vehicle's FRD axes, a camera fixed to the frame) or ``"level"`` (a gimbal-stabilised
+      camera, ``[camera.mount] stabilised``: forward-right-down with x along the vehicle's
+      heading and z straight down, no roll or pitch). The dialects encode each as their
+      autopilot takes it (ArduPilot: MAV_FRAME_BODY_FRD / MAV_FRAME_LOCAL_FRD).
 
     Its capture time is its frame result's (``FrameResult.t_capture_ns``), the only one.
     """
@@ -151,6 +160,7 @@ class TargetObservation:
     q_body_board_wxyz: FloatArray
     reproj_rms_px: float
     marker_ids: tuple[int, ...]
+    frame: ObservationFrame = "body"
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,9 @@ from landing_target.mavlink.distance_sensor import (
     readable_range_m,
 )
 from landing_target.mavlink.sender import open_sender
-from landing_target.mavlink.sim_autopilot import SimAutopilot
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim, CameraSimParams
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from landing_target.sim.scenario import load_scenario
 from landing_target.sim.vehicle import initial_state
 
@@ -90,7 +90,7 @@ def test_distance_sensor_goes_beside_each_landing_target_over_udp() -> None:
     cam = CameraSim(cfg, CameraSimParams(), np.random.default_rng(3))
     pipe = Pipeline(cfg)
     clock = ManualClock(10_000 * MS)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock, distance_range_m=(0.2, 30.0))
         for _ in range(300):
             clock.advance(5 * MS)

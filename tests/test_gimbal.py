@@ -40,7 +40,8 @@ def _frames(stabilised: bool, roll_deg: float, pitch_deg: float, yaw_deg: float)
         s = replace(s, attitude_rad=np.radians([roll_deg, pitch_deg, yaw_deg]))
         r = pipe.process(cam.capture(s, np.zeros(3)).frame)
         assert r.target is not None
-        f = encode_ardupilot(r.target, i + 1, stabilised=cfg.camera.mount.stabilised)
+        assert r.target.frame == ("level" if stabilised else "body")
+        f = encode_ardupilot(r.target, i + 1)
         assert isinstance(f, LandingTargetFields)
         out.append(f)
     return out
@@ -92,8 +93,9 @@ def test_px4_stabilised_target_is_turned_by_the_heading_alone() -> None:
 
     q = rotation_to_quaternion_wxyz(r_ned_body(*np.radians([roll, pitch, yaw])))
     state = LinkState(0, s.position_ned_m.copy(), q)
-    good = encode_px4(r.target, state, 1, stabilised=True)
-    bad = encode_px4(r.target, state, 1, stabilised=False)
+    assert r.target.frame == "level"
+    good = encode_px4(r.target, state, 1)
+    bad = encode_px4(replace(r.target, frame="body"), state, 1)  # the same vectors taken as the body's
     assert isinstance(good, LandingTargetFields) and isinstance(bad, LandingTargetFields)
     assert np.hypot(good.x_m, good.y_m) < 0.02  # the pad is at the origin
     assert np.hypot(bad.x_m, bad.y_m) > 0.5
@@ -136,11 +138,11 @@ def test_check_autopilot_warns_when_arducopter_is_older_than_4_7(
     import argparse
 
     from landing_target.cli import check_autopilot
-    from landing_target.mavlink.sim_autopilot import SimAutopilot
+    from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 
     parser = argparse.ArgumentParser()
     check_autopilot.add_parser(parser.add_subparsers())
-    with SimAutopilot("ardupilot", "pty") as sim:
+    with MavlinkSimAutopilot("ardupilot", "pty") as sim:
         sim.flight_sw_version = version
         sim.start()
         args = parser.parse_args(["check-autopilot", "--config", str(ROOT / "sitl" / "pad_640x360_stabilised.toml"),
@@ -148,3 +150,4 @@ def test_check_autopilot_warns_when_arducopter_is_older_than_4_7(
                                   "--target-lost-below", "0"])  # fmt: skip
         assert args.run(args) == code
     assert words in capsys.readouterr().out
+

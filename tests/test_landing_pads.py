@@ -320,7 +320,7 @@ def test_the_daemon_switches_pad_when_the_pad_file_changes(tmp_path: Path, fligh
     again and they come back. Each switch is logged once."""
     import signal
 
-    from landing_target.mavlink.sim_autopilot import SimAutopilot
+    from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
     from tests.service_util import start_daemon, wait_for, write_config
 
     pad_file = tmp_path / "pad"
@@ -328,7 +328,7 @@ def test_the_daemon_switches_pad_when_the_pad_file_changes(tmp_path: Path, fligh
              "[[landing.pads.markers]]\nid = 40\ncenter_m = [0.0, 0.0]\nsize_m = 0.3\n"
              "[[landing.pads.markers]]\nid = 41\ncenter_m = [0.4, 0.0]\nsize_m = 0.2\n")  # fmt: skip
     (tmp_path / "dev").mkdir()
-    sim = SimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
+    sim = MavlinkSimAutopilot("ardupilot", "pty", device_dir=tmp_path / "dev")
     sim.start()
     config = write_config(tmp_path, flight720, sim.url, extra, loop=True)
     log = tmp_path / "daemon.log"
@@ -343,6 +343,12 @@ def test_the_daemon_switches_pad_when_the_pad_file_changes(tmp_path: Path, fligh
         assert len(sim.messages("LANDING_TARGET")) == n, "no LANDING_TARGET while the chosen pad is not in view"
         pad_file.write_text("board")
         assert wait_for(lambda: len(sim.messages("LANDING_TARGET")) >= n + 10, 10.0), log.read_text()
+        # The same switch by MAVLink: MAV_CMD_USER_1 to our component, pad number 2 ("dock").
+        with sim._lock:
+            sim._send(sim._mav.command_long_encode(1, 191, 31010, 0, 2.0, 0, 0, 0, 0, 0, 0))
+        assert wait_for(lambda: "to 'dock' (from MAV_CMD_USER_1" in log.read_text(), 10.0), log.read_text()
+        assert wait_for(lambda: any(r.msg.command == 31010 and r.msg.result == 0 for r in sim.messages("COMMAND_ACK")),
+                        5.0)  # fmt: skip
         proc.send_signal(signal.SIGTERM)
         proc.wait(10)
     finally:
@@ -350,7 +356,7 @@ def test_the_daemon_switches_pad_when_the_pad_file_changes(tmp_path: Path, fligh
             proc.kill()
         sim.close()
     text = log.read_text()
-    assert text.count("landing pad switched from 'board' to 'dock'") == 1
+    assert text.count("landing pad switched from 'board' to 'dock'") == 2  # the file, then the command
     assert text.count("landing pad switched from 'dock' to 'board'") == 1
     assert "Traceback" not in text
 
@@ -363,13 +369,13 @@ def test_the_pad_command_over_udp_switches_and_acks(tmp_path: Path) -> None:
     from landing_target.config.model import MavlinkConfig
     from landing_target.mavlink.pad_command import MAV_CMD_USER_1
     from landing_target.mavlink.sender import open_sender
-    from landing_target.mavlink.sim_autopilot import SimAutopilot
+    from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 
     cfg = load_config(write(tmp_path, TWO))
     sel = PadSelector(cfg.pad_set)
     ms = 1_000_000
     clock = ManualClock(10_000 * ms)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock)
         sender.attach_pads(sel)
 

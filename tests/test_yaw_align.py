@@ -13,12 +13,13 @@ from landing_target.clock import ManualClock
 from landing_target.config import load_config
 from landing_target.config.model import MavlinkConfig, YawAlignConfig
 from landing_target.errors import ConfigError
+from landing_target.mavlink.dialect import get_dialect
+from landing_target.mavlink.dialect_ardupilot import MAV_CMD_CONDITION_YAW
 from landing_target.mavlink.sender import open_sender
-from landing_target.mavlink.sim_autopilot import SimAutopilot
-from landing_target.mavlink.yaw_align import MAV_CMD_CONDITION_YAW, YawAligner, YawTurn, pad_yaw_error_deg
+from landing_target.mavlink.yaw_align import YawAligner, YawTurn, pad_yaw_error_deg
 from landing_target.pipeline import Pipeline
-from landing_target.service.modes import mode_name
 from landing_target.sim.camera_sim import CameraSim, CameraSimParams
+from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from landing_target.sim.vehicle import initial_state
 from landing_target.types import FrameResult, TargetObservation
 
@@ -100,7 +101,10 @@ def test_one_turn_after_the_pad_is_tracked_then_wait_then_aligned() -> None:
     assert al.state == "waiting"
     turns = _run(al, 10 * FRAME, 3, q_yaw(60))
     assert [round(t.relative_deg) for t in turns] == [-60]  # the 3rd tracked frame
-    assert turns[0].command_long_params()[:4] == (pytest.approx(60.0), 20.0, -1.0, 1.0)
+    cmd = get_dialect("ardupilot").heading_turn(turns[0].relative_deg, turns[0].rate_deg_s)
+    assert cmd is not None and cmd.command == MAV_CMD_CONDITION_YAW
+    assert cmd.params[:4] == (pytest.approx(60.0), 20.0, -1.0, 1.0)
+    assert get_dialect("px4").heading_turn(turns[0].relative_deg, turns[0].rate_deg_s) is None
     # While the turn runs (60 deg at 20 deg/s + 1 s), nothing more is asked, whatever is seen.
     assert _run(al, 13 * FRAME, 55, q_yaw(30)) == []
     assert al.state == "turning"
@@ -155,10 +159,10 @@ def _obs_result(t_ns: int, q: np.ndarray) -> FrameResult:
 @pytest.mark.parametrize("ack", [0, 3])
 def test_the_turn_goes_to_ardupilot_as_condition_yaw_over_udp(ack: int) -> None:
     clock = ManualClock(10_000 * MS)
-    with SimAutopilot("ardupilot", "udp", clock=clock) as sim:
+    with MavlinkSimAutopilot("ardupilot", "udp", clock=clock) as sim:
         sim.custom_mode = 9  # LAND
         sim.command_results[MAV_CMD_CONDITION_YAW] = ack
-        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock, yaw_align=CFG, mode_namer=mode_name)
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock, yaw_align=CFG)
         for _ in range(300):  # the heartbeat arrives: ArduPilot, in LAND
             clock.advance(5 * MS)
             sim.step()
@@ -183,8 +187,8 @@ def test_the_turn_goes_to_ardupilot_as_condition_yaw_over_udp(ack: int) -> None:
 
 def test_px4_gets_no_turn(caplog: pytest.LogCaptureFixture) -> None:
     clock = ManualClock(10_000 * MS)
-    with SimAutopilot("px4", "udp", clock=clock) as sim:
-        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock, yaw_align=CFG, mode_namer=mode_name)
+    with MavlinkSimAutopilot("px4", "udp", clock=clock) as sim:
+        sender = open_sender(MavlinkConfig(), url=sim.url, clock=clock, yaw_align=CFG)
         for _ in range(300):
             clock.advance(5 * MS)
             sim.step()
@@ -254,7 +258,7 @@ def test_check_autopilot_says_what_each_firmware_offers(
     (tmp_path / "c.toml").write_text(text + "distance_sensor = true\n")
     parser = argparse.ArgumentParser()
     check_autopilot.add_parser(parser.add_subparsers())
-    with SimAutopilot(kind, "pty") as sim:  # type: ignore[arg-type]
+    with MavlinkSimAutopilot(kind, "pty") as sim:  # type: ignore[arg-type]
         sim.start()
         args = parser.parse_args(["check-autopilot", "--config", str(tmp_path / "c.toml"), "--mavlink", sim.url,
                                   "--timeout", "5", "--latency-ms", "25", "--target-lost-below", "0"])  # fmt: skip

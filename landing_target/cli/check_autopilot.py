@@ -11,12 +11,13 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import Any
 
 from landing_target.config import Config, load_config
 from landing_target.errors import InputError, LinkError
+from landing_target.mavlink.dialect import FeatureNote, LinkFeatures
 from landing_target.mavlink.params import Expectations, param_names
-from landing_target.mavlink.sender import open_sender
+from landing_target.mavlink.sender import TargetSender, open_sender
+from landing_target.model.autopilots import AUTOPILOT_CHOICES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -27,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     p.add_argument("--config", type=Path, required=True, help="config TOML (its [mavlink] section)")
     p.add_argument("--mavlink", metavar="URL", help="connection string, overrides [mavlink] url")
-    p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), help="overrides [mavlink] autopilot")
+    p.add_argument("--autopilot", choices=AUTOPILOT_CHOICES, help="overrides [mavlink] autopilot")
     p.add_argument(
         "--timeout", type=float, default=10.0, help="seconds to wait for the autopilot (default 10)"
     )
@@ -76,17 +77,19 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {name} = {'not reported' if value is None else f'{value:g}'}")
         if not comp.params_done:
             print("  (parameters incomplete: the autopilot did not answer every request in time)")
-        if latency_s is None and kind == "ardupilot":
+        if latency_s is None and "PLND_LAG" in param_names(kind):
             print("  (PLND_LAG not checked: give --latency-ms)")
         for advice in comp.advice:
             print(f"WARNING: {advice.line()}")
-        notes, contradictions = landing_feature_lines(config, kind)
-        if config.camera.mount.stabilised and kind == "ardupilot":
-            line, old = _local_frd_check(sender, min(3.0, args.timeout))
-            notes.append(line)
-            contradictions += old
-        for line in notes:
-            print(line)
+        dialect = comp.dialect
+        features = link_features(config)
+        notes: list[FeatureNote] = []
+        if dialect is not None and features.any:
+            version = _flight_sw_version(sender, min(3.0, args.timeout)) if dialect.wants_version(features) else None
+            notes = dialect.feature_notes(features, version)
+        for note in notes:
+            print(note.line)
+        contradictions = sum(n.contradicts for n in notes)
         if comp.advice or contradictions:
             print(f"{len(comp.advice) + contradictions} setting(s) contradict the config")
             return 1
@@ -96,66 +99,34 @@ def run(args: argparse.Namespace) -> int:
         sender.close()
 
 
-def landing_feature_lines(config: Config, kind: str) -> tuple[list[str], int]:
-    """What ``[landing]``'s link features need of this autopilot (docs/landing.md), and how many
-    of them it cannot do (each a WARNING line)."""
+def link_features(config: Config) -> LinkFeatures:
+    """What the config asks of the autopilot beyond LANDING_TARGET (the dialect says what that needs)."""
+    from landing_target.mavlink.distance_sensor import distance_range_for
+
     landing = config.landing
-    if landing is None:
-        return [], 0
-    out: list[str] = []
-    bad = 0
-    if landing.align is not None:
-        if kind == "px4":
-            bad += 1
-            out.append("WARNING: [landing] align_yaw: PX4 honours no heading command during precision landing "
-                       "(navigator/precland.cpp sets no yaw; nothing handles MAV_CMD_CONDITION_YAW): the vehicle "
-                       "lands at the heading it arrives with; set align_yaw = false")  # fmt: skip
-        else:
-            out.append("align_yaw: turns are asked with MAV_CMD_CONDITION_YAW during "
-                       f"{', '.join(landing.align.modes)} (ArduCopter takes it in every mode; pilot yaw input "
-                       "takes the heading back)")  # fmt: skip
-    if landing.distance_sensor:
-        if kind == "px4":
-            out.append("distance_sensor: DISTANCE_SENSOR (down) is sent; PX4's use of it has not been "
-                       "checked by this project")  # fmt: skip
-        else:
-            from landing_target.mavlink.distance_sensor import distance_range_for
-
-            rng = distance_range_for(config)
-            hi = f"{rng[1]:.0f}" if rng is not None else "?"
-            out.append(f"distance_sensor: set RNGFND1_TYPE = 10 (MAVLink), RNGFND1_ORIENT = 25 (down), "
-                       f"RNGFND1_MAX = {hi} m or less (the pad's readable range); on the ground there is no "
-                       "pose, so ArduPilot's rangefinder pre-arm check fails: clear bit 15 of ARMING_CHECK"
-                       )  # fmt: skip
-    return out, bad
+    rng = distance_range_for(config)
+    return LinkFeatures(
+        align_modes=landing.align.modes if landing is not None and landing.align is not None else None,
+        distance_max_m=rng[1] if rng is not None else None,
+        stabilised=config.camera.mount.stabilised,
+    )
 
 
-def _local_frd_check(sender: Any, timeout_s: float) -> tuple[str, int]:
-    """``[camera.mount] stabilised`` on ArduPilot: LANDING_TARGET in MAV_FRAME_LOCAL_FRD needs
-    4.7 or later (AC_PrecLand_MAVLink: "support LOCAL_FRD frame"); older firmware drops it with
-    "Plnd: Frame not supported". The version from AUTOPILOT_VERSION (asked for once)."""
+def _flight_sw_version(sender: TargetSender, timeout_s: float) -> int | None:
+    """AUTOPILOT_VERSION.flight_sw_version, asked for once (MAV_CMD_REQUEST_MESSAGE); None when the
+    autopilot does not answer within ``timeout_s``."""
     from pymavlink.dialects.v20 import common as mavlink2
 
     comp = sender.component
     ap = comp.autopilot
+    if ap is None:
+        return None
     comp.send(mavlink2.MAVLink_command_long_message(ap.system_id, ap.component_id, 512, 0, 148, 0, 0, 0, 0, 0, 0),
               time.monotonic_ns())  # fmt: skip
     deadline = time.monotonic() + timeout_s
-    version = None
-    while time.monotonic() < deadline and version is None:
+    while time.monotonic() < deadline:
         for m in comp.poll():
             if m.get_type() == "AUTOPILOT_VERSION" and m.get_srcSystem() == ap.system_id:
-                version = int(m.flight_sw_version)
+                return int(m.flight_sw_version)
         time.sleep(0.01)
-    if version is None:
-        return ("WARNING: [camera.mount] stabilised sends MAV_FRAME_LOCAL_FRD, which ArduPilot takes from 4.7 on; "
-                "the autopilot did not say its version (AUTOPILOT_VERSION): check it"), 1  # fmt: skip
-    major, minor, patch = (version >> 24) & 0xFF, (version >> 16) & 0xFF, (version >> 8) & 0xFF
-    if (major, minor) < (4, 7):
-        return (f"WARNING: [camera.mount] stabilised sends MAV_FRAME_LOCAL_FRD, which ArduPilot takes from 4.7 on; "
-                f"this one is {major}.{minor}.{patch} and drops it (\"Plnd: Frame not supported\"): update the "
-                "firmware or set stabilised = false"), 1  # fmt: skip
-    return (f"stabilised: ArduPilot {major}.{minor}.{patch} takes MAV_FRAME_LOCAL_FRD (4.7 and later); but builds "
-            "without the fix of ArduPilot issue #31651 turn it by minus the heading (AC_PrecLand.cpp rotate_xy(-yaw)): "
-            "landings diverge whenever the nose is not north (a SITL landing here at heading 60 ended 15 m off). "
-            "Check that your build has the fix"), 0  # fmt: skip
+    return None

@@ -28,8 +28,8 @@ from collections.abc import Callable
 
 from landing_target.config.model import LandingConfig, YawAlignConfig
 from landing_target.config.reader import Table
-from landing_target.vision.board import BoardSpec
-from landing_target.vision.pads import NamedPad, PadSet
+from landing_target.model.board import BoardSpec
+from landing_target.model.pads import NamedPad, PadSet
 
 # Pad names travel in a file and in log lines: short, no spaces, nothing to quote.
 _NAME = re.compile(r"[A-Za-z0-9_.-]{1,32}")

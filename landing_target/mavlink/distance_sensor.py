@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import Config
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
+from landing_target.model.pads import PadSet
 from landing_target.types import FrameResult
-from landing_target.vision.board import BoardSpec
-from landing_target.vision.pads import PadSet
 
 MAV_SENSOR_ROTATION_PITCH_270 = 25  # looking down
 MAV_DISTANCE_SENSOR_UNKNOWN = 4  # MAVLink has no "vision" kind

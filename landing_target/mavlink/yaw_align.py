@@ -1,17 +1,9 @@
 """Landing aligned with the pad (``[landing] align_yaw``): when to ask the autopilot to turn.
 
-The pad's yaw is in every observation (``q_body_board_wxyz``). What the autopilots honour
-during a precision landing (read in their sources, proved on their SITLs, see docs/landing.md):
-
-* ArduCopter: MAV_CMD_CONDITION_YAW (115) is handled in every mode
-  (GCS_MAVLINK_Copter::handle_MAV_CMD_CONDITION_YAW -> flightmode->auto_yaw.set_fixed_yaw_rad),
-  and LAND's horizontal control flies ``auto_yaw.get_heading()`` (Mode::land_run_horizontal_control),
-  so the heading is taken while precision landing goes on. Pilot yaw input takes the yaw back
-  (AutoYaw::get_heading switches to PILOT_RATE). We send the relative form (param4 = 1): a
-  turn of ``param1`` degrees in direction ``param3`` from the heading the autopilot holds now.
-* PX4 (v1.16, navigator/precland.cpp): precision landing sets no yaw in its setpoints and no
-  module handles MAV_CMD_CONDITION_YAW; DO_REPOSITION would leave precision landing. There is
-  no way, and this module sends nothing to PX4.
+The pad's yaw is in every observation (``q_body_board_wxyz``). How each autopilot is turned
+during a precision landing, if at all, is its dialect's (:meth:`~.dialect.Dialect.heading_turn`:
+ArduCopter's MAV_CMD_CONDITION_YAW, relative form; PX4 offers no way and gets nothing; read in
+their sources, proved on their SITLs, see docs/landing.md).
 
 :class:`YawAligner` is pure (no I/O, times given): fed each frame's target and the flight mode,
 it says when to send which turn. Rules: only in one of ``modes`` and only once the pad has been
@@ -20,15 +12,14 @@ should have ended (its angle at ``rate_deg_s`` plus ``settle_s``) and only when 
 than ``tolerance_deg`` off; it stops for the rest of the landing on target loss (no pose for
 ``lost_s``), on a mode change, and on pilot input (after a turn has ended the pad is found more
 than ``override_deg`` off again: someone else turned the vehicle), and on a refusal by the
-autopilot. A stop while a turn may still be under way sends a turn of 0 degrees, which ends
-ArduCopter's slew where it is.
+autopilot. A stop while a turn may still be under way sends a turn of 0 degrees (on ArduCopter
+this ends the slew where it is).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,19 +30,12 @@ from landing_target.types import FloatArray
 
 log = logging.getLogger(__name__)
 
-MAV_CMD_CONDITION_YAW = 115
-
-
 @dataclass(frozen=True)
 class YawTurn:
     """A turn to ask for: ``relative_deg`` clockwise seen from above (negative: anticlockwise)."""
 
     relative_deg: float
     rate_deg_s: float
-
-    def command_long_params(self) -> tuple[float, float, float, float, float, float, float]:
-        """MAV_CMD_CONDITION_YAW's seven params: angle, rate, direction (+1 cw / -1 ccw), relative."""
-        return (abs(self.relative_deg), self.rate_deg_s, 1.0 if self.relative_deg >= 0 else -1.0, 1.0, 0.0, 0.0, 0.0)
 
 
 def rotation_from_quaternion(q_wxyz: FloatArray) -> FloatArray:
@@ -115,7 +99,7 @@ class YawAligner:
         if self.state != "stopped":
             self.state, self.stop_reason = "stopped", f"the autopilot answered {answer}"
             self._turn_ends_ns = None
-            log.warning("yaw alignment stopped: the autopilot answered MAV_CMD_CONDITION_YAW with %s", answer)
+            log.warning("yaw alignment stopped: the autopilot answered the heading command with %s", answer)
 
     def update(self, now_ns: int, q_body_board_wxyz: FloatArray | None, mode: str | None) -> YawTurn | None:
         """One frame: its pad attitude (None: no pose this frame) and the flight mode now.
@@ -164,48 +148,48 @@ class YawAligner:
         return YawTurn(err, cfg.rate_deg_s)
 
 
-ModeNamer = Callable[[int, int, int], str]  # (MAV_AUTOPILOT, MAV_TYPE, custom_mode) -> name
 _ACK_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
               5: "IN_PROGRESS", 6: "CANCELLED"}  # fmt: skip
 
 
 class YawAlignLink:
     """The aligner on a MAVLink component: the flight mode from the autopilot's HEARTBEAT (named
-    by ``mode_namer``, the service's table, given by the caller), the turn sent as COMMAND_LONG
-    MAV_CMD_CONDITION_YAW to the autopilot, its COMMAND_ACK read back. ArduPilot only: on PX4
-    it says once that there is no way and sends nothing."""
+    by its dialect), each turn sent as the dialect's command (COMMAND_LONG), its COMMAND_ACK read
+    back. Where the dialect has no heading command, it says once why and sends nothing."""
 
-    def __init__(self, config: YawAlignConfig, component: Any, mode_namer: ModeNamer) -> None:
+    def __init__(self, config: YawAlignConfig, component: Any) -> None:
         self.aligner = YawAligner(config)
         self._component = component
-        self._mode_namer = mode_namer
-        self._said_px4 = False
+        self._said_none: set[str] = set()
+        self._commands: set[int] = set()  # the MAV_CMDs sent, whose COMMAND_ACKs are ours to read
         self.acks: list[str] = []
 
     def mode(self) -> str | None:
         ap = self._component.autopilot
         custom = self._component.custom_mode
-        if ap is None or custom is None:
+        dialect = self._component.dialect
+        if ap is None or custom is None or dialect is None:
             return None
-        return self._mode_namer(ap.autopilot_enum, ap.mav_type, custom)
+        return str(dialect.mode_name(ap.mav_type, custom))
 
     def on_frame(self, t_capture_ns: int, q_body_board_wxyz: FloatArray | None, now_ns: int) -> YawTurn | None:
-        kind = self._component.encoder_kind
-        if kind != "ardupilot":
-            if kind == "px4" and not self._said_px4:
-                self._said_px4 = True
-                log.warning("[landing] align_yaw: PX4 honours no heading command during precision landing "
-                            "(navigator/precland.cpp sets no yaw); nothing will be sent")  # fmt: skip
+        dialect = self._component.dialect
+        if dialect is None:
+            return None
+        if dialect.heading_turn(0.0, self.aligner.cfg.rate_deg_s) is None:
+            if dialect.name not in self._said_none:
+                self._said_none.add(dialect.name)
+                log.warning("[landing] align_yaw: %s; nothing will be sent", dialect.no_heading_command)
             return None
         turn = self.aligner.update(t_capture_ns, q_body_board_wxyz, self.mode())
         if turn is None:
             return None
+        cmd = dialect.heading_turn(turn.relative_deg, turn.rate_deg_s)
         ap = self._component.autopilot
         from pymavlink.dialects.v20 import common as mavlink2
 
-        msg = mavlink2.MAVLink_command_long_message(
-            ap.system_id, ap.component_id, MAV_CMD_CONDITION_YAW, 0, *turn.command_long_params()
-        )
+        msg = mavlink2.MAVLink_command_long_message(ap.system_id, ap.component_id, cmd.command, 0, *cmd.params)
+        self._commands.add(cmd.command)
         if self._component.send(msg, now_ns):
             log.info("yaw alignment: turning %+.1f deg at %g deg/s", turn.relative_deg, turn.rate_deg_s)
         return turn
@@ -213,7 +197,7 @@ class YawAlignLink:
     def on_messages(self, msgs: list[Any]) -> None:
         ap = self._component.autopilot
         for m in msgs:
-            if m.get_type() != "COMMAND_ACK" or m.command != MAV_CMD_CONDITION_YAW:
+            if m.get_type() != "COMMAND_ACK" or int(m.command) not in self._commands:
                 continue
             if ap is None or m.get_srcSystem() != ap.system_id:
                 continue

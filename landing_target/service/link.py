@@ -17,7 +17,7 @@ from landing_target.config.model import Config
 from landing_target.errors import ConfigError
 from landing_target.mavlink.sender import TargetSender
 from landing_target.mavlink.transport import Source, Transport, make_transport, read_sources
-from landing_target.mavlink.url import UrlError, parse_url
+from landing_target.model.link_url import UrlError, parse_url
 from landing_target.service.sink import LinkState, PacketHook
 from landing_target.types import FrameResult
 
@@ -88,12 +88,11 @@ class MavlinkSink:
             raise ConfigError(str(config.file), "mavlink.url", str(exc)) from exc
         self._tap = TappedTransport(make_transport(parsed), packet_hook)
         from landing_target.mavlink.distance_sensor import distance_range_for
-        from landing_target.service.modes import mode_name
 
         self.sender = TargetSender(
             config.mavlink, clock, transport=self._tap, camera_offset_frd_m=config.camera.mount.offset_frd_m,
-            yaw_align=config.landing.align if config.landing is not None else None, mode_namer=mode_name,
-            distance_range_m=distance_range_for(config), stabilised=config.camera.mount.stabilised,
+            yaw_align=config.landing.align if config.landing is not None else None,
+            distance_range_m=distance_range_for(config),
         )  # fmt: skip
         if packet_hook is not None:
             hook = packet_hook

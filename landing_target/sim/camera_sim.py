@@ -19,15 +19,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from landing_target.camera.model import project_points
 from landing_target.config.model import Config
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import project_points
 from landing_target.sim.vehicle import VehicleState
 from landing_target.synth.descent import R_ENU_NED, VehiclePose, camera_pose
 from landing_target.synth.effects import CameraEffects
 from landing_target.synth.realcam import EffectsCamera
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import FloatArray, Frame, ImageU8
-from landing_target.vision.board import BoardSpec
 
 MAX_MOTION_BLUR_PX = 25.0
 

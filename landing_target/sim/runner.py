@@ -31,7 +31,7 @@ from landing_target.clock import ManualClock
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim, CapturedFrame
 from landing_target.sim.link import AutopilotEnd
-from landing_target.sim.precland import SimAutopilot, TargetMessage
+from landing_target.sim.precland import ArduCopterFlightModel, TargetMessage
 from landing_target.sim.scenario import Scenario
 from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.vehicle import AirframeParams, calm_wind, initial_state, step, wind_step
@@ -161,7 +161,6 @@ class SenderCompanion:
             autopilot="auto",
             clock=self.clock,
             camera_offset_frd_m=scenario.config.camera.mount.offset_frd_m,
-            stabilised=scenario.config.camera.mount.stabilised,
         )
 
     @property
@@ -251,7 +250,7 @@ def run_scenario(
     scene = scene_board(sc.config, sc.other_pads_ne_m)
     camera = CameraSim(sc.config, sc.camera, cam_rng, scene, sc.pad_yaw_rad, sc.gimbal)
     pipeline = Pipeline(sc.config)
-    autopilot = SimAutopilot(
+    autopilot = ArduCopterFlightModel(
         sc.autopilot,
         sc.loop_rate_hz,
         state,

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from landing_target.config.model import Config
-from landing_target.vision.board import BoardSpec
+from landing_target.model.board import BoardSpec
 
 
 def scene_board(config: Config, others_ne_m: tuple[tuple[str, tuple[float, float]], ...]) -> BoardSpec:

@@ -47,7 +47,6 @@ from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.mavlink.distance_sensor import distance_range_for
 from landing_target.pipeline import Pipeline
-from landing_target.service.modes import mode_name
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
@@ -629,8 +628,8 @@ class SitlBridge:
         sender = open_sender(
             self.sc.config.mavlink, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
-            yaw_align=landing_cfg.align if landing_cfg is not None else None, mode_namer=mode_name,
-            distance_range_m=distance_range_for(self.sc.config), stabilised=self.sc.config.camera.mount.stabilised,
+            yaw_align=landing_cfg.align if landing_cfg is not None else None,
+            distance_range_m=distance_range_for(self.sc.config),
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
