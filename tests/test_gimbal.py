@@ -5,6 +5,7 @@ turned by the heading alone, and the scenario's checks."""
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim, CameraSimParams, GimbalParams
 from landing_target.sim.scenario import load_scenario, parse_scenario
 from landing_target.sim.vehicle import initial_state
-from landing_target.vision.geometry import r_ned_body
+from landing_target.vision.geometry import quaternion_to_rotation, r_ned_body, rot_z, rotation_to_quaternion_wxyz
 
 ROOT = Path(__file__).resolve().parents[1]
 PAD_NE = np.array([1.2, -0.8])  # the pad from the vehicle, north/east (m)
@@ -151,3 +152,78 @@ def test_check_autopilot_warns_when_arducopter_is_older_than_4_7(
         assert args.run(args) == code
     assert words in capsys.readouterr().out
 
+
+def _q_gimbal(roll_deg: float, pitch_off_nadir_deg: float) -> np.ndarray:
+    """The truth, written from the MAVLink definition: a gimbal looking down (pitch -90 deg about
+    its y) and then tilted by roll/pitch in the level, heading-aligned frame."""
+    r = r_ned_body(math.radians(roll_deg), math.radians(pitch_off_nadir_deg), 0.0) @ r_ned_body(0.0, -math.pi / 2, 0.0)
+    return rotation_to_quaternion_wxyz(r)
+
+
+@pytest.mark.parametrize("report", [True, False])
+def test_the_gimbals_reported_attitude_turns_the_target_over_udp(report: bool) -> None:
+    """The camera is held 4 deg rolled and 3 deg pitched off nadir (a gimbal lagging, or told to);
+    the gimbal reports that in GIMBAL_DEVICE_ATTITUDE_STATUS over a real UDP socket. With the
+    report the LANDING_TARGET angles are the level frame's; without, they are off by the tilt."""
+    from landing_target.clock import ManualClock
+    from landing_target.mavlink.sender import open_sender
+    from landing_target.sim.link import AutopilotEnd
+
+    cfg = load_config(ROOT / "sitl" / "pad_640x360_stabilised.toml")
+    gimbal = GimbalParams(lag_s=0.0, bias_deg=(4.0, -3.0), noise_deg=0.0)  # lag 0: the camera is off by the "bias"
+    cam = CameraSim(cfg, CameraSimParams(), np.random.default_rng(2), gimbal=gimbal)
+    yaw = 30.0
+    clock = ManualClock(5_000_000_000)
+    end = AutopilotEnd("udp")
+    try:
+        sender = open_sender(cfg.mavlink, url=end.url, autopilot="ardupilot", clock=clock,
+                             gimbal_mount=cfg.camera.mount)  # fmt: skip
+        for _ in range(100):
+            sender.poll(clock.monotonic_ns())
+            end.read(clock.monotonic_ns())
+            if sender.component.autopilot is not None:
+                break
+            clock.advance(10_000_000)
+        assert sender.component.autopilot is not None
+        s = initial_state(np.array([-PAD_NE[0], -PAD_NE[1], -HEIGHT]), math.radians(yaw), t_ns=clock.monotonic_ns())
+        s = replace(s, attitude_rad=np.radians([6.0, -5.0, yaw]))  # the vehicle's tilt: the gimbal's to remove
+        r = Pipeline(cfg).process(cam.capture(s, np.zeros(3)).frame)
+        assert r.target is not None
+        if report:
+            end.send_gimbal_status(_q_gimbal(4.0, -3.0), 5000)
+        for _ in range(20):
+            time.sleep(0.005)
+            sender.poll(clock.monotonic_ns())
+        clock.advance(30_000_000)
+        assert sender.submit(r, clock.monotonic_ns())
+        f = sender.last_fields
+        assert f is not None and f.frame == MAV_FRAME_LOCAL_FRD
+        assert sender.gimbal is not None and (sender.gimbal.corrected, sender.gimbal.nominal) == (
+            (1, 0) if report else (0, 1)
+        )
+        want_x, want_y = _level_angles(yaw)
+        err = math.hypot(f.angle_x_rad - want_x, f.angle_y_rad - want_y)
+        if report:
+            assert err < 2e-3
+        else:
+            assert err > math.radians(3.0)
+        sender.close()
+    finally:
+        end.close()
+
+
+def test_gimbal_reports_in_each_yaw_frame() -> None:
+    from landing_target.mavlink.gimbal import gimbal_in_vehicle_frame
+
+    q = _q_gimbal(2.0, 1.0)
+    r = quaternion_to_rotation(q)
+    np.testing.assert_allclose(gimbal_in_vehicle_frame(q, 32, math.nan), r, atol=1e-12)  # vehicle frame
+    np.testing.assert_allclose(gimbal_in_vehicle_frame(q, 4 | 8, math.nan), r, atol=1e-12)  # old flags, no lock
+    # Earth frame: q_earth = q_delta_yaw * q_vehicle; delta_yaw turns it back.
+    q_earth = rotation_to_quaternion_wxyz(rot_z(math.radians(70.0)) @ r)
+    np.testing.assert_allclose(gimbal_in_vehicle_frame(q_earth, 64, math.radians(70.0)), r, atol=1e-9)
+    assert gimbal_in_vehicle_frame(q_earth, 64, math.nan) is None  # the vehicle's heading would be needed
+    assert gimbal_in_vehicle_frame(q_earth, 16, math.nan) is None  # old flags, YAW_LOCK: earth frame
+    assert gimbal_in_vehicle_frame(q, 1 | 32, math.nan) is None  # retracted
+    assert gimbal_in_vehicle_frame(q, 32 | 64, math.nan) is None  # both frames: not allowed
+    assert gimbal_in_vehicle_frame(np.array([math.nan, 0, 0, 0]), 32, math.nan) is None

@@ -39,12 +39,14 @@ from landing_target.frame_time import frame_age_ns, too_old
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
 from landing_target.mavlink.distance_sensor import DistanceFields, distance_fields, distance_sensor_message
 from landing_target.mavlink.fields import LandingTargetFields, Skip
+from landing_target.mavlink.gimbal import GimbalAttitudes
 from landing_target.mavlink.pad_command import PadCommand
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
 from landing_target.mavlink.yaw_align import YawAlignLink
 from landing_target.model.autopilots import AUTOPILOT_CHOICES
 from landing_target.model.link_url import UrlError, parse_url
+from landing_target.model.mount import MountConfig
 from landing_target.types import FrameResult
 from landing_target.vision.pads import PadSelector
 
@@ -95,6 +97,7 @@ class TargetSender:
         latency_window: int = 1000,
         yaw_align: YawAlignConfig | None = None,
         distance_range_m: tuple[float, float] | None = None,
+        gimbal_mount: MountConfig | None = None,
     ) -> None:
         the_url = url or config.url
         if the_url is None:
@@ -127,6 +130,9 @@ class TargetSender:
         self.pad_command: PadCommand | None = None  # set by attach_pads (several pads)
         self.distance_sent = 0
         self.last_distance: DistanceFields | None = None
+        # [camera.mount] stabilised: observations turned through the gimbal's reported attitude
+        # when it reports one (mavlink/gimbal.py), else the configured nadir pointing.
+        self.gimbal = GimbalAttitudes(self.component, gimbal_mount) if gimbal_mount is not None else None
 
     # -- the two calls of the main loop ----------------------------------------------------------
     def poll(self, now_ns: int | None = None) -> None:
@@ -137,6 +143,8 @@ class TargetSender:
             self.yaw.on_messages(msgs)
         if self.pad_command is not None:
             self.pad_command.on_messages(msgs, now)
+        if self.gimbal is not None:
+            self.gimbal.on_messages(msgs, now)
         self._maybe_summarise(now)
         if (
             not self._lag_checked
@@ -168,6 +176,8 @@ class TargetSender:
         dialect = self.component.dialect
         if dialect is None:
             return self._drop("no_autopilot")
+        if self.gimbal is not None:
+            target = self.gimbal.correct(target, result.t_capture_ns)
         fields = dialect.encode(
             target, time_usec=time_usec, t_capture_ns=result.t_capture_ns, vehicle=self.component, config=self.config
         )
@@ -182,7 +192,7 @@ class TargetSender:
         self.sent += 1
         self.last_fields = fields
         if self.distance_range_m is not None:
-            self._send_distance(result, now)
+            self._send_distance(replace(result, target=target), now)
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
@@ -274,6 +284,7 @@ def open_sender(
     camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
     yaw_align: YawAlignConfig | None = None,
     distance_range_m: tuple[float, float] | None = None,
+    gimbal_mount: MountConfig | None = None,
 ) -> TargetSender:
     """A sender for ``url`` (else ``config.url``), the encoder forced by ``autopilot`` unless None.
 
@@ -294,4 +305,5 @@ def open_sender(
         cfg = replace(cfg, autopilot=autopilot)
     return TargetSender(
         cfg, clock, camera_offset_frd_m=camera_offset_frd_m, yaw_align=yaw_align, distance_range_m=distance_range_m,
+        gimbal_mount=gimbal_mount,
     )  # fmt: skip

@@ -93,6 +93,7 @@ class MavlinkSink:
             config.mavlink, clock, transport=self._tap, camera_offset_frd_m=config.camera.mount.offset_frd_m,
             yaw_align=config.landing.align if config.landing is not None else None,
             distance_range_m=distance_range_for(config),
+            gimbal_mount=config.camera.mount if config.camera.mount.stabilised else None,
         )  # fmt: skip
         if packet_hook is not None:
             hook = packet_hook

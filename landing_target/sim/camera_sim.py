@@ -22,6 +22,7 @@ import numpy as np
 from landing_target.config.model import Config
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import project_points
+from landing_target.model.rotation import r_ned_body, rotation_to_quaternion_wxyz
 from landing_target.sim.vehicle import VehicleState
 from landing_target.synth.descent import R_ENU_NED, VehiclePose, camera_pose
 from landing_target.synth.effects import CameraEffects
@@ -51,11 +52,15 @@ class GimbalParams:
     """A gimbal holding the camera level (``[camera.mount] stabilised``), its yaw following the
     vehicle's: it measures the tilt with a first-order lag of ``lag_s`` and removes what it
     measured, so the camera keeps the tilt change of the last ``lag_s`` plus a fixed ``bias_deg``
-    (roll, pitch) and a random ``noise_deg`` per frame."""
+    (roll, pitch) and a random ``noise_deg`` per frame. With ``report`` it tells the autopilot's
+    link its attitude at every frame (GIMBAL_DEVICE_ATTITUDE_STATUS, yaw in the vehicle's frame):
+    the lag's and the noise's part of the residual, which it knows, not its bias, which it does
+    not (the bias is its own level reference's error)."""
 
     lag_s: float = 0.05
     bias_deg: tuple[float, float] = (0.3, -0.2)
     noise_deg: float = 0.1
+    report: bool = False
 
 
 @dataclass(frozen=True)
@@ -110,6 +115,9 @@ class CameraSim:
         self._gimbal_tilt: FloatArray | None = None  # the gimbal's lagged measure of (roll, pitch)
         self._gimbal_t_ns = 0
         self._gimbal_noise = np.zeros(2)
+        # The gimbal's report at the last capture: its frame in the level, heading-aligned frame
+        # (x along the lens), w-x-y-z; None without a gimbal or before the first frame.
+        self.gimbal_report_q_wxyz: FloatArray | None = None
         self.config = config
         self.params = params
         self.camera = config.camera.model
@@ -146,6 +154,9 @@ class CameraSim:
             self._gimbal_tilt = self._gimbal_tilt + a * (tilt - self._gimbal_tilt)
         self._gimbal_t_ns = s.t_ns
         self._gimbal_noise = self._rng.normal(0.0, math.radians(g.noise_deg), 2)
+        known = tilt - self._gimbal_tilt + self._gimbal_noise  # what it holds, less its bias
+        r_level_gimbal = r_ned_body(float(known[0]), float(known[1]), 0.0) @ r_ned_body(0.0, -math.pi / 2, 0.0)
+        self.gimbal_report_q_wxyz = rotation_to_quaternion_wxyz(r_level_gimbal)
 
     def due(self, t_ns: int) -> bool:
         return t_ns >= self.next_capture_ns

@@ -111,6 +111,9 @@ class SimResult:
     pad: str = ""  # the pad landed on ([landing] pad), at pad_ne_m
     other_pads_m: dict[str, float] = field(default_factory=dict)  # touchdown to each other pad placed
     other_pad_ids_seen: int = 0  # markers of the other pads the pipeline saw (and ignored)
+    # A stabilised camera: targets turned through the gimbal's report / left at nadir (None: no gimbal)
+    gimbal_corrected: int | None = None
+    gimbal_nominal: int | None = None
 
     def summary(self) -> dict[str, Any]:
         def r(v: float | None, nd: int = 4) -> float | None:
@@ -144,6 +147,8 @@ class SimResult:
             "pad": self.pad,
             "other_pads_m": self.other_pads_m,
             "other_pad_ids_seen": self.other_pad_ids_seen,
+            "gimbal_corrected": self.gimbal_corrected,
+            "gimbal_nominal": self.gimbal_nominal,
         }
 
 
@@ -161,6 +166,7 @@ class SenderCompanion:
             autopilot="auto",
             clock=self.clock,
             camera_offset_frd_m=scenario.config.camera.mount.offset_frd_m,
+            gimbal_mount=scenario.config.camera.mount if scenario.config.camera.mount.stabilised else None,
         )
 
     @property
@@ -177,6 +183,11 @@ class SenderCompanion:
 
     def advice(self) -> list[str]:
         return [a.line() for a in self.sender.component.advice]
+
+    def gimbal_counts(self) -> tuple[int, int] | None:
+        """(turned through the gimbal's report, left at nadir), or None without a gimbal."""
+        g = self.sender.gimbal
+        return None if g is None else (g.corrected, g.nominal)
 
     def close(self) -> None:
         self.sender.close()
@@ -291,6 +302,8 @@ def run_scenario(
             if camera.due(t_ns):
                 cf = camera.capture(state, pad)
                 pending.append(cf)
+                if sc.gimbal is not None and sc.gimbal.report and camera.gimbal_report_q_wxyz is not None:
+                    end.send_gimbal_status(camera.gimbal_report_q_wxyz, t_ns // 1_000_000)
                 if cf.pad_in_view and pad_in_view_ns is None:
                     pad_in_view_ns = t_ns
                 if writer is not None:
@@ -333,6 +346,7 @@ def run_scenario(
                     )
                 )
         advice = list(getattr(companion, "advice", list)())
+        gimbal_counts = getattr(companion, "gimbal_counts", lambda: None)()
     finally:
         companion.close()
         end.close()
@@ -380,6 +394,8 @@ def run_scenario(
             for name, ne in sc.other_pads_ne_m
         } if touchdown is not None else {},
         other_pad_ids_seen=pipeline.other_pad_ids_seen,
+        gimbal_corrected=gimbal_counts[0] if gimbal_counts else None,
+        gimbal_nominal=gimbal_counts[1] if gimbal_counts else None,
     )
 
 

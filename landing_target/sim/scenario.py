@@ -34,6 +34,7 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [link]       transport = "udp" | "pty", delay_ms = 2.0
     [gimbal]     lag_s = 0.05, bias_deg = [0.3, -0.2], noise_deg = 0.1  # a gimbal holds the camera
                  # level (the config's [camera.mount] stabilised = true must say so)
+                 report = false  # true: it sends GIMBAL_DEVICE_ATTITUDE_STATUS at every frame
 
 The frames: north/east/down around the pad's starting point on the ground.
 """
@@ -224,7 +225,8 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         bias: tuple[float, float] = gt.floats("bias_deg", 2, d.bias_deg)
         if any(abs(v) > 10.0 for v in bias):
             raise gt.error("bias_deg", f"{list(bias)} is out of range: each within +-10 deg")
-        gimbal = GimbalParams(gt.float("lag_s", d.lag_s, 0.0, 2.0), bias, gt.float("noise_deg", d.noise_deg, 0.0, 5.0))
+        gimbal = GimbalParams(gt.float("lag_s", d.lag_s, 0.0, 2.0), bias, gt.float("noise_deg", d.noise_deg, 0.0, 5.0),
+                              gt.bool("report", d.report))  # fmt: skip
         gt.finish()
     if (gimbal is not None) != config.camera.mount.stabilised:
         raise root.error(

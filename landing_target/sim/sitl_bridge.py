@@ -630,6 +630,7 @@ class SitlBridge:
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
             yaw_align=landing_cfg.align if landing_cfg is not None else None,
             distance_range_m=distance_range_for(self.sc.config),
+            gimbal_mount=self.sc.config.camera.mount if self.sc.config.camera.mount.stabilised else None,
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)

@@ -7,6 +7,7 @@ frame a (``v_a = R_a_b @ v_b``).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -34,6 +35,38 @@ def r_body_cam(mount: MountConfig) -> FloatArray:
     of the image points ``yaw_deg`` to the right of the nose.
     """
     return np.asarray(rot_z(math.radians(mount.yaw_deg)) @ R_BODY_CAM_DOWN, dtype=np.float64)
+
+
+# A gimbal's own frame (MAVLink's gimbal messages: x along the lens, y right, z down when it looks
+# forward and level) -> camera optical axes: the image's x is the gimbal's y, the image's y (down
+# in the picture) its z, the optical axis its x. Pitched -90 deg it is R_BODY_CAM_DOWN.
+R_GIMBAL_CAM = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def r_level_cam_from_gimbal(r_level_gimbal: FloatArray, mount: MountConfig) -> FloatArray:
+    """Rotation camera -> level, heading-aligned frame for a camera on a gimbal whose attitude in
+    that frame is ``r_level_gimbal`` (turned ``mount.yaw_deg`` about its optical axis, as
+    :func:`r_body_cam`). A gimbal at pitch -90 deg gives :func:`r_body_cam` exactly."""
+    return np.asarray(r_level_gimbal @ R_GIMBAL_CAM @ rot_z(math.radians(mount.yaw_deg)), dtype=np.float64)
+
+
+def reobserve(obs: TargetObservation, r_frame_cam: FloatArray, mount: MountConfig) -> TargetObservation:
+    """``obs`` (made by :func:`observe` with the mount's nominal camera rotation) for a camera whose
+    rotation into the observation's frame is ``r_frame_cam`` instead: the camera-frame vector and
+    the board's attitude seen by the camera stay, everything in the vehicle's frame is turned."""
+    r_nominal = r_body_cam(mount)
+    cam = np.asarray(obs.camera_xyz_m, dtype=np.float64).reshape(3)
+    los = r_frame_cam @ cam
+    ax, ay = los_angles(los)
+    r_frame_board = r_frame_cam @ r_nominal.T @ quaternion_to_rotation(obs.q_body_board_wxyz)
+    return replace(
+        obs,
+        camera_los_frd_m=los,
+        body_frd_m=los + np.asarray(mount.offset_frd_m, dtype=np.float64),
+        angle_x_rad=ax,
+        angle_y_rad=ay,
+        q_body_board_wxyz=rotation_to_quaternion_wxyz(r_frame_board),
+    )
 
 
 def los_angles(v_frd: FloatArray) -> tuple[float, float]:
@@ -82,11 +115,14 @@ def observe(pose: BoardPose, board: BoardSpec, mount: MountConfig) -> TargetObse
 __all__ = [
     "R_BODY_CAM_DOWN",
     "R_ENU_NED",
+    "R_GIMBAL_CAM",
     "los_angles",
     "observe",
     "quaternion_to_rotation",
     "r_body_cam",
+    "r_level_cam_from_gimbal",
     "r_ned_body",
+    "reobserve",
     "rot_z",
     "rotation_to_quaternion_wxyz",
 ]
