@@ -272,3 +272,43 @@ def test_check_autopilot_says_what_each_firmware_offers(
         assert "align_yaw: turns are asked with MAV_CMD_CONDITION_YAW during LAND, RTL" in out
         assert "set RNGFND1_TYPE = 10 (MAVLink), RNGFND1_ORIENT = 25 (down), RNGFND1_MAX = 62 m" in out
         assert "align_yaw" not in "".join(line for line in out.splitlines() if line.startswith("WARNING"))
+
+
+def test_real_hand_held_sheet_the_turn_matches_an_independent_pose(tmp_path: Path, corpus: Path) -> None:
+    """The aruco1 hand-held sheet video (turned and tilted by hand, motion blur) through the
+    pipeline, its 5 cm marker 701 alone as the pad: the turn the aligner would ask agrees with the
+    one from OpenCV's reference detections of the same frames (cv2.solvePnP, IPPE_SQUARE), over
+    turns of both signs. benchmarks/bench_pad_yaw_real.py measures the whole video."""
+    import json
+
+    import cv2
+
+    from landing_target.camera.calibration import load_calibration, write_calibration
+    from landing_target.camera.sources import VideoFileSource
+    from landing_target.replay import replay
+    from landing_target.vision.geometry import R_BODY_CAM_DOWN, rotation_to_quaternion_wxyz
+
+    video = corpus / "videos" / "aruco1_single_6markers_original.avi"
+    write_calibration(load_calibration(corpus / "calib" / "aruco1_single_intrinsics.yml"), tmp_path / "c.yaml")
+    (tmp_path / "c.toml").write_text('[camera]\ncalibration = "c.yaml"\n[board]\ndictionary = "DICT_ARUCO_ORIGINAL"\n'
+                                     '[[board.markers]]\nid = 701\ncenter_m = [0.0, 0.0]\nsize_m = 0.05\n'
+                                     '[detector]\nbackend = "opencv"\n')  # fmt: skip
+    cfg = load_config(tmp_path / "c.toml")
+    cam = cfg.camera.model
+    ref = json.loads((corpus / "reference_detections.json").read_text())["files"]["videos/" + video.name]["frames"]
+    diffs, turns = [], []
+    for i, r in enumerate(replay(cfg, VideoFileSource(video))):
+        found = [m for m in ref[i]["markers"] if m["id"] == 701]
+        if r.target is None or not found:
+            continue
+        ok, rvec, _ = cv2.solvePnP(cfg.board.markers[0].corners_board_m(), np.asarray(found[0]["corners"]),
+                                   cam.camera_matrix, cam.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)  # fmt: skip
+        assert ok
+        r_cam_board, _ = cv2.Rodrigues(rvec)
+        want = pad_yaw_error_deg(rotation_to_quaternion_wxyz(R_BODY_CAM_DOWN @ r_cam_board), 0.0)
+        got = pad_yaw_error_deg(r.target.q_body_board_wxyz, 0.0)
+        turns.append(got)
+        diffs.append(abs((got - want + 180.0) % 360.0 - 180.0))
+    assert len(diffs) >= 120
+    assert min(turns) < -80.0 and max(turns) > 60.0  # the sheet turns both ways
+    assert float(np.median(diffs)) < 1.0 and max(diffs) < 4.0
