@@ -46,8 +46,9 @@ def _turn(rvec: np.ndarray) -> float:
     return pad_yaw_error_deg(rotation_to_quaternion_wxyz(R_BODY_CAM_DOWN @ r_cam_board), 0.0)
 
 
-def reference_turns(video: Path, cfg: Config) -> dict[int, float]:
-    """Per frame: the turn from OpenCV's reference detections through cv2.solvePnP."""
+def reference_rvecs(video: Path, cfg: Config) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per frame: the board's pose (rvec, tvec, camera frame) from OpenCV's reference detections
+    through cv2.solvePnP (one marker: its corners, IPPE_SQUARE; a board: its marker centres)."""
     ref = json.loads((REAL / "reference_detections.json").read_text())["files"]["videos/" + video.name]
     cam = cfg.camera.model
     k, dist = np.asarray(cam.camera_matrix), np.asarray(cam.dist_coeffs)
@@ -58,16 +59,21 @@ def reference_turns(video: Path, cfg: Config) -> dict[int, float]:
         if len(specs) == 1 and len(found) == 1:
             obj = specs[found[0]["id"]].corners_board_m()
             img = np.asarray(found[0]["corners"], dtype=np.float64)
-            ok, rvec, _ = cv2.solvePnP(obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            ok, rvec, tvec = cv2.solvePnP(obj, img, k, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         elif len(found) >= 6:
             obj = np.array([[*specs[m["id"]].center_m, 0.0] for m in found])
             img = np.array([np.mean(np.asarray(m["corners"], dtype=np.float64), axis=0) for m in found])
-            ok, rvec, _ = cv2.solvePnP(obj, img, k, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+            ok, rvec, tvec = cv2.solvePnP(obj, img, k, dist, flags=cv2.SOLVEPNP_ITERATIVE)
         else:
             continue
         if ok:
-            out[int(fr["frame"])] = _turn(rvec)
+            out[int(fr["frame"])] = (rvec, tvec)
     return out
+
+
+def reference_turns(video: Path, cfg: Config) -> dict[int, float]:
+    """Per frame: the turn from the reference pose."""
+    return {i: _turn(rvec) for i, (rvec, _) in reference_rvecs(video, cfg).items()}
 
 
 def sheet_config(folder: Path) -> Path:
