@@ -394,3 +394,45 @@ def test_the_pad_command_over_udp_switches_and_acks(tmp_path: Path) -> None:
         assert sel.current.name == "dock"  # pad 2 ([[landing.pads]]'s first), after home (pad 1)
         assert sel.switches == 2
         sender.close()
+
+
+# -- the SITL bridge with two pads: its plumbing, against the scripted ArduCopter-like peer ------
+
+
+def _netns_works() -> bool:
+    import shutil
+
+    if shutil.which("unshare") is None:
+        return False
+    probe = subprocess.run(["unshare", "--user", "--map-root-user", "--net", "true"], capture_output=True)
+    return probe.returncode == 0
+
+
+@pytest.mark.skipif(not _netns_works(), reason="unprivileged network namespaces are not available here")
+def test_the_sitl_bridge_renders_both_pads_and_counts_the_other(tmp_path: Path) -> None:
+    """sitl/bridge_two_pads.toml flown against tests/sitl_peer.py playing ArduCopter (a real
+    process over real TCP in the bridge's namespace; it descends straight down over the takeoff
+    point, where alpha lies, and flies nothing sideways): alpha's markers are seen and ignored,
+    the few LANDING_TARGETs sent are bravo's, and the JSON line says where the touchdown was from
+    each pad. The real flight: docs/landing.md, "Measured"."""
+    import json
+
+    root = Path(__file__).resolve().parents[1]
+    bin_dir = tmp_path / "build" / "bin"
+    bin_dir.mkdir(parents=True)
+    copter = bin_dir / "arducopter"
+    copter.write_text(f"#!{sys.executable}\n" + (root / "tests" / "sitl_peer.py").read_text())
+    copter.chmod(0o755)
+    (bin_dir / "peer.json").write_text("{}")
+    out = subprocess.run(
+        [sys.executable, "-m", "landing_target", "sim", "--scenario", str(root / "sitl" / "bridge_two_pads.toml"),
+         "--ardupilot-sitl", str(copter), "--json"],
+        capture_output=True, text=True, timeout=120, cwd=root,
+    )  # fmt: skip
+    assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["landed"] is True
+    assert r["other_pads_m"] == {"alpha": 0.0}  # it came down on alpha: the peer does not fly sideways
+    assert r["touchdown_error_m"] == pytest.approx(4.0, abs=0.01)
+    assert r["other_pad_ids_seen"] > 50  # alpha filled the picture all the way down
+    assert r["messages_sent"] <= r["frames_with_target"] < 10  # only while bravo was in view

@@ -50,6 +50,7 @@ from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
+from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
 from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
@@ -132,6 +133,10 @@ class BridgeResult:
     distance_errors_m: list[tuple[float, float]] = field(default_factory=list)  # (true range, error)
     autopilot_range_errors_m: list[tuple[float, float]] = field(default_factory=list)
     pad_yaw_deg: float = 0.0  # the pad's board +y heading (scenario [pad] yaw_deg)
+    # Several pads (scenario [pads]): the touchdown's distance from each other pad placed, and
+    # how many of their markers the pipeline saw and ignored.
+    other_pads_m: dict[str, float] = field(default_factory=dict)
+    other_pad_ids_seen: int = 0
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -179,6 +184,8 @@ class BridgeResult:
             "yaw_turns": list(self.yaw_turns),
             "distance_sensor": _range_errors(self.distance_errors_m),
             "autopilot_rangefinder": _range_errors(self.autopilot_range_errors_m),
+            "other_pads_m": dict(self.other_pads_m),
+            "other_pad_ids_seen": self.other_pad_ids_seen,
         }
 
 
@@ -635,7 +642,8 @@ class SitlBridge:
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
         camera = CameraSim(
-            self.sc.config, replace(self.sc.camera, latency_s=0.0), rng, pad_yaw_rad=self.sc.pad_yaw_rad,
+            self.sc.config, replace(self.sc.camera, latency_s=0.0), rng,
+            scene_board(self.sc.config, self.sc.other_pads_ne_m), pad_yaw_rad=self.sc.pad_yaw_rad,
             gimbal=self.sc.gimbal,
         )
         camera.renderer = BoundedRenderer(camera.renderer, rng)  # type: ignore[assignment]
@@ -759,6 +767,11 @@ class SitlBridge:
             r.landed = True
             r.time_to_land_s = self.now_s() - t_land
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
+            r.other_pads_m = {
+                name: round(float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne - np.array(ne))), 4)
+                for name, ne in self.sc.other_pads_ne_m
+            }
+            r.other_pad_ids_seen = pipeline.other_pad_ids_seen
             r.touchdown_yaw_deg = math.degrees(float(self._att[2]))
             r.pad_yaw_deg = math.degrees(self.sc.pad_yaw_rad)
             if self._est_ne is not None:
