@@ -91,8 +91,12 @@ class PX4Dialect(BytewiseParams, Dialect):
             notes.append(FeatureNote(f"WARNING: [landing] align_yaw: {self.no_heading_command}: the vehicle lands "
                                      "at the heading it arrives with; set align_yaw = false", True))  # fmt: skip
         if features.distance_max_m is not None:
-            notes.append(FeatureNote("distance_sensor: DISTANCE_SENSOR (down) is sent; PX4's use of it has not "
-                                     "been checked by this project"))  # fmt: skip
+            # Read in PX4's source (2eac6cca38), not flown: mavlink_receiver publishes it as a
+            # distance_sensor (variance = covariance / 1e4), EKF2 fuses the first downward one
+            # updated within 0.1 s per EKF2_RNG_CTRL, and its dist_bottom is what precland uses.
+            notes.append(FeatureNote("distance_sensor: DISTANCE_SENSOR (down) is sent; PX4's EKF2 fuses it as its "
+                                     "range finder per EKF2_RNG_CTRL (1, the default: low and slow only; 2: "
+                                     "always); read in PX4's source, not flown here"))  # fmt: skip
         if features.stabilised:
             notes.append(FeatureNote("stabilised: the target is sent in LOCAL_NED, turned by the heading alone "
                                      "(no firmware support needed)"))  # fmt: skip
