@@ -23,11 +23,17 @@ from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
 from landing_target.vision import pose_filter, pose_rolling
 from landing_target.vision.detect import Detector, make_detector
 from landing_target.vision.geometry import observe
+from landing_target.vision.pads import PadSelector
 from landing_target.vision.pose import PosePrior, estimate_pose
 
 
 class Pipeline:
-    """Runs detection and pose for one configured board and camera."""
+    """Runs detection and pose for one configured board and camera.
+
+    With several pads (``[landing]``), the detector looks for all of them and the pose is
+    fitted to the one :attr:`pads` says now; the other pads' markers are ignored and counted
+    (``other_pad_ids``). A switch of pad forgets the previous pose and the filter's track (they
+    were another pad's)."""
 
     def __init__(self, config: Config, detector: Detector | None = None) -> None:
         self._config = config
@@ -42,7 +48,10 @@ class Pipeline:
         self._filter_params = pose_filter.FilterParams(max_coast_s=max(config.pose.max_prior_age_s, 1e-3))
         self._last_t_ns: int | None = None
         self.foreign_ids_seen = 0
+        self.other_pad_ids_seen = 0
         self.resets = 0
+        self.pads = PadSelector(config.pad_set)
+        self._pad_name = self.pads.current.name
 
     @property
     def detector(self) -> Detector | None:
@@ -64,7 +73,7 @@ class Pipeline:
             )
         self._camera, self._size = cam, (width_px, height_px)
         if self._detector_given is None:
-            self._detector = make_detector(self._config.detector, self._config.board, cam)
+            self._detector = make_detector(self._config.detector, self.pads.pads.detection_board, cam)
         return cam
 
     def reset(self) -> None:
@@ -96,10 +105,19 @@ class Pipeline:
         t0 = time.perf_counter_ns()
         detections = self._detector.detect(frame.image)
         t1 = time.perf_counter_ns()
-        board_ids = self._config.board.ids
+        pad = self.pads.current
+        if pad.name != self._pad_name:
+            self._pad_name = pad.name
+            self._prior = None
+            self._track = None
+        board = pad.board
+        board_ids = board.ids
+        all_ids = self.pads.pads.all_ids
         on_board = tuple(d for d in detections if d.marker_id in board_ids)
-        foreign = tuple(d.marker_id for d in detections if d.marker_id not in board_ids)
+        other_pads = tuple(d.marker_id for d in detections if d.marker_id in all_ids and d.marker_id not in board_ids)
+        foreign = tuple(d.marker_id for d in detections if d.marker_id not in all_ids)
         self.foreign_ids_seen += len(foreign)
+        self.other_pad_ids_seen += len(other_pads)
         prior = self._prior
         if prior is not None and frame.t_capture_ns - prior.t_capture_ns > self._config.pose.max_prior_age_s * 1e9:
             prior = None
@@ -107,7 +125,7 @@ class Pipeline:
         if self._config.camera.readout_ms > 0:
             motion = self._motion if prior is not None else None
             rolling = pose_rolling.RollingShutter(frame.height_px, self._config.camera.readout_ms / 1e3, motion)
-        outcome = estimate_pose(on_board, self._config.board, camera, self._config.pose, prior, rolling)
+        outcome = estimate_pose(on_board, board, camera, self._config.pose, prior, rolling)
         target = None
         filter_event = "off"
         t_exposure_ns = None
@@ -121,7 +139,7 @@ class Pipeline:
             sent = outcome.pose
             if self._config.pose.filter:
                 sent, filter_event = self._filtered(outcome.pose, frame.t_capture_ns)
-            target = observe(sent, self._config.board, self._config.camera.mount)
+            target = observe(sent, board, self._config.camera.mount)
             if rolling is not None and prior is not None:
                 p = outcome.pose
                 self._motion = pose_rolling.motion_between(
@@ -141,6 +159,8 @@ class Pipeline:
             times=StageTimes(decode_ns=decode_ns, detect_ns=t1 - t0, pose_ns=t2 - t1),
             pose_filter=filter_event,
             t_exposure_ns=t_exposure_ns,
+            pad=pad.name,
+            other_pad_ids=other_pads,
         )
 
 

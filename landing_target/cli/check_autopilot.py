@@ -12,10 +12,11 @@ import argparse
 import time
 from pathlib import Path
 
-from landing_target.config import load_config
+from landing_target.config import Config, load_config
 from landing_target.errors import InputError, LinkError
+from landing_target.mavlink.dialect import FeatureNote, LinkFeatures
 from landing_target.mavlink.params import Expectations, param_names
-from landing_target.mavlink.sender import open_sender
+from landing_target.mavlink.sender import TargetSender, open_sender
 from landing_target.model.autopilots import AUTOPILOT_CHOICES
 
 
@@ -80,10 +81,52 @@ def run(args: argparse.Namespace) -> int:
             print("  (PLND_LAG not checked: give --latency-ms)")
         for advice in comp.advice:
             print(f"WARNING: {advice.line()}")
-        if comp.advice:
-            print(f"{len(comp.advice)} parameter(s) contradict the config")
+        dialect = comp.dialect
+        features = link_features(config)
+        notes: list[FeatureNote] = []
+        if dialect is not None and features.any:
+            version = _flight_sw_version(sender, min(3.0, args.timeout)) if dialect.wants_version(features) else None
+            notes = dialect.feature_notes(features, version)
+        for note in notes:
+            print(note.line)
+        contradictions = sum(n.contradicts for n in notes)
+        if comp.advice or contradictions:
+            print(f"{len(comp.advice) + contradictions} setting(s) contradict the config")
             return 1
         print("OK: the autopilot's precision-landing parameters agree with the config")
         return 0
     finally:
         sender.close()
+
+
+def link_features(config: Config) -> LinkFeatures:
+    """What the config asks of the autopilot beyond LANDING_TARGET (the dialect says what that needs)."""
+    from landing_target.mavlink.distance_sensor import distance_range_for
+
+    landing = config.landing
+    rng = distance_range_for(config)
+    return LinkFeatures(
+        align_modes=landing.align.modes if landing is not None and landing.align is not None else None,
+        distance_max_m=rng[1] if rng is not None else None,
+        stabilised=config.camera.mount.stabilised,
+    )
+
+
+def _flight_sw_version(sender: TargetSender, timeout_s: float) -> int | None:
+    """AUTOPILOT_VERSION.flight_sw_version, asked for once (MAV_CMD_REQUEST_MESSAGE); None when the
+    autopilot does not answer within ``timeout_s``."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    comp = sender.component
+    ap = comp.autopilot
+    if ap is None:
+        return None
+    comp.send(mavlink2.MAVLink_command_long_message(ap.system_id, ap.component_id, 512, 0, 148, 0, 0, 0, 0, 0, 0),
+              time.monotonic_ns())  # fmt: skip
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for m in comp.poll():
+            if m.get_type() == "AUTOPILOT_VERSION" and m.get_srcSystem() == ap.system_id:
+                return int(m.flight_sw_version)
+        time.sleep(0.01)
+    return None

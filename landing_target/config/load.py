@@ -15,6 +15,7 @@ from typing import Any
 import cv2
 
 from landing_target.camera.calibration import load_calibration
+from landing_target.config.landing import parse_landing
 from landing_target.config.model import (
     CameraConfig,
     CaptureConfig,
@@ -71,6 +72,7 @@ def parse_config(data: dict[str, Any], file: Path) -> Config:
     mavlink = _mavlink(root.table("mavlink"))
     service = _service(root.table("service"))
     recording = _recording(root.table("recording"))
+    landing = parse_landing(root.table("landing"), board, _board) if root.has("landing") else None
     root.finish()
     return Config(
         file=file,
@@ -81,6 +83,7 @@ def parse_config(data: dict[str, Any], file: Path) -> Config:
         mavlink=mavlink,
         service=service,
         recording=recording,
+        landing=landing,
     )
 
 
@@ -95,6 +98,7 @@ def _camera(t: Table) -> CameraConfig:
     mount = MountConfig(
         yaw_deg=m.float("yaw_deg", 0.0, -180.0, 180.0),
         offset_frd_m=m.floats("offset_frd_m", 3, (0.0, 0.0, 0.0)),
+        stabilised=m.bool("stabilised", False),
     )
     if any(abs(v) > 10.0 for v in mount.offset_frd_m):
         raise m.error("offset_frd_m", f"{list(mount.offset_frd_m)} is out of range: each within +-10 m")

@@ -20,6 +20,7 @@ from landing_target.model.detector import NativeRefinement as NativeRefinement
 from landing_target.model.detector import NativeSettings as NativeSettings
 from landing_target.model.detector import OpenCvSettings as OpenCvSettings
 from landing_target.model.mount import MountConfig as MountConfig  # [camera.mount]; vision needs it too
+from landing_target.model.pads import PadSet
 
 
 @dataclass(frozen=True)
@@ -225,6 +226,37 @@ class RecordingConfig:
 
 
 @dataclass(frozen=True)
+class YawAlignConfig:
+    """``[landing] align_*`` keys (docs/landing.md; the rules in landing_target/mavlink/yaw_align.py).
+
+    ``heading_deg``: the direction of the pad the nose should point along, clockwise from the
+    board's +y seen from above (0: the board's +y, "up" on the printed board, toward the nose;
+    90: its +x)."""
+
+    heading_deg: float = 0.0
+    rate_deg_s: float = 20.0
+    tolerance_deg: float = 2.0
+    modes: tuple[str, ...] = ("LAND", "RTL")
+    min_track_frames: int = 5
+    lost_s: float = 1.0
+    settle_s: float = 1.5
+    override_deg: float = 10.0
+
+
+@dataclass(frozen=True)
+class LandingConfig:
+    """``[landing]`` (see :mod:`landing_target.config.landing`): every pad the config describes
+    and the one chosen at start-up (``pads``), ``pad_file``, a file whose pad name switches
+    the pad while the daemon runs (None: no file watched), and ``align``, landing aligned with
+    the pad's heading (None: off)."""
+
+    pads: PadSet
+    pad_file: Path | None = None
+    align: YawAlignConfig | None = None  # None: no yaw alignment (align_yaw = false)
+    distance_sensor: bool = False  # DISTANCE_SENSOR from the pose (mavlink/distance_sensor.py)
+
+
+@dataclass(frozen=True)
 class Config:
     file: Path
     camera: CameraConfig
@@ -234,3 +266,9 @@ class Config:
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    landing: LandingConfig | None = None  # None: [board] is the only pad
+
+    @property
+    def pad_set(self) -> PadSet:
+        """The pads to choose from: ``[landing]``'s, else ``[board]`` alone."""
+        return self.landing.pads if self.landing is not None else PadSet.single(self.board)

@@ -10,7 +10,11 @@ A :class:`Dialect` says
 * its flight-mode names (for ``activation = "modes"``);
 * the streams to ask for (MAV_CMD_SET_MESSAGE_INTERVAL) and whether encoding needs the
   vehicle's state at the capture instant;
-* whether it can sign its messages (MAVLink 2 signing).
+* whether it can sign its messages (MAVLink 2 signing);
+* how it is turned to a heading during a precision landing, if at all
+  (:meth:`Dialect.heading_turn`, for ``[landing] align_yaw``), and what ``[landing]``'s and the
+  gimbal's link features need of its firmware (:meth:`Dialect.feature_notes`, printed by
+  ``check-autopilot``).
 
 Each implementation is one module (:mod:`.dialect_ardupilot`, :mod:`.dialect_px4`), listed by
 name in the one registry, :mod:`landing_target.model.autopilots`; this module resolves the
@@ -24,6 +28,7 @@ import importlib
 import struct
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
+from dataclasses import dataclass
 from functools import cache
 from typing import Protocol
 
@@ -41,6 +46,46 @@ from landing_target.types import TargetObservation
 
 # MAV_PARAM_TYPE values that hold integers, and their struct formats.
 INT_PARAM_TYPES = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+
+
+@dataclass(frozen=True)
+class CommandLong:
+    """A COMMAND_LONG to the autopilot: the MAV_CMD and its seven params."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class LinkFeatures:
+    """What the config asks of the autopilot beyond LANDING_TARGET (for :meth:`Dialect.feature_notes`).
+
+    ``align_modes``: ``[landing] align_yaw``'s flight modes (None: alignment off);
+    ``distance_max_m``: the readable range's top when ``[landing] distance_sensor`` is on (None:
+    off); ``stabilised``: ``[camera.mount] stabilised``."""
+
+    align_modes: tuple[str, ...] | None = None
+    distance_max_m: float | None = None
+    stabilised: bool = False
+
+    @property
+    def any(self) -> bool:
+        return self.align_modes is not None or self.distance_max_m is not None or self.stabilised
+
+
+@dataclass(frozen=True)
+class FeatureNote:
+    """One line of ``check-autopilot``; ``contradicts``: the firmware cannot do what the config
+    asks (printed as a WARNING, and the check fails)."""
+
+    line: str
+    contradicts: bool = False
+
+
+def version_text(flight_sw_version: int) -> str:
+    """AUTOPILOT_VERSION.flight_sw_version as "major.minor.patch" (bytes 3, 2, 1)."""
+    v = flight_sw_version
+    return f"{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}"
 
 
 class VehicleView(Protocol):
@@ -97,6 +142,32 @@ class Dialect(ABC):
     @abstractmethod
     def mode_name(self, mav_type: int, custom_mode: int) -> str:
         """The flight mode's name from HEARTBEAT.custom_mode, or "MODE_<n>" if unknown."""
+
+    # Why the firmware takes no heading command during a precision landing (heading_turn None).
+    no_heading_command = "no heading command during precision landing is known for this autopilot"
+
+    def heading_turn(self, relative_deg: float, rate_deg_s: float) -> CommandLong | None:
+        """The command that turns the vehicle by ``relative_deg`` (clockwise seen from above;
+        negative: anticlockwise) at ``rate_deg_s`` while its precision landing goes on, or None
+        where the firmware offers no way (:attr:`no_heading_command` says why)."""
+        return None
+
+    def wants_version(self, features: LinkFeatures) -> bool:
+        """Whether :meth:`feature_notes` needs the firmware's version (AUTOPILOT_VERSION)."""
+        return False
+
+    def feature_notes(self, features: LinkFeatures, flight_sw_version: int | None = None) -> list[FeatureNote]:
+        """What ``features`` need of this autopilot's firmware, one note each (default: nothing
+        is known, so each feature asked for is a contradiction)."""
+        notes = []
+        if features.align_modes is not None:
+            notes.append(FeatureNote(f"[landing] align_yaw: {self.no_heading_command}", True))
+        if features.distance_max_m is not None:
+            notes.append(FeatureNote("[landing] distance_sensor: DISTANCE_SENSOR (down) is sent; what this "
+                                     "autopilot does with it is not known"))  # fmt: skip
+        if features.stabilised:
+            notes.append(FeatureNote(f"[camera.mount] stabilised: not known to be supported by {self.name}", True))
+        return notes
 
     def decode_param_value(self, value: float, param_type: int) -> float:
         """A parameter's value from PARAM_VALUE.param_value (default: integers cast to float,

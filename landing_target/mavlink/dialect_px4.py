@@ -10,6 +10,11 @@
 * Modes: custom_mode is ``px4_custom_mode`` (src/modules/commander/px4_custom_mode.h): main
   mode in bits 16-23, sub mode in bits 24-31; AUTO modes are named by their sub mode ("LAND",
   "RTL", "PRECLAND", "MISSION", ...), the others by their main mode.
+* Heading during a precision landing: none. PX4's precision landing (navigator/precland.cpp,
+  v1.16) sets no yaw in its setpoints, no module handles MAV_CMD_CONDITION_YAW, and
+  DO_REPOSITION would leave precision landing; so ``[landing] align_yaw`` sends PX4 nothing.
+* A gimbal-stabilised camera needs nothing of the firmware: the level-frame vector is turned
+  into NED by the heading alone before it is sent (:func:`~.encode_px4.encode_px4`).
 * Signing: none. PX4 accepts our signed frames without checking them and sends unsigned ones,
   so with a key ``require_signed_incoming`` must be false (the component says so once).
 """
@@ -19,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from landing_target.config.model import MavlinkConfig
-from landing_target.mavlink.dialect import BytewiseParams, Dialect, VehicleView
+from landing_target.mavlink.dialect import BytewiseParams, Dialect, FeatureNote, LinkFeatures, VehicleView
 from landing_target.mavlink.encode_px4 import encode_px4
 from landing_target.mavlink.fields import (
     MAV_AUTOPILOT_PX4,
@@ -51,6 +56,10 @@ class PX4Dialect(BytewiseParams, Dialect):
     # PX4 (v1.16, and main after it) never signs and never checks a signature: no SETUP_SIGNING
     # handler, and its mavlink channels have no signing state (docs/mavlink.md, "PX4 and signing").
     signs = False
+    no_heading_command = (
+        "PX4 honours no heading command during precision landing (navigator/precland.cpp sets no yaw; "
+        "nothing handles MAV_CMD_CONDITION_YAW)"
+    )
 
     def encode(
         self,
@@ -75,6 +84,23 @@ class PX4Dialect(BytewiseParams, Dialect):
         if main == PX4_MAIN_AUTO:
             return PX4_AUTO_SUB_MODES.get(sub, f"AUTO_{sub}")
         return PX4_MAIN_MODES.get(main, f"MODE_{custom_mode}")
+
+    def feature_notes(self, features: LinkFeatures, flight_sw_version: int | None = None) -> list[FeatureNote]:
+        notes = []
+        if features.align_modes is not None:
+            notes.append(FeatureNote(f"WARNING: [landing] align_yaw: {self.no_heading_command}: the vehicle lands "
+                                     "at the heading it arrives with; set align_yaw = false", True))  # fmt: skip
+        if features.distance_max_m is not None:
+            # Read in PX4's source (2eac6cca38), not flown: mavlink_receiver publishes it as a
+            # distance_sensor (variance = covariance / 1e4), EKF2 fuses the first downward one
+            # updated within 0.1 s per EKF2_RNG_CTRL, and its dist_bottom is what precland uses.
+            notes.append(FeatureNote("distance_sensor: DISTANCE_SENSOR (down) is sent; PX4's EKF2 fuses it as its "
+                                     "range finder per EKF2_RNG_CTRL (1, the default: low and slow only; 2: "
+                                     "always); read in PX4's source, not flown here"))  # fmt: skip
+        if features.stabilised:
+            notes.append(FeatureNote("stabilised: the target is sent in LOCAL_NED, turned by the heading alone "
+                                     "(no firmware support needed)"))  # fmt: skip
+        return notes
 
 
 DIALECT = PX4Dialect()

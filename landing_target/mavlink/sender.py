@@ -30,20 +30,26 @@ import logging
 import statistics
 import time
 from collections import Counter, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from landing_target import attitude_comp
 from landing_target.clock import Clock, SystemClock
-from landing_target.config.model import MavlinkConfig
+from landing_target.config.model import MavlinkConfig, YawAlignConfig
 from landing_target.errors import ConfigError
 from landing_target.frame_time import frame_age_ns, too_old
 from landing_target.mavlink.component import ComponentStats, MavlinkComponent
+from landing_target.mavlink.distance_sensor import DistanceFields, distance_fields, distance_sensor_message
 from landing_target.mavlink.fields import LandingTargetFields, Skip
+from landing_target.mavlink.gimbal import GimbalAttitudes
+from landing_target.mavlink.pad_command import PadCommand
 from landing_target.mavlink.params import Expectations
 from landing_target.mavlink.transport import Link, Transport
+from landing_target.mavlink.yaw_align import YawAlignLink
 from landing_target.model.autopilots import AUTOPILOT_CHOICES
 from landing_target.model.link_url import UrlError, parse_url
+from landing_target.model.mount import MountConfig
 from landing_target.types import FrameResult, TargetObservation
+from landing_target.vision.pads import PadSelector
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +96,9 @@ class TargetSender:
         transport: Transport | None = None,
         camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         latency_window: int = 1000,
+        yaw_align: YawAlignConfig | None = None,
+        distance_range_m: tuple[float, float] | None = None,
+        gimbal_mount: MountConfig | None = None,
     ) -> None:
         the_url = url or config.url
         if the_url is None:
@@ -116,12 +125,29 @@ class TargetSender:
         self._summary_at_ns: int | None = None
         self._summarised: Counter[str] = Counter()
         self._summarised_sent = 0
+        # [landing] align_yaw: turns asked of the autopilot (mavlink/yaw_align.py, the command
+        # the dialect's).
+        self.yaw = YawAlignLink(yaw_align, self.component) if yaw_align is not None else None
+        # [landing] distance_sensor: a DISTANCE_SENSOR beside each LANDING_TARGET (its min/max).
+        self.distance_range_m = distance_range_m
+        self.pad_command: PadCommand | None = None  # set by attach_pads (several pads)
+        self.distance_sent = 0
+        self.last_distance: DistanceFields | None = None
+        # [camera.mount] stabilised: observations turned through the gimbal's reported attitude
+        # when it reports one (mavlink/gimbal.py), else the configured nadir pointing.
+        self.gimbal = GimbalAttitudes(self.component, gimbal_mount) if gimbal_mount is not None else None
 
     # -- the two calls of the main loop ----------------------------------------------------------
     def poll(self, now_ns: int | None = None) -> None:
         """Service the link: read, answer, heartbeat, retry. Never raises for link trouble."""
         now = self.clock.monotonic_ns() if now_ns is None else now_ns
-        self.component.poll(now)
+        msgs = self.component.poll(now)
+        if self.yaw is not None:
+            self.yaw.on_messages(msgs)
+        if self.pad_command is not None:
+            self.pad_command.on_messages(msgs, now)
+        if self.gimbal is not None:
+            self.gimbal.on_messages(msgs, now)
         self._maybe_summarise(now)
         if (
             not self._lag_checked
@@ -140,6 +166,8 @@ class TargetSender:
         now = self.clock.monotonic_ns() if now_ns is None else now_ns
         self.submitted += 1
         target = result.target
+        if self.yaw is not None and not too_old(result.t_capture_ns, now, self.config.max_frame_age_ms):
+            self.yaw.on_frame(result.t_capture_ns, None if target is None else target.q_body_board_wxyz, now)
         if target is None:
             return self._drop("rejected" if result.rejected_reason else "no_target")
         age = frame_age_ns(result.t_capture_ns, now)
@@ -151,7 +179,10 @@ class TargetSender:
         dialect = self.component.dialect
         if dialect is None:
             return self._drop("no_autopilot")
-        if self.config.attitude_compensation and dialect.arrival_lag_param is not None:
+        if self.gimbal is not None:
+            # A stabilised camera's axes are not the body's: the gimbal's own attitude turns it.
+            target = self.gimbal.correct(target, result.observed_ns)
+        elif self.config.attitude_compensation and dialect.arrival_lag_param is not None:
             target = self._compensated(target, result.observed_ns, now, dialect.arrival_lag_param)
         fields = dialect.encode(
             target, time_usec=time_usec, t_capture_ns=result.observed_ns, vehicle=self.component, config=self.config
@@ -166,6 +197,8 @@ class TargetSender:
         self._last_time_usec = time_usec
         self.sent += 1
         self.last_fields = fields
+        if self.distance_range_m is not None:
+            self._send_distance(replace(result, target=target), now)
         self._added_ns.append(time.perf_counter_ns() - t0)
         self._age_ns.append(age)
         return True
@@ -188,6 +221,17 @@ class TargetSender:
             return target
         self.compensated += 1
         return out
+
+    def attach_pads(self, selector: PadSelector) -> None:
+        """Answer MAV_CMD_USER_1 (switch the landing pad) for this selector (mavlink/pad_command.py)."""
+        self.pad_command = PadCommand(self.component, selector)
+
+    def _send_distance(self, result: FrameResult, now: int) -> None:
+        assert self.distance_range_m is not None
+        d = distance_fields(result, self.distance_range_m, result.t_capture_ns // 1_000_000)
+        if d is not None and self.link.write(self.component.pack(distance_sensor_message(d)), now):
+            self.distance_sent += 1
+            self.last_distance = d
 
     def _maybe_summarise(self, now: int) -> None:
         """Every 10 s, one line with what was dropped since the last line (if anything was)."""
@@ -255,8 +299,6 @@ def restamped(result: FrameResult, t_capture_ns: int) -> FrameResult:
     The exposure instant (a rolling shutter's board rows) moves with it, so it keeps its place
     in the frame; the target has no time of its own.
     """
-    from dataclasses import replace
-
     shift = t_capture_ns - result.t_capture_ns
     t_exposure = None if result.t_exposure_ns is None else result.t_exposure_ns + shift
     return replace(result, t_capture_ns=t_capture_ns, t_exposure_ns=t_exposure)
@@ -268,14 +310,15 @@ def open_sender(
     autopilot: str | None = None,
     clock: Clock | None = None,
     camera_offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    yaw_align: YawAlignConfig | None = None,
+    distance_range_m: tuple[float, float] | None = None,
+    gimbal_mount: MountConfig | None = None,
 ) -> TargetSender:
     """A sender for ``url`` (else ``config.url``), the encoder forced by ``autopilot`` unless None.
 
     This is the call ``landing-target replay --mavlink URL --autopilot ...`` makes. Bad ``url`` or
     ``autopilot`` raise :class:`~landing_target.errors.ConfigError` naming the argument.
     """
-    from dataclasses import replace
-
     if autopilot is not None and autopilot not in AUTOPILOT_CHOICES:
         raise ConfigError("--autopilot", "", f"{autopilot!r} is not one of {', '.join(AUTOPILOT_CHOICES)}")
     the_url = url or config.url
@@ -288,4 +331,7 @@ def open_sender(
     cfg = replace(config, url=the_url)
     if autopilot is not None:
         cfg = replace(cfg, autopilot=autopilot)
-    return TargetSender(cfg, clock, camera_offset_frd_m=camera_offset_frd_m)
+    return TargetSender(
+        cfg, clock, camera_offset_frd_m=camera_offset_frd_m, yaw_align=yaw_align, distance_range_m=distance_range_m,
+        gimbal_mount=gimbal_mount,
+    )  # fmt: skip

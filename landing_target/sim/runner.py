@@ -33,6 +33,7 @@ from landing_target.sim.camera_sim import CameraSim, CapturedFrame
 from landing_target.sim.link import AutopilotEnd
 from landing_target.sim.precland import ArduCopterFlightModel, TargetMessage
 from landing_target.sim.scenario import Scenario
+from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.vehicle import AirframeParams, calm_wind, initial_state, step, wind_step
 from landing_target.types import FloatArray, FrameResult
 from landing_target.vision.geometry import r_ned_body, rotation_to_quaternion_wxyz
@@ -109,6 +110,12 @@ class SimResult:
     status: list[tuple[float, str]] = field(default_factory=list)
     advice: list[str] = field(default_factory=list)  # the daemon's parameter advice
     trajectory: list[Sample] = field(default_factory=list)
+    pad: str = ""  # the pad landed on ([landing] pad), at pad_ne_m
+    other_pads_m: dict[str, float] = field(default_factory=dict)  # touchdown to each other pad placed
+    other_pad_ids_seen: int = 0  # markers of the other pads the pipeline saw (and ignored)
+    # A stabilised camera: targets turned through the gimbal's report / left at nadir (None: no gimbal)
+    gimbal_corrected: int | None = None
+    gimbal_nominal: int | None = None
 
     def summary(self) -> dict[str, Any]:
         def r(v: float | None, nd: int = 4) -> float | None:
@@ -139,6 +146,11 @@ class SimResult:
             "retries": self.retries,
             "sim_s": r(self.sim_s, 2),
             "wall_s": r(self.wall_s, 2),
+            "pad": self.pad,
+            "other_pads_m": self.other_pads_m,
+            "other_pad_ids_seen": self.other_pad_ids_seen,
+            "gimbal_corrected": self.gimbal_corrected,
+            "gimbal_nominal": self.gimbal_nominal,
         }
 
 
@@ -156,6 +168,7 @@ class SenderCompanion:
             autopilot="auto",
             clock=self.clock,
             camera_offset_frd_m=scenario.config.camera.mount.offset_frd_m,
+            gimbal_mount=scenario.config.camera.mount if scenario.config.camera.mount.stabilised else None,
         )
 
     @property
@@ -172,6 +185,11 @@ class SenderCompanion:
 
     def advice(self) -> list[str]:
         return [a.line() for a in self.sender.component.advice]
+
+    def gimbal_counts(self) -> tuple[int, int] | None:
+        """(turned through the gimbal's report, left at nadir), or None without a gimbal."""
+        g = self.sender.gimbal
+        return None if g is None else (g.corrected, g.nominal)
 
     def close(self) -> None:
         self.sender.close()
@@ -242,7 +260,8 @@ def run_scenario(
     pad_vel = np.array([*sc.pad_velocity_ne_m_s, 0.0])
     state = initial_state(np.array([sc.start_ne_m[0], sc.start_ne_m[1], -sc.start_altitude_m]), sc.start_yaw_rad)
     wind = calm_wind()
-    camera = CameraSim(sc.config, sc.camera, cam_rng)
+    scene = scene_board(sc.config, sc.other_pads_ne_m)
+    camera = CameraSim(sc.config, sc.camera, cam_rng, scene, sc.pad_yaw_rad, sc.gimbal)
     pipeline = Pipeline(sc.config)
     autopilot = ArduCopterFlightModel(
         sc.autopilot,
@@ -291,6 +310,8 @@ def run_scenario(
             if camera.due(t_ns):
                 cf = camera.capture(state, pad)
                 pending.append(cf)
+                if sc.gimbal is not None and sc.gimbal.report and camera.gimbal_report_q_wxyz is not None:
+                    end.send_gimbal_status(camera.gimbal_report_q_wxyz, t_ns // 1_000_000)
                 if cf.pad_in_view and pad_in_view_ns is None:
                     pad_in_view_ns = t_ns
                 if writer is not None:
@@ -333,6 +354,7 @@ def run_scenario(
                     )
                 )
         advice = list(getattr(companion, "advice", list)())
+        gimbal_counts = getattr(companion, "gimbal_counts", lambda: None)()
     finally:
         companion.close()
         end.close()
@@ -374,6 +396,14 @@ def run_scenario(
         status=list(autopilot.status.entries),
         advice=advice,
         trajectory=samples,
+        pad=pipeline.pads.current.name,
+        other_pads_m={
+            name: round(float(np.linalg.norm(touchdown - pad_final[:2] - np.array(ne))), 4)
+            for name, ne in sc.other_pads_ne_m
+        } if touchdown is not None else {},
+        other_pad_ids_seen=pipeline.other_pad_ids_seen,
+        gimbal_corrected=gimbal_counts[0] if gimbal_counts else None,
+        gimbal_nominal=gimbal_counts[1] if gimbal_counts else None,
     )
 
 

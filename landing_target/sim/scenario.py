@@ -13,6 +13,10 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [mission]    land_at_ne_m = [n, e]     # fly there first (AUTO), then LAND; absent: LAND at once
                  speed_m_s = 5.0, hover_s = 0.0  # LAND holds its height this long first
     [pad]        velocity_ne_m_s = [0, 0]  # a slowly moving pad
+                 yaw_deg = 0.0             # the pad turned clockwise seen from above (board +y
+                                           # toward that heading; 0: north)
+    [pads]       NAME = [n, e]             # another pad of the config ([[landing.pads]]), placed
+                                           # north/east of the chosen one (which is at the origin)
     [camera]     fps, latency_ms, exposure_ms, processing_ms, supersample, mount_yaw_deg,
                  brightness, brightness_jitter, noise_sigma, blur_sigma_px, gradient,
                  occlusion, occlusion_is_shadow,
@@ -31,6 +35,9 @@ Layout (every table and key is optional except ``config``; units are in the key 
                  land_speed_high_m_s, land_alt_low_m, rangefinder,
                  ahrs_tilt_sigma_deg = 0.3, ahrs_yaw_sigma_deg = 1.0  # the AHRS's attitude error
     [link]       transport = "udp" | "pty", delay_ms = 2.0
+    [gimbal]     lag_s = 0.05, bias_deg = [0.3, -0.2], noise_deg = 0.1  # a gimbal holds the camera
+                 # level (the config's [camera.mount] stabilised = true must say so)
+                 report = false  # true: it sends GIMBAL_DEVICE_ATTITUDE_STATUS at every frame
 
 The frames: north/east/down around the pad's starting point on the ground.
 """
@@ -47,7 +54,7 @@ from landing_target.config import load_config
 from landing_target.config.model import Config, MountConfig
 from landing_target.config.reader import Table
 from landing_target.errors import ConfigError
-from landing_target.sim.camera_sim import CameraSimParams
+from landing_target.sim.camera_sim import CameraSimParams, GimbalParams
 from landing_target.sim.precland import Mission, PrecLandParams
 from landing_target.sim.vehicle import WindParams
 from landing_target.synth.effects import EffectsError, effects_from_table
@@ -94,6 +101,9 @@ class Scenario:
     ahrs_yaw_sigma_rad: float = math.radians(1.0)
     transport: Literal["udp", "pty"] = "udp"
     link_delay_s: float = 0.002
+    other_pads_ne_m: tuple[tuple[str, tuple[float, float]], ...] = ()
+    pad_yaw_rad: float = 0.0
+    gimbal: GimbalParams | None = None
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -136,7 +146,9 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
 
     pad = root.table("pad")
     pad_vel = pad.floats("velocity_ne_m_s", 2, (0.0, 0.0))
+    pad_yaw = math.radians(pad.float("yaw_deg", 0.0, -180.0, 360.0))
     pad.finish()
+    others = _other_pads(root.table("pads"), config)
 
     effects = None
     if root.has("camera_effects"):
@@ -217,6 +229,22 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
     ahrs_yaw = math.radians(a.float("ahrs_yaw_sigma_deg", 1.0, 0.0, 20.0))
     a.finish()
 
+    gimbal = None
+    if root.has("gimbal"):
+        gt = root.table("gimbal")
+        d = GimbalParams()
+        bias: tuple[float, float] = gt.floats("bias_deg", 2, d.bias_deg)
+        if any(abs(v) > 10.0 for v in bias):
+            raise gt.error("bias_deg", f"{list(bias)} is out of range: each within +-10 deg")
+        gimbal = GimbalParams(gt.float("lag_s", d.lag_s, 0.0, 2.0), bias, gt.float("noise_deg", d.noise_deg, 0.0, 5.0),
+                              gt.bool("report", d.report))  # fmt: skip
+        gt.finish()
+    if (gimbal is not None) != config.camera.mount.stabilised:
+        raise root.error(
+            "gimbal",
+            "a [gimbal] table needs a config with [camera.mount] stabilised = true, and such a config a [gimbal] table"
+            f" ({config.file.name} has stabilised = {str(config.camera.mount.stabilised).lower()})",
+        )
     ln = root.table("link")
     transport = ln.str("transport", "udp", choices=("udp", "pty"))
     delay = ln.float("delay_ms", 2.0, 0.0, 500.0) / 1000.0
@@ -243,4 +271,23 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         ahrs_yaw_sigma_rad=ahrs_yaw,
         transport=transport,
         link_delay_s=delay,
+        other_pads_ne_m=others,
+        pad_yaw_rad=pad_yaw,
+        gimbal=gimbal,
     )
+
+
+def _other_pads(t: Table, config: Config) -> tuple[tuple[str, tuple[float, float]], ...]:
+    pads = config.pad_set
+    out = []
+    for name in t.keys():  # noqa: SIM118 - Table.keys() lists the unread keys
+        if pads.pad(name) is None:
+            raise t.error(name, f"not a pad of {config.file.name}: expected one of {', '.join(pads.names)}")
+        if name == pads.initial:
+            raise t.error(name, "is the chosen pad ([landing] pad), which lies at the origin")
+        ne: tuple[float, float] = t.floats(name, 2)
+        if any(abs(v) > 100.0 for v in ne):
+            raise t.error(name, f"{list(ne)} is out of range: each within +-100 m")
+        out.append((name, ne))
+    t.finish()
+    return tuple(out)

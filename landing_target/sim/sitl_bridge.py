@@ -45,10 +45,12 @@ import numpy as np
 
 from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
+from landing_target.mavlink.distance_sensor import distance_range_for
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
+from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
 from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
@@ -66,6 +68,7 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_GLOBAL_POSITION_INT = 33
+MSG_RANGEFINDER = 173  # ArduPilot's dialect
 MSG_EXTENDED_SYS_STATE = 245
 MSG_LOCAL_POSITION_NED = 32
 MSG_POSITION_TARGET_LOCAL_NED = 85
@@ -122,6 +125,18 @@ class BridgeResult:
     blank_below_m: float = 0.0
     dropped: dict[str, int] = field(default_factory=dict)
     commands: list[str] = field(default_factory=list)
+    touchdown_yaw_deg: float | None = None  # the simulator's own heading at touchdown
+    landing_start_yaw_deg: float | None = None  # ... and as the landing mode was entered
+    yaw_turns: list[str] = field(default_factory=list)  # [landing] align_yaw: turns asked, acks
+    # [landing] distance_sensor: (sent - true) range along the body's down axis to the pad's plane,
+    # per DISTANCE_SENSOR sent; and the autopilot's own RANGEFINDER reading against the same truth.
+    distance_errors_m: list[tuple[float, float]] = field(default_factory=list)  # (true range, error)
+    autopilot_range_errors_m: list[tuple[float, float]] = field(default_factory=list)
+    pad_yaw_deg: float = 0.0  # the pad's board +y heading (scenario [pad] yaw_deg)
+    # Several pads (scenario [pads]): the touchdown's distance from each other pad placed, and
+    # how many of their markers the pipeline saw and ignored.
+    other_pads_m: dict[str, float] = field(default_factory=dict)
+    other_pad_ids_seen: int = 0
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -158,7 +173,45 @@ class BridgeResult:
             "seed": self.seed,
             "pad_ne_m": list(self.pad_ne_m),
             "blank_below_m": self.blank_below_m,
+            "landing_start_yaw_deg": self.landing_start_yaw_deg,
+            "touchdown_yaw_deg": self.touchdown_yaw_deg,
+            "pad_yaw_deg": self.pad_yaw_deg,
+            # The heading at touchdown against the pad's (its board +y), wrapped to +-180.
+            "touchdown_heading_error_deg": (
+                None if self.touchdown_yaw_deg is None
+                else (self.touchdown_yaw_deg - self.pad_yaw_deg + 180.0) % 360.0 - 180.0
+            ),
+            "yaw_turns": list(self.yaw_turns),
+            "distance_sensor": _range_errors(self.distance_errors_m),
+            "autopilot_rangefinder": _range_errors(self.autopilot_range_errors_m),
+            "other_pads_m": dict(self.other_pads_m),
+            "other_pad_ids_seen": self.other_pad_ids_seen,
         }
+
+
+def _range_errors(pairs: list[tuple[float, float]]) -> dict[str, Any] | None:
+    """Error figures of (true range, error) pairs, overall and by true range band."""
+    if not pairs:
+        return None
+    err = np.abs(np.array([e for _, e in pairs]))
+    rng = np.array([r for r, _ in pairs])
+    out: dict[str, Any] = {"n": len(pairs), "abs_median_m": round(float(np.median(err)), 4),
+                           "abs_p95_m": round(float(np.percentile(err, 95)), 4),
+                           "bias_m": round(float(np.mean([e for _, e in pairs])), 4)}  # fmt: skip
+    bands = {}
+    for lo, hi in ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 1e9)):
+        sel = err[(rng >= lo) & (rng < hi)]
+        if sel.size:
+            bands[f"{lo:g}-{hi:g}" if hi < 1e9 else f">{lo:g}"] = round(float(np.median(sel)), 4)
+    out["abs_median_by_range_m"] = bands
+    return out
+
+
+def _true_range_m(position_ned_m: FloatArray, attitude_rad: FloatArray) -> float:
+    """From the simulator's truth: the range along the body's down axis to the ground plane
+    (the pad lies on it, at the home height)."""
+    roll, pitch = float(attitude_rad[0]), float(attitude_rad[1])
+    return float(-position_ned_m[2]) / (math.cos(roll) * math.cos(pitch))
 
 
 def ne_from_latlon(lat_deg: float, lon_deg: float, home: tuple[float, float, float]) -> FloatArray:
@@ -378,6 +431,9 @@ class SitlBridge:
                 self._hold_est.append((self.now_s(), m.x, m.y))
         elif t == "POSITION_TARGET_LOCAL_NED" and self._holding:
             self._hold_sp.append((self.now_s(), m.x, m.y))
+        elif t == "RANGEFINDER" and self._landing and self._pose_t_ns and m.distance > 0:
+            truth = _true_range_m(self._pos_ned, self._att)
+            self.result.autopilot_range_errors_m.append((truth, float(m.distance) - truth))
         elif t == "EXTENDED_SYS_STATE":
             self._landed_state = m.landed_state
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
@@ -575,13 +631,21 @@ class SitlBridge:
         gcs = mavutil.mavlink_connection(ap.gcs_url, source_system=255, source_component=190)
         if gcs.wait_heartbeat(timeout=60) is None:
             raise SitlStartFault("the SITL sent no HEARTBEAT within 60 s")
+        landing_cfg = self.sc.config.landing
         sender = open_sender(
             self.sc.config.mavlink, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
+            yaw_align=landing_cfg.align if landing_cfg is not None else None,
+            distance_range_m=distance_range_for(self.sc.config),
+            gimbal_mount=self.sc.config.camera.mount if self.sc.config.camera.mount.stabilised else None,
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
         rng = np.random.default_rng(self.seed)
-        camera = CameraSim(self.sc.config, replace(self.sc.camera, latency_s=0.0), rng)
+        camera = CameraSim(
+            self.sc.config, replace(self.sc.camera, latency_s=0.0), rng,
+            scene_board(self.sc.config, self.sc.other_pads_ne_m), pad_yaw_rad=self.sc.pad_yaw_rad,
+            gimbal=self.sc.gimbal,
+        )
         camera.renderer = BoundedRenderer(camera.renderer, rng)  # type: ignore[assignment]
         pipeline = Pipeline(self.sc.config)
         pad = np.array([self.pad_ne[0], self.pad_ne[1], 0.0])
@@ -616,7 +680,12 @@ class SitlBridge:
             self.result.frames_with_target += result.target is not None
             if self._landing:
                 stats.add_frame(h)
+            n_dist = sender.distance_sent
             if sender.submit(result):
+                if sender.distance_sent > n_dist and sender.last_distance is not None:
+                    truth = _true_range_m(state.position_ned_m, state.attitude_rad)
+                    sent_m = sender.last_distance.current_distance_cm / 100.0
+                    self.result.distance_errors_m.append((truth, sent_m - truth))
                 self.result.messages_sent += 1
                 if self._landing:
                     stats.add_sent(self.now_s(), h)
@@ -658,6 +727,11 @@ class SitlBridge:
             if self.hold_s > 0:
                 self._hold(gcs, tick)
             t_land = self.now_s()
+            self.result.landing_start_yaw_deg = math.degrees(float(self._att[2]))
+            if self.sc.config.landing is not None and self.sc.config.landing.distance_sensor:
+                # The autopilot's own rangefinder reading, to hold against the truth (not part of
+                # the confirmed handshakes: an autopilot without a rangefinder sends none).
+                send(MAV_CMD_SET_MESSAGE_INTERVAL, (MSG_RANGEFINDER, 1e6 / 10.0))
             self._landing = True
             last_tick[0] = time.monotonic()
             self._set_mode(ap.landing_mode, f"entering {ap.mode_name(ap.landing_mode)}")
@@ -693,6 +767,13 @@ class SitlBridge:
             r.landed = True
             r.time_to_land_s = self.now_s() - t_land
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
+            r.other_pads_m = {
+                name: round(float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne - np.array(ne))), 4)
+                for name, ne in self.sc.other_pads_ne_m
+            }
+            r.other_pad_ids_seen = pipeline.other_pad_ids_seen
+            r.touchdown_yaw_deg = math.degrees(float(self._att[2]))
+            r.pad_yaw_deg = math.degrees(self.sc.pad_yaw_rad)
             if self._est_ne is not None:
                 r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
             # ArduPilot says "PrecLand: Target Found"; PX4's console "switching to horizontal approach".
@@ -704,6 +785,10 @@ class SitlBridge:
             raise FlightFailed(str(exc)) from exc
         finally:
             self.result.dropped = dict(sender.stats().dropped)
+            if sender.yaw is not None:
+                al = sender.yaw.aligner
+                self.result.yaw_turns = [f"{al.turns_sent} turns, state {al.state} {al.stop_reason}".strip(),
+                                         *sender.yaw.acks]  # fmt: skip
             sender.close()
             gcs.close()
         return self.result
