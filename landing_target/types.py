@@ -70,6 +70,27 @@ class MarkerDetection:
 
 
 @dataclass(frozen=True)
+class LogoDetection:
+    """A pad's logo found in an image: pixels only, no geometry.
+
+    ``corners_px`` is 4x2: the corners of the logo's square (its own top-left, top-right,
+    bottom-right, bottom-left, as a marker's). ``symmetry`` is how many orientations of the
+    logo look alike (2 for an "H"): the corners rolled by ``4 // symmetry`` places fit the image
+    as well, and only the pose step, with markers or the previous pose, can choose.
+    ``score`` in [0, 1] is the agreement of the image with the logo (correlation of the fit).
+    """
+
+    corners_px: FloatArray
+    score: float
+    symmetry: int = 1
+
+    @property
+    def side_px(self) -> float:
+        c = self.corners_px
+        return float(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1).min())
+
+
+@dataclass(frozen=True)
 class StageTimes:
     """Wall time spent in each stage for one frame, nanoseconds (monotonic clock)."""
 
@@ -108,6 +129,9 @@ class BoardPose:
     marker_ids: tuple[int, ...]
     n_points: int
     method: str
+    # The logo alone gave the pose and it looks alike in several orientations: the board's yaw
+    # is one of them (chosen by continuity with the previous pose when there is one).
+    yaw_ambiguous: bool = False
 
     @property
     def rvec(self) -> FloatArray:
@@ -151,6 +175,7 @@ class TargetObservation:
     q_body_board_wxyz: FloatArray
     reproj_rms_px: float
     marker_ids: tuple[int, ...]
+    yaw_ambiguous: bool = False  # see BoardPose.yaw_ambiguous
 
 
 @dataclass(frozen=True)
@@ -173,3 +198,4 @@ class FrameResult:
     rejected_reason: str | None
     times: StageTimes = field(default_factory=StageTimes)
     pose_filter: str = "off"
+    logo: LogoDetection | None = None  # the board's logo, when it has one and it was found

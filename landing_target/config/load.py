@@ -34,6 +34,7 @@ from landing_target.errors import ConfigError
 from landing_target.fileio import MB, read_regular_file
 from landing_target.vision.board import BoardSpec, GridLayout, MarkerSpec, grid_markers, overlapping_pair
 from landing_target.vision.dictionaries import dictionary_size, load_dictionary
+from landing_target.vision.logo import LogoImageError, LogoSpec, logo_overlaps, make_logo
 
 MAX_CONFIG_BYTES = 1 * MB
 
@@ -175,9 +176,11 @@ def _board(t: Table) -> BoardSpec:
 
     has_grid = t.has("grid")
     has_list = t.has("markers")
-    if has_grid == has_list:
-        raise t.error("markers", "give exactly one of [board.grid] or [[board.markers]] entries")
+    logo = _logo(t.table("logo")) if t.has("logo") else None
+    if (has_grid and has_list) or (not has_grid and not has_list and logo is None):
+        raise t.error("markers", "give exactly one of [board.grid] or [[board.markers]] entries (or a [board.logo])")
     grid: GridLayout | None = None
+    markers: tuple[MarkerSpec, ...] = ()
     if has_grid:
         g = t.table("grid")
         grid = GridLayout(
@@ -192,7 +195,7 @@ def _board(t: Table) -> BoardSpec:
         last = grid.first_id + grid.markers_x * grid.markers_y - 1
         if last >= n_ids:
             raise t.error("grid.first_id", f"ids up to {last} needed but the dictionary has only {n_ids}")
-    else:
+    elif has_list:
         entries = []
         seen: set[int] = set()
         for m in t.tables("markers"):
@@ -214,6 +217,10 @@ def _board(t: Table) -> BoardSpec:
         clash = overlapping_pair(markers)
         if clash is not None:
             raise t.error("markers", f"markers {clash[0]} and {clash[1]} overlap")
+    if logo is not None:
+        inside = logo_overlaps(logo, markers)
+        if inside is not None:
+            raise t.error("logo", f"the logo's square overlaps marker {inside}: markers go beside the logo")
     t.finish()
     return BoardSpec(
         dictionary=dict_name if dict_name is not None else str(dict_file),
@@ -221,7 +228,23 @@ def _board(t: Table) -> BoardSpec:
         markers=markers,
         kind="grid" if has_grid else "markers",
         grid=grid,
+        logo=logo,
     )
+
+
+def _logo(t: Table) -> LogoSpec:
+    """``[board.logo]``: a black-on-white PNG whose square is the logo's extent on the pad."""
+    image = t.path("image")
+    size_m = t.float("size_m", min_value=0.0, max_value=100.0, min_exclusive=True)
+    center = _center(t)
+    rotation = t.float("rotation_deg", 0.0, -180.0, 180.0)
+    t.finish()
+    try:
+        return make_logo(image, size_m, center, rotation)
+    except LogoImageError as exc:
+        raise t.error("image", f"{image.name} {exc}") from exc
+    except OSError as exc:
+        raise t.error("image", f"cannot read {image.name}: {exc.strerror}") from exc
 
 
 MAX_BOARD_EXTENT_M = 1000.0

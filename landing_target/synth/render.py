@@ -90,7 +90,8 @@ class BoardRenderer:
             self._markers.append(
                 _MarkerTexture(m.center_m[0] - h, m.center_m[1] + h, m.size_m / n, n, bits, m.corners_board_m())
             )
-        max_cell = max(t.cell_m for t in self._markers)
+        # A logo-only pad gets a white margin of a twentieth of the logo around it.
+        max_cell = max([t.cell_m for t in self._markers] + ([board.logo.size_m / 20.0] if board.logo else []))
         x0, x1, y0, y1 = board.extent_m()
         pad = margin_cells * max_cell
         self.sheet_m = (x0 - pad, x1 + pad, y0 - pad, y1 + pad)
@@ -98,7 +99,7 @@ class BoardRenderer:
         sheet = np.array([[sx0, sy1, 0], [sx1, sy1, 0], [sx1, sy0, 0], [sx0, sy0, 0]], dtype=np.float64)
         # Each quad's outline, densified (under distortion its edges bow outward past the
         # corners): the sheet's first, then each marker's, projected in one call per render.
-        quads = [sheet] + [t.corners for t in self._markers]
+        quads = [sheet] + [t.corners for t in self._markers] + ([board.logo.corners_board_m()] if board.logo else [])
         self._outlines = np.stack(
             [np.concatenate([np.linspace(q[i], q[(i + 1) % 4], 9) for i in range(4)]) for q in quads]
         )
@@ -214,7 +215,9 @@ class BoardRenderer:
             tex = ground + 0.08 * np.sin(7.0 * u) * np.cos(5.0 * v) + 0.05 * np.sin(23.0 * u + 17.0 * v)
             on_sheet = front & (u >= sx0) & (u <= sx1) & (v >= sy0) & (v <= sy1)
             big[r0 - top : r1 - top, c0:c1] = np.where(on_sheet, np.float32(white), tex.astype(np.float32))
-            for m, mb in zip(self._markers, boxes[1:], strict=True):
+            if self.board.logo is not None and boxes[-1] is not None:
+                self._draw_logo(big, hinv, boxes[-1], top, white, black)
+            for m, mb in zip(self._markers, boxes[1 : 1 + len(self._markers)], strict=True):
                 if mb is None:
                     continue
                 q0, q1, p0, p1 = mb
@@ -243,6 +246,26 @@ class BoardRenderer:
             return big
         out = big.reshape(band1 - band0, s, self.camera.width_px, s).mean(axis=(1, 3))
         return np.asarray(out, dtype=np.float32)
+
+    def _draw_logo(
+        self, big: F32, hinv: FloatArray, box: tuple[int, int, int, int], top: int, white: float, black: float
+    ) -> None:
+        """The logo's artwork on the board plane, looked up per sub-pixel ray (nearest artwork
+        pixel: the artwork is kept fine, up to 1024 px, so sub-pixels average it smoothly)."""
+        logo = self.board.logo
+        assert logo is not None
+        q0, q1, p0, p1 = box
+        mu, mv, mfront = self._plane_uv(hinv, q0, q1, p0, p1)
+        lu, lv = logo.board_to_logo_uv(mu, mv)
+        n = logo.artwork.shape[0]
+        col = np.floor(lu * n).astype(np.int32)
+        row = np.floor(lv * n).astype(np.int32)
+        inside = mfront & (col >= 0) & (col < n) & (row >= 0) & (row < n)
+        if not inside.any():
+            return
+        vals = logo.artwork[np.clip(row, 0, n - 1), np.clip(col, 0, n - 1)]
+        patch = big[q0 - top : q1 - top, p0:p1]
+        patch[inside] = np.where(vals[inside] > 127, np.float32(white), np.float32(black))
 
     def render(self, rvec: FloatArray, tvec_m: FloatArray, look: Appearance, rng: np.random.Generator) -> ImageU8:
         return self.shade(self.render_linear(rvec, tvec_m), rvec, tvec_m, look, rng)

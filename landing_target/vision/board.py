@@ -20,6 +20,7 @@ from typing import Literal
 import numpy as np
 
 from landing_target.types import FloatArray
+from landing_target.vision.logo import LogoSpec
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class BoardSpec:
     markers: tuple[MarkerSpec, ...]
     kind: Literal["grid", "markers"]
     grid: GridLayout | None = None
+    logo: LogoSpec | None = None  # [board.logo]: a logo pad has no markers, or markers beside it
 
     # The board never changes, and pose needs these every frame: each is computed once, on
     # first use (cached_property writes the instance's __dict__, which a frozen dataclass allows).
@@ -82,11 +84,13 @@ class BoardSpec:
 
     @cached_property
     def _extent(self) -> tuple[float, float, float, float]:
-        c = np.concatenate([m.corners_board_m() for m in self.markers])
+        c = np.concatenate(
+            [m.corners_board_m() for m in self.markers] + ([self.logo.corners_board_m()] if self.logo else [])
+        )
         return float(c[:, 0].min()), float(c[:, 0].max()), float(c[:, 1].min()), float(c[:, 1].max())
 
     def extent_m(self) -> tuple[float, float, float, float]:
-        """(x_min, x_max, y_min, y_max) of all markers' black squares."""
+        """(x_min, x_max, y_min, y_max) of all markers' black squares and the logo's square."""
         return self._extent
 
 

@@ -116,4 +116,5 @@ def observe(pose: BoardPose, board: BoardSpec, mount: MountConfig) -> TargetObse
         q_body_board_wxyz=q,
         reproj_rms_px=pose.reproj_rms_px,
         marker_ids=pose.marker_ids,
+        yaw_ambiguous=pose.yaw_ambiguous,
     )
