@@ -21,9 +21,10 @@ from landing_target.errors import FrameSizeError
 from landing_target.frame_time import is_gap
 from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
 from landing_target.vision import pose_filter
-from landing_target.vision.detect import Detector, make_detector
+from landing_target.vision.detect import Detector, make_detector, make_logo_detector
 from landing_target.vision.geometry import observe
-from landing_target.vision.pose import PosePrior, estimate_pose
+from landing_target.vision.logo_pose import estimate_pose_with_logo
+from landing_target.vision.pose import PosePrior
 
 
 class Pipeline:
@@ -36,6 +37,8 @@ class Pipeline:
         self._size: tuple[int, int] | None = None
         self._detector_given = detector
         self._detector: Detector | None = detector
+        logo = config.board.logo
+        self._logo_detector = make_logo_detector(logo) if logo is not None else None
         self._prior: PosePrior | None = None
         self._track: pose_filter.FilterState | None = None
         self._filter_params = pose_filter.FilterParams(max_coast_s=max(config.pose.max_prior_age_s, 1e-3))
@@ -72,6 +75,8 @@ class Pipeline:
         self._track = None
         if self._detector is not None:
             self._detector.reset()
+        if self._logo_detector is not None:
+            self._logo_detector.reset()
 
     def _filtered(self, pose: BoardPose, t_ns: int) -> tuple[BoardPose, str]:
         """The pose with its landing point replaced by the filter's, and what the filter did."""
@@ -93,6 +98,8 @@ class Pipeline:
         self._last_t_ns = frame.t_capture_ns
         t0 = time.perf_counter_ns()
         detections = self._detector.detect(frame.image)
+        logos = self._logo_detector.detect(frame.image) if self._logo_detector is not None else ()
+        logo = logos[0] if logos else None
         t1 = time.perf_counter_ns()
         board_ids = self._config.board.ids
         on_board = tuple(d for d in detections if d.marker_id in board_ids)
@@ -101,7 +108,7 @@ class Pipeline:
         prior = self._prior
         if prior is not None and frame.t_capture_ns - prior.t_capture_ns > self._config.pose.max_prior_age_s * 1e9:
             prior = None
-        outcome = estimate_pose(on_board, self._config.board, camera, self._config.pose, prior)
+        outcome = estimate_pose_with_logo(on_board, logo, self._config.board, camera, self._config.pose, prior)
         target = None
         filter_event = "off"
         if outcome.pose is not None:
@@ -119,9 +126,10 @@ class Pipeline:
             foreign_ids=foreign,
             pose=outcome.pose,
             target=target,
-            rejected_reason=outcome.reason if on_board else None,
+            rejected_reason=outcome.reason if on_board or logo is not None else None,
             times=StageTimes(decode_ns=decode_ns, detect_ns=t1 - t0, pose_ns=t2 - t1),
             pose_filter=filter_event,
+            logo=logo,
         )
 
 

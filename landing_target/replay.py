@@ -42,7 +42,9 @@ def result_to_json(result: FrameResult) -> dict[str, Any]:
             target["rvec"] = [_r(v, 8) for v in result.pose.rvec]
             target["method"] = result.pose.method
             target["ambiguity"] = _r(result.pose.ambiguity, 4)
-    return {
+        if t.yaw_ambiguous:
+            target["yaw_ambiguous"] = True  # the logo alone: its alike orientations (docs/logo-pads.md)
+    out: dict[str, Any] = {
         "frame": result.frame_seq,
         "t_s": _r(result.t_capture_ns / 1e9, 6),
         "markers": list(result.board_marker_ids),
@@ -55,6 +57,10 @@ def result_to_json(result: FrameResult) -> dict[str, Any]:
             "pose": _r(result.times.pose_ns / 1e6, 3),
         },
     }
+    if result.logo is not None:  # only boards with a [board.logo] have the key
+        out["logo"] = {"corners_px": [[_r(v, 3) for v in c] for c in result.logo.corners_px],
+                       "score": _r(result.logo.score, 4)}
+    return out
 
 
 def replay(config: Config, source: FrameSource, pipeline: Pipeline | None = None) -> Iterator[FrameResult]:

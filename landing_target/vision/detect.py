@@ -10,8 +10,9 @@ from typing import Protocol
 
 from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
-from landing_target.types import ImageU8, MarkerDetection
+from landing_target.types import ImageU8, LogoDetection, MarkerDetection
 from landing_target.vision.board import BoardSpec
+from landing_target.vision.logo import LogoSpec
 
 
 class Detector(Protocol):
@@ -40,3 +41,22 @@ def make_detector(config: DetectorConfig, board: BoardSpec, camera: CameraModel 
         detector: Detector = NativeDetector(config, board, camera)
         return detector
     raise ValueError(f"unknown detector backend {config.backend!r}")
+
+
+class LogoFinder(Protocol):
+    """Finds a pad's logo in a grayscale image: pixels only (see vision/logo_detect.py)."""
+
+    name: str
+
+    def detect(self, image: ImageU8) -> tuple[LogoDetection, ...]:
+        """Every instance of the logo found, best first."""
+        ...
+
+    def reset(self) -> None: ...
+
+
+def make_logo_detector(logo: LogoSpec) -> LogoFinder:
+    """The logo detector for a board's ``[board.logo]`` (built from its artwork only)."""
+    from landing_target.vision.logo_detect import LogoDetector
+
+    return LogoDetector(logo.artwork, logo.symmetry)

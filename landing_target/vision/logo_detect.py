@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 
 import cv2
 import numpy as np
@@ -40,6 +41,10 @@ _LEVEL_MAX_PX = 72.0
 _THRESH_WINDOW_PX = 41
 _THRESH_C = 8.0
 _MAX_CANDIDATES = 40  # per level, largest first: a bound on the time a cluttered frame costs
+# Loose on purpose: a logo of 20 px, blurred, has lost its corners (Hu distance 0.7 for an "H");
+# the hash and the fit are what reject, these only spare them the obvious non-candidates.
+_MAX_SOLIDITY_DIFF = 0.25
+_MAX_SHAPE_DISTANCE = 1.0
 _ANGLES = np.deg2rad(np.arange(0.0, 360.0, 5.0))
 
 
@@ -106,6 +111,13 @@ class LogoDetector:
         self._hash_pts = np.column_stack([(ii + 0.5) * cell - 0.5, (jj + 0.5) * cell - 0.5])  # x, y
         self._hash_bits = cells[jj, ii] > 0.5  # True = black
         self.last_times_ms: dict[str, float] = {}
+        # Candidates stopped at each check since construction (what rejects false ones, and how early).
+        self.rejected: Counter[str] = Counter()
+
+    def _reject(self, stage: str) -> LogoDetection | None:
+        """Count a candidate stopped at ``stage``; no detection."""
+        self.rejected[stage] += 1
+        return None
 
     def reset(self) -> None:
         """No frame-to-frame state: every frame is searched in full."""
@@ -186,12 +198,12 @@ class LogoDetector:
         mask = np.asarray(labels[y : y + h, x : x + w] == label, dtype=np.uint8)
         contour = _outer_contour(np.pad(mask, 1))
         if contour is None or len(contour) < 8:
-            return None
+            return self._reject("contour")
         # Shape filter: solidity, then a Hu-moment match (scale and rotation invariant).
-        if abs(_solidity(contour) - self._solidity) > 0.2:
-            return None
-        if cv2.matchShapes(contour, self._contour, cv2.CONTOURS_MATCH_I2, 0.0) > 0.5:
-            return None
+        if abs(_solidity(contour) - self._solidity) > _MAX_SOLIDITY_DIFF:
+            return self._reject("solidity")
+        if cv2.matchShapes(contour, self._contour, cv2.CONTOURS_MATCH_I2, 0.0) > _MAX_SHAPE_DISTANCE:
+            return self._reject("shape")
         # Binary hash at the best of the orientations, under a similarity from the centroid and area.
         scale = math.sqrt(area / self._area)
         c = np.asarray(centroid, dtype=np.float64)
@@ -205,7 +217,7 @@ class LogoDetector:
         agree = np.mean((binary[vi, ui] > 0) == self._hash_bits[None, :], axis=1)
         best = int(np.argmax(agree))
         if agree[best] < self.min_hash - 0.1:  # the fit below can still straighten a tilted view
-            return None
+            return self._reject("hash")
         a = float(_ANGLES[best])
         ca, sa = math.cos(a), math.sin(a)
         warp = np.array(
@@ -236,13 +248,13 @@ class LogoDetector:
                 3,
             )
         except cv2.error:
-            return None
+            return self._reject("fit")
         if not math.isfinite(rho) or rho < self.min_correlation:
-            return None
+            return self._reject("correlation")
         hom = np.linalg.inv(shift.astype(np.float64)) @ warp_roi.astype(np.float64)
         # The pad is seen from its printed side: a mirrored fit is not the logo.
         if np.linalg.det(hom[:2, :2]) <= 0:
-            return None
+            return self._reject("mirrored")
         hp = np.column_stack([self._hash_pts, np.ones(len(self._hash_pts))]) @ hom.T
         if np.any(hp[:, 2] <= 0):
             return None
@@ -250,14 +262,14 @@ class LogoDetector:
         hv = np.clip(np.rint(hp[:, 1] / hp[:, 2]).astype(np.int64), 0, hh - 1)
         agreement = float(np.mean((binary[hv, hu] > 0) == self._hash_bits))
         if agreement < self.min_hash:
-            return None
+            return self._reject("hash_fit")
         e = _TPL_PX - 0.5
         sq = np.array([[-0.5, -0.5, 1.0], [e, -0.5, 1.0], [e, e, 1.0], [-0.5, e, 1.0]]) @ hom.T
         if np.any(sq[:, 2] <= 0):
             return None
         corners = sq[:, :2] / sq[:, 2:3]
         f = float(2**level)
-        corners = (corners + 0.5) * f - 0.5  # pyrDown halves about pixel edges
+        corners = corners * f  # pyrDown's pixel i is centred on its input's pixel 2i
         if not np.all(np.isfinite(corners)):
             return None
         return LogoDetection(corners, float(rho), self.symmetry)
