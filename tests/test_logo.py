@@ -343,3 +343,35 @@ def test_no_logo_in_any_real_photo_or_video_frame() -> None:
         cap.release()
     assert frames > 100
     assert time.perf_counter() - t0 < 120
+
+
+# -- tools: printing ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("rot", [0.0, 30.0])
+def test_printed_pad_holds_the_logo_at_true_scale(tmp_path: Path, rot: float) -> None:
+    """`board` prints the logo from its PNG at 1:1 (turned as configured); the logo detector
+    finds it in the printed page with the side and the turn the config gives."""
+    cfg_path = write_config(tmp_path, rot=rot, size=0.3, markers="")
+    out = tmp_path / "pad.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "landing_target", "board", "--config", str(cfg_path), "--out", str(out),
+         "--dpi", "100", "--page", "none"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "logo h_pad.png 300 mm" in proc.stdout
+    page = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    assert page is not None
+    art = draw_h_artwork(512)
+    found = LogoDetector(art, 2).detect(page)
+    assert len(found) == 1
+    side_px = 300.0 / 25.4 * 100
+    c = found[0].corners_px
+    sides = np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)
+    assert sides == pytest.approx(side_px, rel=0.01)
+    # The top edge (top-left -> top-right) turned counter-clockwise seen from above (page y down),
+    # in one of the H's two alike orientations.
+    top = c[1] - c[0]
+    turn = math.atan2(-top[1], top[0])
+    assert min(angle_diff(turn, math.radians(rot) + k * math.pi) for k in (0, 1)) < math.radians(1.0)

@@ -17,6 +17,7 @@ abut exactly; crop marks and board-coordinate ticks in each page's margin line p
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -26,8 +27,10 @@ import numpy.typing as npt
 
 from landing_target.vision.board import BoardSpec, MarkerSpec
 from landing_target.vision.dictionaries import load_dictionary, marker_bits
+from landing_target.vision.logo import LogoSpec
 
 Anchor = Literal["start", "middle", "end"]
+PageMap = Callable[[float, float], tuple[float, float]]  # board frame (m) -> page (mm)
 PAPER_MM: dict[str, tuple[float, float]] = {"a4": (210.0, 297.0), "letter": (215.9, 279.4)}
 PAGE_MARGIN_MM = 12.0  # unprintable border plus room for the alignment marks
 
@@ -134,6 +137,7 @@ class PrintTarget:
     landing_point: bool = True  # mark the board origin as the landing point
     caption: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
+    logo: LogoSpec | None = None  # a logo pad's artwork, printed from its PNG
 
 
 def _inside(small: MarkerSpec, big: MarkerSpec) -> bool:
@@ -169,8 +173,12 @@ def board_target(board: BoardSpec) -> PrintTarget:
     x0, x1, y0, y1 = board.extent_m()
     name = board.dictionary if board.dictionary_file is None else board.dictionary_file.name
     sizes = sorted({round(m.size_m * 1000, 1) for m in board.markers}, reverse=True)
+    logo = board.logo
+    what = f"{len(board.markers)} markers ({', '.join(f'{s:g}' for s in sizes)} mm)" if board.markers else ""
+    if logo is not None:
+        what = f"logo {logo.image_file.name} {logo.size_m * 1000:g} mm" + (f" + {what}" if what else "")
     caption = (
-        f"{name}  {len(board.markers)} markers ({', '.join(f'{s:g}' for s in sizes)} mm)  "
+        f"{name}  {what}  "
         f"{(x1 - x0) * 1000:.0f} x {(y1 - y0) * 1000:.0f} mm  print at 100 % (no fit-to-page)"
     )
     notes = tuple(
@@ -178,7 +186,7 @@ def board_target(board: BoardSpec) -> PrintTarget:
         for m in markers
         if not m.labelled
     )
-    return PrintTarget(tuple(markers), name, (), True, caption, notes)
+    return PrintTarget(tuple(markers), name, (), True, caption, notes, logo)
 
 
 # ------------------------------------------------------------------------------------------
@@ -195,9 +203,13 @@ def _label_size_mm(cell_mm: float) -> float:
 def layout(target: PrintTarget) -> Drawing:
     """Lay a target out on one sheet at 1:1 scale."""
     cells = [m.size_m * 1000 / m.bits.shape[0] for m in target.markers]
-    max_cell = max(cells)
+    max_cell = max(cells, default=5.0)
     xs: list[float] = []
     ys: list[float] = []
+    if target.logo is not None:
+        lc = target.logo.corners_board_m()
+        xs += [float(lc[:, 0].min()), float(lc[:, 0].max())]
+        ys += [float(lc[:, 1].min()), float(lc[:, 1].max())]
     for m in target.markers:
         h = m.size_m / 2
         xs += [m.center_m[0] - h, m.center_m[0] + h]
@@ -220,6 +232,8 @@ def layout(target: PrintTarget) -> Drawing:
     for sq in target.squares_m:
         px0, py0 = page(sq[0], sq[3])
         items.append(Rect(px0, py0, (sq[2] - sq[0]) * 1000, (sq[3] - sq[1]) * 1000, 0.0))
+    if target.logo is not None:
+        items += _logo_items(target.logo, page)
     # Largest first: embedded markers are printed over the marker they sit in.
     for m in sorted(target.markers, key=lambda m: -m.size_m):
         size = m.size_m * 1000
@@ -268,6 +282,9 @@ def layout(target: PrintTarget) -> Drawing:
             abs(m.center_m[0]) <= m.size_m / 2 + 0.006 and abs(m.center_m[1]) <= m.size_m / 2 + 0.006
             for m in target.markers
         ) or any(sq[0] - 0.006 <= 0 <= sq[2] + 0.006 and sq[1] - 0.006 <= 0 <= sq[3] + 0.006 for sq in target.squares_m)
+        if target.logo is not None:  # no cross-hair drawn over the logo's artwork
+            lu, lv = target.logo.board_to_logo_uv(np.array([0.0]), np.array([0.0]))
+            covered = covered or bool(-0.01 <= lu[0] <= 1.01 and -0.01 <= lv[0] <= 1.01)
         if not covered:
             items.append(Circle(ox, oy, 4.0, 0.3))
             items.append(Line(ox - 6, oy, ox + 6, oy, 0.25))
@@ -282,6 +299,44 @@ def layout(target: PrintTarget) -> Drawing:
         items.append(Line(a, b, cc, dd, 0.15, 0.7))
     items += _band(target, width, height)
     return Drawing(width, height, tuple(items), target.caption, (ox, oy), -1.0, tuple(sorted(boxes)))
+
+
+LOGO_PRINT_CELL_MM = 1.0  # a turned logo is printed on a page grid this fine
+
+
+def _logo_items(logo: LogoSpec, page: PageMap) -> list[Item]:
+    """The logo's black as rectangles: row runs of its artwork's own pixels when it is not
+    turned (exact), else of a 1 mm page grid sampled from the artwork (the edges then step by
+    at most half a millimetre)."""
+    art = logo.artwork
+    n = art.shape[0]
+    size_mm = logo.size_m * 1000
+    if logo.rotation_deg == 0.0:
+        x0, y0 = page(logo.center_m[0] - logo.size_m / 2, logo.center_m[1] + logo.size_m / 2)
+        black = art < 128
+        cell_x = cell_y = size_mm / n
+    else:
+        c = logo.corners_board_m()
+        bx0, by1 = float(c[:, 0].min()), float(c[:, 1].max())
+        span_mm = max(float(c[:, 0].max()) - bx0, by1 - float(c[:, 1].min())) * 1000
+        m = int(math.ceil(span_mm / LOGO_PRINT_CELL_MM))
+        centres = (np.arange(m) + 0.5) * LOGO_PRINT_CELL_MM / 1000
+        gx, gy = np.meshgrid(bx0 + centres, by1 - centres)
+        lu, lv = logo.board_to_logo_uv(gx, gy)
+        col, row = np.floor(lu * n).astype(np.int64), np.floor(lv * n).astype(np.int64)
+        inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+        black = inside & (art[np.clip(row, 0, n - 1), np.clip(col, 0, n - 1)] < 128)
+        x0, y0 = page(bx0, by1)
+        cell_x = cell_y = LOGO_PRINT_CELL_MM
+    items: list[Item] = []
+    for r in range(black.shape[0]):
+        row_bits = black[r]
+        if not row_bits.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], row_bits.astype(np.int8), [0]])))
+        for a, b in zip(edges[0::2], edges[1::2], strict=True):
+            items.append(Rect(x0 + a * cell_x, y0 + r * cell_y, (b - a) * cell_x, cell_y, 0.0))
+    return items
 
 
 def _inside_box(small: PrintMarker, big: PrintMarker) -> bool:

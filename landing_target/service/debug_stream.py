@@ -88,7 +88,8 @@ def annotate(
                 (0, 0),
             )
         ):
-            size = max(m.size_m for m in config.board.markers)
+            logo = config.board.logo
+            size = max([m.size_m for m in config.board.markers] + ([logo.size_m / 2] if logo else []))
             cv2.drawFrameAxes(
                 img, cam.camera_matrix, cam.dist_coeffs, result.pose.rvec, result.pose.tvec_m, size, 3
             )

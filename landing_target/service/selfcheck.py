@@ -21,6 +21,7 @@ from landing_target.errors import ConfigError, opencv_reason
 from landing_target.pipeline import Pipeline
 from landing_target.types import Frame
 from landing_target.vision.dictionaries import load_dictionary, marker_bits
+from landing_target.vision.logo import paint_logo
 
 log = logging.getLogger(__name__)
 
@@ -72,10 +73,12 @@ def _test_image(config: Config, width: int, height: int) -> np.ndarray:
     dictionary = load_dictionary(None if board.dictionary_file else board.dictionary, board.dictionary_file)
     n = int(dictionary.markerSize) + 2
     x0, x1, y0, y1 = board.extent_m()
-    pad = max(m.size_m for m in board.markers) / n * 1.5
+    pad = max([m.size_m for m in board.markers] + ([board.logo.size_m / 4] if board.logo else [])) / n * 1.5
     x0, x1, y0, y1 = x0 - pad, x1 + pad, y0 - pad, y1 + pad
     px_per_m = 800.0 / max(x1 - x0, y1 - y0)
     sheet = np.full((round((y1 - y0) * px_per_m), round((x1 - x0) * px_per_m)), 225, np.uint8)
+    if board.logo is not None:
+        paint_logo(sheet, board.logo, px_per_m, x0, y1, 30)
     for m in sorted(board.markers, key=lambda m: -m.size_m):  # embedded markers drawn last
         cells = np.zeros((n, n), np.uint8)
         cells[1:-1, 1:-1] = marker_bits(dictionary, m.marker_id)

@@ -44,7 +44,9 @@ class BoundedRenderer:
         self.full = full
         cam = full.camera
         self._coarse: dict[int, BoardRenderer] = {}
-        self._min_cell_m = min(m.size_m for m in full.board.markers) / 6.0  # 4x4 bits + border
+        logo = full.board.logo
+        # 4x4 bits + border; a logo's finest detail taken as a twentieth of it
+        self._min_cell_m = min([m.size_m / 6.0 for m in full.board.markers] + ([logo.size_m / 20] if logo else []))
         self._f_px = 0.5 * (cam.fx + cam.fy)
         h, w = cam.height_px, cam.width_px
         self._noise = rng.standard_normal((h + _NOISE_MARGIN_PX, w + _NOISE_MARGIN_PX), dtype=np.float32)

@@ -163,3 +163,22 @@ def logo_overlaps(logo: LogoSpec, markers: tuple[MarkerLike, ...]) -> int | None
         if area > 1e-9:
             return m.marker_id
     return None
+
+
+def paint_logo(sheet: ImageU8, logo: LogoSpec, px_per_m: float, x0_m: float, y1_m: float, black: int) -> None:
+    """Paint the logo's black into a flat top-down image of the board whose pixel (col, row)
+    centre is the board point (x0_m + (col + 0.5) / px_per_m, y1_m - (row + 0.5) / px_per_m)."""
+    c = logo.corners_board_m()
+    c0 = max(int(math.floor((float(c[:, 0].min()) - x0_m) * px_per_m)), 0)
+    c1 = min(int(math.ceil((float(c[:, 0].max()) - x0_m) * px_per_m)), sheet.shape[1])
+    r0 = max(int(math.floor((y1_m - float(c[:, 1].max())) * px_per_m)), 0)
+    r1 = min(int(math.ceil((y1_m - float(c[:, 1].min())) * px_per_m)), sheet.shape[0])
+    if c0 >= c1 or r0 >= r1:
+        return
+    gx, gy = np.meshgrid(x0_m + (np.arange(c0, c1) + 0.5) / px_per_m, y1_m - (np.arange(r0, r1) + 0.5) / px_per_m)
+    lu, lv = logo.board_to_logo_uv(gx, gy)
+    n = logo.artwork.shape[0]
+    col, row = np.floor(lu * n).astype(np.int64), np.floor(lv * n).astype(np.int64)
+    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+    dark = inside & (logo.artwork[np.clip(row, 0, n - 1), np.clip(col, 0, n - 1)] < 128)
+    sheet[r0:r1, c0:c1][dark] = black

@@ -128,12 +128,12 @@ class LogoDetector:
         found: list[LogoDetection] = []
         level_img = image
         level = 0
-        n_cand = 0
         while True:
             lo = self.min_side_px if level == 0 else _LEVEL_MIN_PX
-            found.extend(self._search_level(level_img, level, lo, _LEVEL_MAX_PX))
-            n_cand += 1
-            if min(level_img.shape[:2]) < 2 * _LEVEL_MAX_PX or level >= 6:
+            last = min(level_img.shape[:2]) < 2 * _LEVEL_MAX_PX or level >= 6
+            # The coarsest level takes every larger logo too (one filling the view).
+            found.extend(self._search_level(level_img, level, lo, math.inf if last else _LEVEL_MAX_PX))
+            if last:
                 break
             level_img = np.asarray(cv2.pyrDown(level_img), dtype=np.uint8)
             level += 1
