@@ -159,9 +159,11 @@ def test_bad_logo_inputs_are_one_clear_line(tmp_path: Path) -> None:
     assert "board.logo.size_m" in _bad(tmp_path, size="'big'")
     assert "board.logo.rotation_deg" in _bad(tmp_path, rot=270.0)
     assert "board.logo.center_m" in _bad(tmp_path, center=(5000.0, 0.0))
-    # A marker on the logo's square: the detector matches the whole square.
-    text = _bad(tmp_path, markers="\n[[board.markers]]\nid = 0\ncenter_m = [0.3, 0.3]\nsize_m = 0.2\n")
-    assert "board.logo" in text and "marker 0" in text
+    # A marker partly on the logo's square, or markers taking too much of it.
+    text = _bad(tmp_path, markers="\n[[board.markers]]\nid = 0\ncenter_m = [0.45, 0.0]\nsize_m = 0.2\n")
+    assert "board.logo" in text and "marker 0" in text and "partly" in text
+    text = _bad(tmp_path, markers="\n[[board.markers]]\nid = 0\ncenter_m = [0.0, 0.0]\nsize_m = 0.4\n")
+    assert "board.logo" in text and "at most 20%" in text
 
 
 def test_unknown_logo_key_is_refused(tmp_path: Path) -> None:
@@ -375,3 +377,27 @@ def test_printed_pad_holds_the_logo_at_true_scale(tmp_path: Path, rot: float) ->
     top = c[1] - c[0]
     turn = math.atan2(-top[1], top[0])
     assert min(angle_diff(turn, math.radians(rot) + k * math.pi) for k in (0, 1)) < math.radians(1.0)
+
+
+def test_marker_inside_the_logo_gets_a_quiet_zone_and_both_are_used(tmp_path: Path) -> None:
+    """A small marker at the centre of the H (for the last metres): the artwork is cleared white
+    around it (rendered, printed and matched alike); the logo is still found from afar and the
+    pose near the ground uses both."""
+    inside = "\n[[board.markers]]\nid = 7\ncenter_m = [0.0, 0.0]\nsize_m = 0.08\n"
+    cfg = load_config(write_config(tmp_path, markers=inside + CORNER_MARKERS))
+    logo = cfg.board.logo
+    assert logo is not None
+    n = logo.artwork.shape[0]
+    assert logo.artwork[n // 2, n // 2] == 255  # the H's crossbar cleared at the marker
+    assert draw_h_artwork(n)[n // 2, n // 2] == 0
+    assert logo.symmetry == 2  # a centred marker keeps the H's symmetry
+    far = look_down(35.0, (1.0, 0.5), 0.3, 0.05)
+    near = look_down(3.0, (0.05, 0.05), 1.1, 0.05)
+    res_far, res_near = _pipeline_run(cfg, [far, near], seed=9)
+    assert res_far.logo is not None and res_far.pose is not None
+    assert 7 in res_near.board_marker_ids and res_near.logo is not None
+    # Close up the logo's corners (fitted on a coarse pyramid level) are looser than the markers':
+    # whether they join or the re-weighted fit leaves them out, the markers carry the pose.
+    assert res_near.pose is not None and res_near.pose.method.startswith("sqpnp+irls")
+    assert not res_near.pose.yaw_ambiguous
+    assert float(np.linalg.norm(res_near.pose.tvec_m - near[1])) < 0.01

@@ -34,7 +34,7 @@ from landing_target.errors import ConfigError
 from landing_target.fileio import MB, read_regular_file
 from landing_target.vision.board import BoardSpec, GridLayout, MarkerSpec, grid_markers, overlapping_pair
 from landing_target.vision.dictionaries import dictionary_size, load_dictionary
-from landing_target.vision.logo import LogoImageError, LogoSpec, logo_overlaps, make_logo
+from landing_target.vision.logo import LogoImageError, LogoSpec, make_logo, place_markers
 
 MAX_CONFIG_BYTES = 1 * MB
 
@@ -218,9 +218,10 @@ def _board(t: Table) -> BoardSpec:
         if clash is not None:
             raise t.error("markers", f"markers {clash[0]} and {clash[1]} overlap")
     if logo is not None:
-        inside = logo_overlaps(logo, markers)
-        if inside is not None:
-            raise t.error("logo", f"the logo's square overlaps marker {inside}: markers go beside the logo")
+        try:
+            logo = place_markers(logo, markers)
+        except ValueError as exc:
+            raise t.error("logo", str(exc)) from exc
     t.finish()
     return BoardSpec(
         dictionary=dict_name if dict_name is not None else str(dict_file),

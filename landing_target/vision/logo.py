@@ -16,7 +16,7 @@ apart; the pose step says so (see :mod:`landing_target.vision.logo_pose`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -150,19 +150,52 @@ def draw_h_artwork(side_px: int = 512) -> ImageU8:
     return img
 
 
-def logo_overlaps(logo: LogoSpec, markers: tuple[MarkerLike, ...]) -> int | None:
-    """The id of the first marker whose square (with a quiet zone of a tenth of its side)
-    overlaps the logo's square, or None. The detector matches the logo's whole square, so
-    markers go beside it, not inside it."""
+QUIET_ZONE = 0.2  # white around a marker printed on the logo, as a fraction of its side (each way)
+MAX_INSIDE_FRACTION = 0.2  # of the logo's square that markers printed on it may take
+
+
+def _quad(m: MarkerLike, grow: float) -> FloatArray:
+    h = m.size_m * (0.5 + grow)
+    cx, cy = m.center_m
+    return np.array([[cx - h, cy + h], [cx + h, cy + h], [cx + h, cy - h], [cx - h, cy - h]], dtype=np.float32)
+
+
+def place_markers(logo: LogoSpec, markers: tuple[MarkerLike, ...]) -> LogoSpec:
+    """The logo with a white quiet zone cleared in its artwork for each marker printed on it.
+
+    A marker either lies wholly off the logo's square or, with its quiet zone, wholly on it (a
+    centre marker inside an "H", say): then the artwork is white there, in what is rendered,
+    printed and matched alike, so the detector's template is the pad as printed. Markers on the
+    logo may take at most a fifth of its square. Raises ValueError (one line) otherwise.
+    """
     sq = logo.corners_board_m()[:, :2].astype(np.float32)
+    inside = []
     for m in markers:
-        h = m.size_m * 0.6
-        cx, cy = m.center_m
-        quad = np.array([[cx - h, cy + h], [cx + h, cy + h], [cx + h, cy - h], [cx - h, cy - h]], dtype=np.float32)
-        area, _ = cv2.intersectConvexConvex(sq, quad)
-        if area > 1e-9:
-            return m.marker_id
-    return None
+        zone = _quad(m, QUIET_ZONE)
+        area, _ = cv2.intersectConvexConvex(sq, zone)
+        if area <= 1e-12:
+            continue
+        if area < float(cv2.contourArea(zone)) * (1 - 1e-6):
+            raise ValueError(
+                f"marker {m.marker_id} (with its quiet zone of {QUIET_ZONE:g} of its side) lies partly on the "
+                "logo's square: put it wholly beside the logo or wholly on it"
+            )
+        inside.append(m)
+    if not inside:
+        return logo
+    taken = sum((m.size_m * (1 + 2 * QUIET_ZONE)) ** 2 for m in inside)
+    if taken > MAX_INSIDE_FRACTION * logo.size_m**2:
+        raise ValueError(
+            f"markers on the logo take {taken / logo.size_m**2:.0%} of its square: at most "
+            f"{MAX_INSIDE_FRACTION:.0%}, or the logo is no longer the logo the detector looks for"
+        )
+    art = logo.artwork.copy()
+    n = art.shape[0]
+    for m in inside:
+        zone = _quad(m, QUIET_ZONE).astype(np.float64)
+        u, v = logo.board_to_logo_uv(zone[:, 0], zone[:, 1])
+        cv2.fillConvexPoly(art, np.round(np.column_stack([u, v]) * n - 0.5).astype(np.int32), 255)
+    return replace(logo, artwork=art, symmetry=artwork_symmetry(art))
 
 
 def paint_logo(sheet: ImageU8, logo: LogoSpec, px_per_m: float, x0_m: float, y1_m: float, black: int) -> None:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -48,21 +49,50 @@ _MAX_SHAPE_DISTANCE = 1.0
 _ANGLES = np.deg2rad(np.arange(0.0, 360.0, 5.0))
 
 
-def _main_part(binary: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.uint8], FloatArray, float]:
-    """Mask of the largest black part of the artwork, its centroid (x, y) and its area."""
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(binary.astype(np.uint8), connectivity=8)
-    if n < 2:
-        raise ValueError("the artwork has no black part")
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    mask = np.asarray(labels == k, dtype=np.uint8)
-    return mask, np.asarray(cents[k], dtype=np.float64), float(stats[k, cv2.CC_STAT_AREA])
-
-
 def _outer_contour(mask: npt.NDArray[np.uint8]) -> npt.NDArray[np.int32] | None:
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
     return np.asarray(max(contours, key=cv2.contourArea), dtype=np.int32)
+
+
+@dataclass(frozen=True)
+class _Part:
+    """A black part of the artwork a candidate component is compared with: its outline (256 px
+    artwork), solidity, centroid and area (fit-template pixels) and fraction of the square."""
+
+    contour: npt.NDArray[np.int32]
+    solidity: float
+    cent: FloatArray
+    area: float
+    fraction: float
+
+
+def _parts(big: npt.NDArray[np.bool_]) -> list[_Part]:
+    """The artwork's large black parts (at least a quarter of the largest), and the same after a
+    closing of an eighth of the square: far away, blur joins parts a narrow white gap separates
+    (a marker's quiet zone across an "H"), and the image then shows one part."""
+    out: list[_Part] = []
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (33, 33))
+    closed = cv2.morphologyEx(big.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+    f = _TPL_PX / 256.0
+    for layer in (big, closed):
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(layer.astype(np.uint8), connectivity=8)
+        if n < 2:
+            continue
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        for k in np.flatnonzero(areas >= 0.25 * areas.max())[:4] + 1:
+            area = float(stats[k, cv2.CC_STAT_AREA])
+            if any(abs(p.area - area * f * f) < 1e-6 * area for p in out):
+                continue
+            contour = _outer_contour(np.asarray(labels == k, dtype=np.uint8))
+            if contour is None:
+                continue
+            cent = (np.asarray(cents[k], dtype=np.float64) + 0.5) * f - 0.5
+            out.append(_Part(contour, _solidity(contour), cent, area * f * f, area / (256.0 * 256.0)))
+    if not out:
+        raise ValueError("the artwork has no black part")
+    return out
 
 
 def _solidity(contour: npt.NDArray[np.int32]) -> float:
@@ -91,17 +121,8 @@ class LogoDetector:
         self.min_hash = min_hash
         self.min_correlation = min_correlation
         big = cv2.resize(artwork, (256, 256), interpolation=cv2.INTER_AREA) < 128
-        mask, cent, area = _main_part(big)
-        contour = _outer_contour(mask)
-        assert contour is not None
-        self._contour = contour
-        self._solidity = _solidity(contour)
-        # Main part's centroid and area in fit-template pixels (the square is _TPL_PX wide).
-        f = _TPL_PX / 256.0
-        self._cent = (cent + 0.5) * f - 0.5
-        self._area = area * f * f
+        self._parts = _parts(big)
         self._black_fraction = float(np.mean(big))
-        self._main_fraction = area / (256.0 * 256.0)
         tpl = cv2.resize(artwork, (_TPL_PX, _TPL_PX), interpolation=cv2.INTER_AREA).astype(np.float32)
         self._tpl = np.asarray(tpl, dtype=np.float32)
         cells = cv2.resize((big * 1.0).astype(np.float32), (_HASH_CELLS,) * 2, interpolation=cv2.INTER_AREA)
@@ -166,11 +187,13 @@ class LogoDetector:
             return []
         st = stats[1:]
         area = st[:, cv2.CC_STAT_AREA].astype(np.float64)
-        # The side of the logo's square that a part of this area implies.
-        side = np.sqrt(area / self._main_fraction)
         bw, bh = st[:, cv2.CC_STAT_WIDTH], st[:, cv2.CC_STAT_HEIGHT]
         extent = np.maximum(bw, bh).astype(np.float64)
-        ok = (side >= lo_px) & (side < hi_px) & (extent <= 1.5 * side) & (extent >= 0.25 * side)
+        ok = np.zeros(len(st), dtype=bool)
+        for part in self._parts:
+            # The side of the logo's square that a component of this area implies, were it this part.
+            side = np.sqrt(area / part.fraction)
+            ok |= (side >= lo_px) & (side < hi_px) & (extent <= 1.5 * side) & (extent >= 0.25 * side)
         # Away from the image's edge: a logo cut by it cannot be fitted.
         x, y = st[:, cv2.CC_STAT_LEFT], st[:, cv2.CC_STAT_TOP]
         ok &= (x > 1) & (y > 1) & (x + bw < img.shape[1] - 1) & (y + bh < img.shape[0] - 1)
@@ -178,9 +201,11 @@ class LogoDetector:
         idx = idx[np.argsort(-area[idx])][:_MAX_CANDIDATES]
         out = []
         for i in idx:
-            det = self._candidate(img, binary, labels, int(i) + 1, st[i], cents[i + 1], float(area[i]), level)
-            if det is not None:
-                out.append(det)
+            for part in self._parts:
+                det = self._candidate(img, binary, labels, int(i) + 1, st[i], cents[i + 1], float(area[i]), level, part)
+                if det is not None:
+                    out.append(det)
+                    break
         return out
 
     def _candidate(
@@ -193,6 +218,7 @@ class LogoDetector:
         centroid: FloatArray,
         area: float,
         level: int,
+        part: _Part,
     ) -> LogoDetection | None:
         x, y, w, h = (int(v) for v in stat[:4])
         mask = np.asarray(labels[y : y + h, x : x + w] == label, dtype=np.uint8)
@@ -200,14 +226,17 @@ class LogoDetector:
         if contour is None or len(contour) < 8:
             return self._reject("contour")
         # Shape filter: solidity, then a Hu-moment match (scale and rotation invariant).
-        if abs(_solidity(contour) - self._solidity) > _MAX_SOLIDITY_DIFF:
+        side = math.sqrt(area / part.fraction)
+        if side < (self.min_side_px if level == 0 else _LEVEL_MIN_PX) * 0.9:
+            return self._reject("size")
+        if abs(_solidity(contour) - part.solidity) > _MAX_SOLIDITY_DIFF:
             return self._reject("solidity")
-        if cv2.matchShapes(contour, self._contour, cv2.CONTOURS_MATCH_I2, 0.0) > _MAX_SHAPE_DISTANCE:
+        if cv2.matchShapes(contour, part.contour, cv2.CONTOURS_MATCH_I2, 0.0) > _MAX_SHAPE_DISTANCE:
             return self._reject("shape")
         # Binary hash at the best of the orientations, under a similarity from the centroid and area.
-        scale = math.sqrt(area / self._area)
+        scale = math.sqrt(area / part.area)
         c = np.asarray(centroid, dtype=np.float64)
-        p = self._hash_pts - self._cent
+        p = self._hash_pts - part.cent
         cos, sin = np.cos(_ANGLES)[:, None], np.sin(_ANGLES)[:, None]
         u = c[0] + scale * (cos * p[:, 0] - sin * p[:, 1])
         v = c[1] + scale * (sin * p[:, 0] + cos * p[:, 1])
@@ -222,8 +251,8 @@ class LogoDetector:
         ca, sa = math.cos(a), math.sin(a)
         warp = np.array(
             [
-                [scale * ca, -scale * sa, c[0] - scale * (ca * self._cent[0] - sa * self._cent[1])],
-                [scale * sa, scale * ca, c[1] - scale * (sa * self._cent[0] + ca * self._cent[1])],
+                [scale * ca, -scale * sa, c[0] - scale * (ca * part.cent[0] - sa * part.cent[1])],
+                [scale * sa, scale * ca, c[1] - scale * (sa * part.cent[0] + ca * part.cent[1])],
                 [0.0, 0.0, 1.0],
             ],
             dtype=np.float32,
