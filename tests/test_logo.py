@@ -16,12 +16,12 @@ import pytest
 from landing_target.config.load import load_config
 from landing_target.config.model import Config
 from landing_target.errors import ConfigError
+from landing_target.model.logo import artwork_symmetry, draw_h_artwork
 from landing_target.pipeline import Pipeline
 from landing_target.synth.effects import PRESETS
 from landing_target.synth.realcam import EffectsCamera
 from landing_target.synth.render import Appearance, BoardRenderer
 from landing_target.types import Frame
-from landing_target.vision.logo import artwork_symmetry, draw_h_artwork
 from landing_target.vision.logo_detect import LogoDetector
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import DetectorConfig
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
+from landing_target.model.logo import LogoSpec
 from landing_target.types import ImageU8, LogoDetection, MarkerDetection
-from landing_target.vision.board import BoardSpec
-from landing_target.vision.logo import LogoSpec
 
 
 class Detector(Protocol):

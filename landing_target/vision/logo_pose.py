@@ -32,10 +32,10 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from landing_target.camera.model import CameraModel
 from landing_target.config.model import PoseConfig
+from landing_target.model.board import BoardSpec
+from landing_target.model.camera import CameraModel
 from landing_target.types import BoardPose, FloatArray, LogoDetection, MarkerDetection, PoseSolution
-from landing_target.vision.board import BoardSpec
 from landing_target.vision.pose import (
     PoseOutcome,
     PosePrior,

@@ -19,8 +19,8 @@ from typing import Literal
 
 import numpy as np
 
+from landing_target.model.logo import LogoSpec
 from landing_target.types import FloatArray
-from landing_target.vision.logo import LogoSpec
 
 
 @dataclass(frozen=True)
