@@ -6,12 +6,15 @@ with the vehicle's expected offset and tilt, within ``--max-size``. Prints the d
 expected accuracy at a few altitudes (the study's model) next to what rendering measures, and
 writes a config that ``board``, ``replay`` and ``sim`` read as is. ``--descent N`` also renders
 an N-frame descent over the whole range and reports the fraction of frames with a pose.
+``--logo FILE.png`` proposes a logo pad instead: the logo sized for the top of the range and the
+nested markers on it for the rest (:mod:`landing_target.pads.design_logo`).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +61,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--study", type=Path, help="study.json from landing-target study (accuracy model)")
     p.add_argument("--check-frames", type=int, default=3, help="rendered frames per spot altitude (0: none)")
     p.add_argument("--descent", type=int, default=0, help="also render a descent of N frames over the range")
+    p.add_argument("--logo", type=Path, help="a logo PNG (black on white): a logo pad, its markers on the logo")
     p.set_defaults(run=run)
 
 
@@ -85,7 +89,21 @@ def run(args: argparse.Namespace) -> int:
         args.px_per_cell,
         mount=MountConfig(),
     )
-    design = design_pad(spec, camera)
+    logo_design = None
+    if args.logo is not None:
+        from landing_target.model.logo import LogoImageError, load_artwork
+        from landing_target.pads.design_logo import LOGO_MIN_SIDE_PX, design_logo_pad
+
+        try:
+            load_artwork(args.logo)
+        except LogoImageError as exc:
+            raise ConfigError("--logo", "", f"{args.logo} {exc}") from exc
+        except OSError as exc:
+            raise ConfigError("--logo", "", f"cannot read {args.logo}: {exc.strerror}") from exc
+        logo_design = design_logo_pad(spec, camera, args.logo)
+        design = logo_design.markers
+    else:
+        design = design_pad(spec, camera)
     acc_model, prec_model = (
         models_from_study(args.study) if args.study else (DEFAULT_ACCURACY_MODEL, DEFAULT_PRECISION_MODEL)
     )
@@ -98,6 +116,12 @@ def run(args: argparse.Namespace) -> int:
         f"  {spec.dictionary}, {len(design.markers)} markers embedded at the landing point, "
         f"printed {design.sheet_m:.3f} m"
     )
+    if logo_design is not None:
+        print(
+            f"  logo {args.logo.name}: {logo_design.logo_size_m * 1000:7.1f} mm at the landing point, usable in every "
+            f"envelope pose {logo_design.logo_altitude_lo_m:.2f}-{logo_design.logo_altitude_hi_m:.2f} m "
+            f"(>= {LOGO_MIN_SIDE_PX:g} px); the nested markers below are printed on it"
+        )
     for band in design.bands:
         print(
             f"  id {band.marker_id:3d}: {band.size_m * 1000:7.1f} mm, usable in every envelope pose "
@@ -108,7 +132,23 @@ def run(args: argparse.Namespace) -> int:
         f"{100 * design.coverage:.1f}% of sampled poses, worst {100 * design.worst_coverage:.0f}% "
         f"near {design.worst_altitude_m:.2f} m"
     )
-    text = config_toml(design, args.camera, args.out)
+    if logo_design is not None:
+        for m in logo_design.corners:
+            print(
+                f"  id {m.marker_id:3d}: {m.size_m * 1000:7.1f} mm beside the logo at ({m.center_m[0]:.3f}, "
+                f"{m.center_m[1]:.3f}) m"
+            )
+        if logo_design.corners:
+            print(
+                f"  pad {logo_design.sheet_m:.3f} m across; between the markers on the logo and the logo wholly in "
+                f"view, a usable marker in at least {100 * logo_design.corner_coverage:.0f}% of envelope poses"
+            )
+    if logo_design is not None:
+        from landing_target.pads.design_logo import logo_config_toml
+
+        text = logo_config_toml(logo_design, args.camera, args.out)
+    else:
+        text = config_toml(design, args.camera, args.out)
     try:
         args.out.write_text(text, encoding="utf-8")
     except OSError as exc:
@@ -119,11 +159,19 @@ def run(args: argparse.Namespace) -> int:
     print("\n  altitude  marker  side px  expected accuracy  expected precision  rendered: pose  error")
     for i, alt in enumerate(spots):
         mid, side, acc, prec = expected_accuracy(design, camera, alt, acc_model, prec_model)
+        if mid < 0 and logo_design is not None and logo_design.corners:
+            beside = replace(design, markers=logo_design.corners)
+            mid, side, acc, prec = expected_accuracy(beside, camera, alt, acc_model, prec_model)
         rendered = "-"
         if checks:
             c = checks[i]
             err = f"{100 * c.rel_error:.2f}% ({100 * c.rel_error * alt:.1f} cm)" if math.isfinite(c.rel_error) else "-"
             rendered = f"{c.with_pose}/{c.frames}  {err}"
+        if mid < 0 and logo_design is not None:
+            # The study's model is for markers; the logo's own error is what rendering measures.
+            side = camera.fx * logo_design.logo_size_m / alt
+            print(f"  {alt:7.2f} m    logo  {side:7.0f}  {'-':>19}  {'-':>18}  {rendered}")
+            continue
         print(
             f"  {alt:7.2f} m  {mid:6d}  {side:7.0f}  {100 * acc:8.2f}% ({100 * acc * alt:5.1f} cm)  "
             f"{100 * prec:8.3f}% ({100 * prec * alt:5.2f} cm)  {rendered}"

@@ -152,6 +152,7 @@ def draw_h_artwork(side_px: int = 512) -> ImageU8:
 
 QUIET_ZONE = 0.2  # white around a marker printed on the logo, as a fraction of its side (each way)
 MAX_INSIDE_FRACTION = 0.2  # of the logo's square that markers printed on it may take
+MAX_BLACK_CLEARED = 0.1  # of the logo's black that their quiet zones may clear
 
 
 def _quad(m: MarkerLike, grow: float) -> FloatArray:
@@ -195,6 +196,12 @@ def place_markers(logo: LogoSpec, markers: tuple[MarkerLike, ...]) -> LogoSpec:
         zone = _quad(m, QUIET_ZONE).astype(np.float64)
         u, v = logo.board_to_logo_uv(zone[:, 0], zone[:, 1])
         cv2.fillConvexPoly(art, np.round(np.column_stack([u, v]) * n - 0.5).astype(np.int32), 255)
+    lost = 1.0 - float(np.count_nonzero(art < 128)) / max(float(np.count_nonzero(logo.artwork < 128)), 1.0)
+    if lost > MAX_BLACK_CLEARED:
+        raise ValueError(
+            f"the quiet zones of the markers on the logo clear {lost:.0%} of its black: at most "
+            f"{MAX_BLACK_CLEARED:.0%}, or the logo is no longer the shape the detector looks for"
+        )
     return replace(logo, artwork=art, symmetry=artwork_symmetry(art))
 
 

@@ -180,7 +180,7 @@ def usable_fraction(
     return float(ok.mean())
 
 
-def _band(spec: DesignSpec, camera: CameraModel, m: MarkerSpec, min_px: float) -> tuple[float, float]:
+def usable_band(spec: DesignSpec, camera: CameraModel, m: MarkerSpec, min_px: float) -> tuple[float, float]:
     """Altitudes over which one marker is usable in every envelope pose (bisection)."""
 
     def all_inside(a: float) -> bool:
@@ -217,7 +217,7 @@ def design_pad(spec: DesignSpec, camera: CameraModel) -> PadDesign:
     leaf = next(i for i in range(dictionary_size(dictionary)) if i not in chain)
     # The top marker: the smallest that keeps min_px at the top of the range.
     unit = MarkerSpec(0, (0.0, 0.0), 1.0)
-    _, unit_hi = _band(spec, camera, unit, min_px)
+    _, unit_hi = usable_band(spec, camera, unit, min_px)
     if unit_hi <= 0:
         raise DesignError("no marker size is usable in this envelope (the offset and tilt leave no view)")
     # Altitude limits scale with the marker's size (same envelope shape at every altitude up to
@@ -230,7 +230,7 @@ def design_pad(spec: DesignSpec, camera: CameraModel) -> PadDesign:
         if n_levels - 1 > len(chain):
             break
         markers = tuple(MarkerSpec(i, (0.0, 0.0), s) for i, s in zip(ids, sizes, strict=True))
-        bands = tuple(Band(m.marker_id, m.size_m, *_band(spec, camera, m, min_px)) for m in markers)
+        bands = tuple(Band(m.marker_id, m.size_m, *usable_band(spec, camera, m, min_px)) for m in markers)
         lowest = min(b.altitude_lo_m for b in bands)
         if lowest > spec.altitude_min_m:
             failures.append(f"{n_levels} markers reach down to {lowest:.2f} m only")

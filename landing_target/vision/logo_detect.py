@@ -69,26 +69,28 @@ class _Part:
 
 
 def _parts(big: npt.NDArray[np.bool_]) -> list[_Part]:
-    """The artwork's large black parts (at least a quarter of the largest), and the same after a
-    closing of an eighth of the square: far away, blur joins parts a narrow white gap separates
-    (a marker's quiet zone across an "H"), and the image then shows one part."""
+    """The artwork's large black parts (at least a quarter of the largest), and the same after
+    closings of an eighth and a fifth of the square: far away, blur joins parts a narrow white gap
+    separates (a marker's quiet zone across an "H"), and the image then shows one part."""
     out: list[_Part] = []
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (33, 33))
-    closed = cv2.morphologyEx(big.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+    layers = [big] + [
+        cv2.morphologyEx(big.astype(np.uint8), cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))) > 0
+        for k in (33, 51)
+    ]
     f = _TPL_PX / 256.0
-    for layer in (big, closed):
+    for layer in layers:
         n, labels, stats, cents = cv2.connectedComponentsWithStats(layer.astype(np.uint8), connectivity=8)
         if n < 2:
             continue
         areas = stats[1:, cv2.CC_STAT_AREA]
         for k in np.flatnonzero(areas >= 0.25 * areas.max())[:4] + 1:
             area = float(stats[k, cv2.CC_STAT_AREA])
-            if any(abs(p.area - area * f * f) < 1e-6 * area for p in out):
-                continue
+            cent = (np.asarray(cents[k], dtype=np.float64) + 0.5) * f - 0.5
+            if any(abs(p.area - area * f * f) < 1e-6 * area and np.allclose(p.cent, cent) for p in out):
+                continue  # the same part again (a closing that joined nothing)
             contour = _outer_contour(np.asarray(labels == k, dtype=np.uint8))
             if contour is None:
                 continue
-            cent = (np.asarray(cents[k], dtype=np.float64) + 0.5) * f - 0.5
             out.append(_Part(contour, _solidity(contour), cent, area * f * f, area / (256.0 * 256.0)))
     if not out:
         raise ValueError("the artwork has no black part")
