@@ -13,7 +13,8 @@ false logo detections on the real corpus and on rendered scenes without the logo
    (within 1 s), and the median/95th percentile landing-point error by height band.
 3. CPU (process time) per frame of the marker detector and of the logo detector, on those frames.
 4. Logo detections (each is false) on every image and every video frame of ../shared/corpus/real
-   and on rendered descents of the nested and grid pads (no logo).
+   and on rendered descents of the nested and grid pads (no logo), plain and through each
+   camera-effects preset, all played as sequences through the daemon's pipeline.
 """
 
 from __future__ import annotations
@@ -35,13 +36,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from landing_target.camera.sources import RecordingSource  # noqa: E402
+from landing_target.camera.sources import FrameSource, ImageFolderSource, RecordingSource, VideoFileSource  # noqa: E402
 from landing_target.config.load import load_config  # noqa: E402
 from landing_target.config.model import Config  # noqa: E402
 from landing_target.pipeline import Pipeline  # noqa: E402
 from landing_target.sim.runner import run_scenario  # noqa: E402
 from landing_target.sim.scenario import load_scenario  # noqa: E402
 from landing_target.synth.descent import DescentSpec, write_descent  # noqa: E402
+from landing_target.synth.effects import PRESETS  # noqa: E402
 from landing_target.vision.detect import make_detector, make_logo_detector  # noqa: E402
 
 SCENARIO = ROOT / "sitl" / "scenarios" / "logo_40m.toml"
@@ -159,40 +161,45 @@ def cpu_figures(config: Config, folder: Path, stride: int) -> dict[str, object]:
     return {"frames": len(t_m), "marker_detector_ms": stats(t_m), "logo_detector_ms": stats(t_l)}
 
 
+def _logo_hits(config: Config, source: FrameSource) -> dict[str, int]:
+    """The frames of ``source`` played in order through the daemon's pipeline (the tracking
+    path included): frames, frames with a logo detection, and poses that used the logo."""
+    pipe = Pipeline(config)
+    n = logos = logo_poses = 0
+    for frame in source:
+        res = pipe.process(frame)
+        n += 1
+        logos += res.logo is not None
+        logo_poses += res.pose is not None and "logo" in res.pose.method
+    return {"frames": n, "logo_detections": logos, "poses_using_logo": logo_poses}
+
+
+def _sum(parts: list[dict[str, int]]) -> dict[str, int]:
+    return {k: sum(p[k] for p in parts) for k in ("frames", "logo_detections", "poses_using_logo")}
+
+
 def false_detections(config: Config, with_corpus: bool, seed: int) -> dict[str, object]:
+    """Logo detections where there is no logo: the real corpus (every photo, in name order, and
+    every frame of every video, as sequences through the pipeline, intrinsics scaled to each
+    frame's size), and rendered descents of the pads without a logo, plain and through each
+    camera-effects preset (issue 13: rolling shutter, exposure, noise, blur, compression)."""
     assert config.board.logo is not None
-    det = make_logo_detector(config.board.logo)
+    cfg = replace(config, camera=replace(config.camera, scale_intrinsics=True))
     out: dict[str, object] = {}
     if with_corpus and (REAL / "images").is_dir():
-        n, hits = 0, 0
-        for p in sorted((REAL / "images").iterdir()):
-            gray = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-            if gray is None:
-                continue
-            hits += len(det.detect(gray))
-            n += 1
-        out["real_images"] = {"images": n, "logo_detections": hits}
-        nf, vhits = 0, 0
-        for v in sorted((REAL / "videos").iterdir()):
-            cap = cv2.VideoCapture(str(v))
-            while True:
-                ok, bgr = cap.read()
-                if not ok:
-                    break
-                vhits += len(det.detect(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)))
-                nf += 1
-            cap.release()
-        out["real_video_frames"] = {"frames": nf, "logo_detections": vhits}
-    n, hits = 0, 0
+        out["real_images"] = _logo_hits(cfg, ImageFolderSource(REAL / "images"))
+        videos = [_logo_hits(cfg, VideoFileSource(v)) for v in sorted((REAL / "videos").iterdir())]
+        out["real_video_frames"] = {"videos": len(videos), **_sum(videos)}
     with tempfile.TemporaryDirectory() as tmp:
-        for name in ("nested_pad.toml", "grid_pad.toml"):
-            cfg = load_config(ROOT / "configs" / name)
-            folder = Path(tmp) / name
-            write_descent(cfg, DescentSpec(frames=60, seed=seed + 11), folder, supersample=1)
-            for frame in RecordingSource(folder):
-                hits += len(det.detect(frame.image))
-                n += 1
-    out["rendered_without_logo"] = {"frames": n, "logo_detections": hits}
+        for look in ("plain", *sorted(PRESETS)):
+            parts = []
+            for name in ("nested_pad.toml", "grid_pad.toml"):
+                pad = load_config(ROOT / "configs" / name)
+                folder = Path(tmp) / f"{look}-{name}"
+                effects = PRESETS.get(look)
+                write_descent(pad, DescentSpec(frames=60, seed=seed + 11, effects=effects), folder, supersample=1)
+                parts.append(_logo_hits(cfg, RecordingSource(folder)))
+            out[f"rendered_without_logo_{look}"] = _sum(parts)
     return out
 
 

@@ -241,6 +241,27 @@ def test_no_logo_in_scenes_without_it() -> None:
     assert n == 8
 
 
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_no_logo_in_scenes_without_it_through_camera_effects(preset: str) -> None:
+    """The same pads through each camera-effects preset (issue 13: rolling shutter, exposure,
+    noise, blur, JPEG/MJPEG): their artefacts make no "H" either."""
+    art = draw_h_artwork(512)
+    det = LogoDetector(art, artwork_symmetry(art))
+    n = 0
+    for name in ("nested_pad.toml", "grid_pad.toml"):
+        cfg = load_config(CONFIGS / name)
+        cam = EffectsCamera(BoardRenderer(cfg.camera.model, cfg.board, supersample=1), PRESETS[preset],
+                            np.random.default_rng(21))
+        rng = np.random.default_rng(22)
+        for i, (h, yaw) in enumerate([(2.0, 0.4), (6.0, -1.2), (15.0, 2.0)]):
+            def pose_at(t: float, h: float = h, yaw: float = yaw, i: int = i) -> tuple[np.ndarray, np.ndarray]:
+                return look_down(h - 0.5 * t, (0.2 * i + 0.8 * t, -0.1 * i), yaw + 0.1 * t, 0.08)
+            frame = cam.capture(pose_at, 0.1 * i, Appearance(), rng)
+            assert det.detect(frame.image) == (), (name, h)
+            n += 1
+    assert n == 6
+
+
 def _pipeline_run(cfg: Config, poses: list[tuple[np.ndarray, np.ndarray]], seed: int) -> list:  # type: ignore[type-arg]
     pipe = Pipeline(cfg)
     r = BoardRenderer(cfg.camera.model, cfg.board, supersample=2)
