@@ -3,6 +3,7 @@ the pose error by range, CPU per frame of the logo detector beside the marker de
 false logo detections on the real corpus and on rendered scenes without the logo.
 
     nice -n 10 .venv/bin/python benchmarks/bench_logo.py [--seed 0] [--closed-loop] [--no-corpus]
+        [--keep DIR | --recording DIR]
 
 1. Flies sitl/scenarios/logo_40m.toml (LAND from 40 m over configs/h_pad.toml: a 1 m "H" and four
    0.25 m markers, 1280x720, camera effects "camera_module_3") in the closed loop with the logo,
@@ -210,13 +211,14 @@ def main() -> int:
     ap.add_argument("--no-corpus", action="store_true", help="skip the real corpus (it takes a minute)")
     ap.add_argument("--cpu-stride", type=int, default=5)
     ap.add_argument("--recording", type=Path, default=None, help="reuse a recording of the scenario")
+    ap.add_argument("--keep", type=Path, default=None, help="record the flight into this folder and keep it")
     args = ap.parse_args()
     sc = load_scenario(SCENARIO)
     with_logo = sc.config
     markers_only = replace(with_logo, board=replace(with_logo.board, logo=None))
     report: dict[str, object] = {"scenario": sc.name, "seed": args.seed}
     with tempfile.TemporaryDirectory() as tmp:
-        folder = args.recording or Path(tmp) / "flight"
+        folder = args.recording or args.keep or Path(tmp) / "flight"
         if args.recording is None:
             res = run_scenario(sc, seed=args.seed, record_dir=folder)
             report["closed_loop_with_logo"] = res.summary()
