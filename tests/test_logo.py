@@ -344,7 +344,7 @@ def test_no_logo_in_any_real_photo_or_video_frame() -> None:
     a stride of a video is the sequence it would see."""
     art = draw_h_artwork(512)
     det = LogoDetector(art, artwork_symmetry(art))
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU, not wall: the machine is shared
     images = sorted(p for p in (REAL / "images").iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
     assert len(images) >= 50
     for p in images:
@@ -365,7 +365,7 @@ def test_no_logo_in_any_real_photo_or_video_frame() -> None:
             k += 1
         cap.release()
     assert frames > 100
-    assert time.perf_counter() - t0 < 120
+    assert time.process_time() - t0 < 120
 
 
 # -- tools: printing ------------------------------------------------------------------------------
