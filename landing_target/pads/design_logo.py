@@ -110,7 +110,7 @@ def design_logo_pad(
         if sheet > spec.max_size_m:
             raise DesignError(
                 f"between {chain_top:.2f} m (the markers on the logo) and {lo:.2f} m (the logo wholly in view) "
-                f"four {side:.2f} m markers beside the logo are needed: {sheet:.2f} m in all, more than "
+                f"four {side:.2f} m markers beside the logo are needed: {sheet:.3f} m in all, more than "
                 f"--max-size {spec.max_size_m:g} m"
             )
         alts = np.geomspace(chain_top * 0.9, need, 12)
