@@ -21,10 +21,11 @@ from landing_target.frame_time import exposure_instant_ns, is_gap
 from landing_target.model.camera import CameraModel
 from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
 from landing_target.vision import pose_filter, pose_rolling
-from landing_target.vision.detect import Detector, make_detector
+from landing_target.vision.detect import Detector, make_detector, make_logo_detector
 from landing_target.vision.geometry import observe
+from landing_target.vision.logo_pose import estimate_pose_with_logo
 from landing_target.vision.pads import PadSelector
-from landing_target.vision.pose import PosePrior, estimate_pose
+from landing_target.vision.pose import PosePrior
 
 
 class Pipeline:
@@ -42,6 +43,8 @@ class Pipeline:
         self._size: tuple[int, int] | None = None
         self._detector_given = detector
         self._detector: Detector | None = detector
+        logo = config.board.logo
+        self._logo_detector = make_logo_detector(logo) if logo is not None else None
         self._prior: PosePrior | None = None
         self._motion: pose_rolling.BoardMotion | None = None  # between the last two poses
         self._track: pose_filter.FilterState | None = None
@@ -83,6 +86,8 @@ class Pipeline:
         self._track = None
         if self._detector is not None:
             self._detector.reset()
+        if self._logo_detector is not None:
+            self._logo_detector.reset()
 
     def _filtered(self, pose: BoardPose, t_ns: int) -> tuple[BoardPose, str]:
         """The pose with its landing point replaced by the filter's, and what the filter did."""
@@ -104,6 +109,8 @@ class Pipeline:
         self._last_t_ns = frame.t_capture_ns
         t0 = time.perf_counter_ns()
         detections = self._detector.detect(frame.image)
+        logos = self._logo_detector.detect(frame.image) if self._logo_detector is not None else ()
+        logo = logos[0] if logos else None
         t1 = time.perf_counter_ns()
         pad = self.pads.current
         if pad.name != self._pad_name:
@@ -125,7 +132,7 @@ class Pipeline:
         if self._config.camera.readout_ms > 0:
             motion = self._motion if prior is not None else None
             rolling = pose_rolling.RollingShutter(frame.height_px, self._config.camera.readout_ms / 1e3, motion)
-        outcome = estimate_pose(on_board, board, camera, self._config.pose, prior, rolling)
+        outcome = estimate_pose_with_logo(on_board, logo, board, camera, self._config.pose, prior, rolling)
         target = None
         filter_event = "off"
         t_exposure_ns = None
@@ -155,12 +162,13 @@ class Pipeline:
             foreign_ids=foreign,
             pose=outcome.pose,
             target=target,
-            rejected_reason=outcome.reason if on_board else None,
+            rejected_reason=outcome.reason if on_board or logo is not None else None,
             times=StageTimes(decode_ns=decode_ns, detect_ns=t1 - t0, pose_ns=t2 - t1),
             pose_filter=filter_event,
             t_exposure_ns=t_exposure_ns,
             pad=pad.name,
             other_pad_ids=other_pads,
+            logo=logo,
         )
 
 

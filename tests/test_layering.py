@@ -32,6 +32,9 @@ MODEL_MAY_IMPORT = frozenset({"model", "types", "errors", "fileio"})
 ALLOWED: dict[tuple[str, str], frozenset[str]] = {
     # The pose step's gates ([pose]); pose.py is being edited on two other branches this round.
     ("vision/pose.py", "landing_target.config.model"): frozenset({"PoseConfig"}),
+    # The logo's pose step (issue 17) passes the same [pose] gates on to pose.py; it goes with
+    # pose.py's exception.
+    ("vision/logo_pose.py", "landing_target.config.model"): frozenset({"PoseConfig"}),
 }
 
 

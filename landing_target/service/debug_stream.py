@@ -107,7 +107,8 @@ def annotate(
         ):
             # The board's axes (x red, y green, z blue), projected here rather than by
             # cv2.drawFrameAxes, which logs a warning whenever an end leaves the frame.
-            size = max(m.size_m for m in config.board.markers)
+            logo = config.board.logo
+            size = max([m.size_m for m in config.board.markers] + ([logo.size_m / 2] if logo else []))
             ends = np.array([[0, 0, 0], [size, 0, 0], [0, size, 0], [0, 0, size]], np.float64)
             proj, _ = cv2.projectPoints(ends, result.pose.rvec, result.pose.tvec_m, cam.camera_matrix, cam.dist_coeffs)
             p = np.clip(np.asarray(proj).reshape(4, 2) * k, -10_000, 10_000).round().astype(int)

@@ -13,7 +13,8 @@ from typing import Protocol
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel
 from landing_target.model.detector import DetectorConfig, NativeSettings, OpenCvSettings
-from landing_target.types import ImageU8, MarkerDetection
+from landing_target.model.logo import LogoSpec
+from landing_target.types import ImageU8, LogoDetection, MarkerDetection
 from landing_target.vision.threads import apply_thread_policy
 
 
@@ -67,3 +68,22 @@ def make_detector(config: DetectorConfig, board: BoardSpec, camera: CameraModel 
         raise ValueError(f"unknown detector backend {config.backend!r}")
     apply_thread_policy(config.threads)
     return backend.build(config, board, camera)
+
+
+class LogoFinder(Protocol):
+    """Finds a pad's logo in a grayscale image: pixels only (see vision/logo_detect.py)."""
+
+    name: str
+
+    def detect(self, image: ImageU8) -> tuple[LogoDetection, ...]:
+        """Every instance of the logo found, best first."""
+        ...
+
+    def reset(self) -> None: ...
+
+
+def make_logo_detector(logo: LogoSpec) -> LogoFinder:
+    """The logo detector for a board's ``[board.logo]`` (built from its artwork only)."""
+    from landing_target.vision.logo_detect import LogoDetector
+
+    return LogoDetector(logo.artwork, logo.symmetry)

@@ -109,6 +109,7 @@ def observe(pose: BoardPose, board: BoardSpec, mount: MountConfig) -> TargetObse
         reproj_rms_px=pose.reproj_rms_px,
         marker_ids=pose.marker_ids,
         frame="level" if mount.stabilised else "body",
+        yaw_ambiguous=pose.yaw_ambiguous,
     )
 
 
