@@ -1,13 +1,16 @@
 """A campaign of real-SITL landings: N flights per autopilot, one table per SITL.
 
     .venv/bin/python benchmarks/bench_sitl_campaign.py [--flights 20] [--ardupilot-sitl PATH]
-        [--px4-sitl PATH] [--seed0 1] [--sitl-blank-below M] [--sitl-hold S] [--json-out FILE]
+        [--px4-sitl PATH] [--seed0 1] [--sitl-blank-below M] [--sitl-hold S] [--sitl-param N=V]
+        [--nice N] [--json-out FILE]
 
 (or LANDING_TARGET_ARDUPILOT_SITL / LANDING_TARGET_PX4_SITL). Each flight is one
 ``landing-target sim --scenario sitl/bridge_nominal.toml --ardupilot-sitl|--px4-sitl PATH --json
 --seed K`` (seeds seed0, seed0+1, ...: each moves the pad up to 0.5 m and seeds the camera),
-run one after another under ``nice`` (the SITL runs in real time: two at once starve each
-other). Per flight: landed, the failure, touchdown error, time to land, pad in view to target
+run one after another at normal priority (the SITL runs in real time: two at once, or one under
+``nice`` beside a loaded machine, starve the pipeline; ``--nice N`` lowers it anyway). The load
+average is recorded before each flight (``load_1min``): the machine is shared.
+Per flight: landed, the failure, touchdown error, time to land, pad in view to target
 found, the height of the last LANDING_TARGET, restarts and their reasons. Totals: landed of N,
 touchdown median / p95 / worst over the landed flights, and the target's pass counts (ArduCopter
 within 3 cm, PX4 within 15 cm). A flight that timed out or failed is never a landing: it counts
@@ -32,21 +35,25 @@ WITHIN_M = {"ardupilot": 0.03, "px4": 0.15}
 ENV = {"ardupilot": "LANDING_TARGET_ARDUPILOT_SITL", "px4": "LANDING_TARGET_PX4_SITL"}
 
 
-def fly(kind: str, binary: str, seed: int, extra: list[str], timeout_s: float) -> dict[str, Any]:
-    cmd = ["nice", "-n", "10", sys.executable, "-m", "landing_target", "sim", "--scenario", str(SCENARIO),
-           f"--{kind}-sitl", binary, "--json", "--seed", str(seed), *extra]  # fmt: skip
+def fly(kind: str, binary: str, seed: int, extra: list[str], timeout_s: float, nice: int = 0) -> dict[str, Any]:
+    cmd = [*(["nice", "-n", str(nice)] if nice else []), sys.executable, "-m", "landing_target", "sim",
+           "--scenario", str(SCENARIO), f"--{kind}-sitl", binary, "--json", "--seed", str(seed), *extra]  # fmt: skip
+    load = os.getloadavg()[0]
     t0 = time.monotonic()
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=ROOT)
     except subprocess.TimeoutExpired:
-        return {"landed": False, "failure": f"the bridge did not end within {timeout_s:.0f} s", "seed": seed}
+        return {"landed": False, "failure": f"the bridge did not end within {timeout_s:.0f} s", "seed": seed,
+                "load_1min": round(load, 2)}
     lines = out.stdout.strip().splitlines()
     try:
         r: dict[str, Any] = json.loads(lines[-1])
     except (IndexError, json.JSONDecodeError):
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
-        return {"landed": False, "failure": f"no JSON line (exit {out.returncode}): {tail}", "seed": seed}
+        return {"landed": False, "failure": f"no JSON line (exit {out.returncode}): {tail}", "seed": seed,
+                "load_1min": round(load, 2)}
     r["exit_code"] = out.returncode
+    r["load_1min"] = round(load, 2)
     r["wall_s"] = time.monotonic() - t0
     if r.get("landed") and out.returncode != 0:
         r["landed"] = False
@@ -70,8 +77,8 @@ def sec(v: Any) -> str:
 def table(kind: str, flights: list[dict[str, Any]]) -> None:
     print(f"\n{kind} SITL: {len(flights)} flights")
     print("| seed | landed | touchdown cm | time to land s | found after in view s | last target m | "
-          "landing frames/s | restarts | failure / restart reasons |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+          "landing frames/s | longest target gap s | load | restarts | failure / restart reasons |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in flights:
         why = r.get("failure") or "; ".join(r.get("sitl_restart_reasons") or []) or ""
         last = r.get("last_target_height_m")
@@ -79,7 +86,8 @@ def table(kind: str, flights: list[dict[str, Any]]) -> None:
             f"| {r.get('seed')} | {'yes' if r.get('landed') else 'NO'} | {cm(r.get('touchdown_error_m'))} | "
             f"{sec(r.get('time_to_land_s'))} | {sec(r.get('target_found_after_in_view_s'))} | "
             f"{f'{last:.2f}' if isinstance(last, float) else '-'} | {sec(r.get('landing_fps'))} | "
-            f"{r.get('sitl_restarts', 0)} | {why[:160]} |"
+            f"{f'{gap:.2f}' if isinstance(gap := r.get('max_target_gap_s'), float) else '-'} | "
+            f"{sec(r.get('load_1min'))} | {r.get('sitl_restarts', 0)} | {why[:160]} |"
         )
     landed = [r for r in flights if r.get("landed")]
     errs = [float(r["touchdown_error_m"]) for r in landed if isinstance(r.get("touchdown_error_m"), float)]
@@ -101,6 +109,13 @@ def table(kind: str, flights: list[dict[str, Any]]) -> None:
             print(f"pad in view to target found: median {statistics.median(found):.2f} s, worst {max(found):.2f} s")
         if lasts:
             print(f"last target's height: median {statistics.median(lasts):.2f} m, worst {max(lasts):.2f} m")
+    loads = [float(r["load_1min"]) for r in flights if isinstance(r.get("load_1min"), float)]
+    fps = [float(r["landing_fps"]) for r in landed if isinstance(r.get("landing_fps"), float)]
+    if loads:
+        print(f"load average (1 min) before each flight: {min(loads):.1f}-{max(loads):.1f}, median "
+              f"{statistics.median(loads):.1f}")  # fmt: skip
+    if fps:
+        print(f"landing frames/s: median {statistics.median(fps):.1f}, lowest {min(fps):.1f}")
     restarts = [why for r in flights for why in (r.get("sitl_restart_reasons") or [])]
     print(f"SITL restarts: {len(restarts)}" + "".join(f"\n  - {w}" for w in restarts))
     gaps = [r for r in landed if r.get("landed_with_target_gap")]
@@ -118,6 +133,8 @@ def main() -> int:
     ap.add_argument("--sitl-hold", type=float, default=0.0)
     ap.add_argument("--timeout", type=float, default=600.0, help="per flight, seconds")
     ap.add_argument("--json-out", type=Path, help="append each flight's JSON line to this file")
+    ap.add_argument("--nice", type=int, default=0, help="run each flight under nice -n N (default: normal priority)")
+    ap.add_argument("--sitl-param", action="append", default=[], metavar="NAME=VALUE", help="passed to every flight")
     args = ap.parse_args()
     if not 1 <= args.flights <= 200:
         ap.error(f"--flights {args.flights}: expected 1 to 200")
@@ -129,10 +146,14 @@ def main() -> int:
         extra += ["--sitl-blank-below", f"{args.sitl_blank_below:g}"]
     if args.sitl_hold:
         extra += ["--sitl-hold", f"{args.sitl_hold:g}"]
+    for item in args.sitl_param:
+        extra += ["--sitl-param", item]
+    if not 0 <= args.nice <= 19:
+        ap.error(f"--nice {args.nice}: expected 0 to 19")
     for kind, binary in sitls:
         flights = []
         for i in range(args.flights):
-            r = fly(kind, binary, args.seed0 + i, extra, args.timeout)
+            r = fly(kind, binary, args.seed0 + i, extra, args.timeout, args.nice)
             r.setdefault("seed", args.seed0 + i)
             flights.append(r)
             print(f"{kind} seed {r['seed']}: {'landed' if r.get('landed') else 'FAILED'} "

@@ -175,12 +175,15 @@ def main() -> int:
             custom, flip_at = STABILIZE, None
         if undo_at is not None and now >= undo_at:
             custom, undo_at, landing = (GUIDED if ardupilot else mode(AUTO, LOITER)), None, False
+        vd = 0.0  # the simulator's own vertical speed (down), as SIM_STATE carries it
         if armed and climbing and not landing:
             height = min(climb_to, height + speed * dt)
+            vd = -speed if height < climb_to else 0.0
             if height >= climb_to:
                 climbing = False
                 custom = custom if ardupilot else mode(AUTO, LOITER)
         if landing:
+            vd = speed if height > 0.0 else 0.0
             height = max(0.0, height - speed * dt)
         if now >= next_hb:
             next_hb = now + 0.2
@@ -189,7 +192,7 @@ def main() -> int:
         lat = int(HOME[0] * 1e7)
         lon = int(HOME[1] * 1e7)
         if ardupilot:
-            link.sim_state_send(1, 0, 0, 0, 0, 0, 0, 0, 0, -9.8, 0, 0, 0, lat, lon, HOME[2] + height, 0, 0, 0, 0, 0,
+            link.sim_state_send(1, 0, 0, 0, 0, 0, 0, 0, 0, -9.8, 0, 0, 0, lat, lon, HOME[2] + height, 0, 0, 0, 0, vd,
                                 lat, lon)  # fmt: skip
             with contextlib.suppress(BlockingIOError):
                 companions.append(servers[1].accept()[0])  # the companion's link: accepted, not read

@@ -129,7 +129,12 @@ def _fly(flag: str, binary: str, *extra: str) -> dict[str, object]:
 def test_ardupilot_sitl_lands_on_the_pad() -> None:
     r = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT])
     assert r["landed"] is True
-    assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.15
+    # Measured from the SITL's own double-precision position (its dataflash log), not the
+    # 1 cm steps of SIM_STATE; the bound for every ArduCopter landing is 3 cm.
+    assert "dataflash" in str(r["truth_source"])
+    assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.03
+    last = r["last_target_height_m"]
+    assert isinstance(last, float) and last <= 1.0
     found = r["target_found_after_in_view_s"]
     assert isinstance(found, float) and found < 1.0
 

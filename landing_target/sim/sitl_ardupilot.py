@@ -39,6 +39,13 @@ def precland_params(lag_s: float) -> dict[str, float]:
         "SERIAL1_BAUD": 921,
         "MAV2_EXTRA1": 0,
         "MAV2_POSITION": 0,
+        # The SITL's gyro drift off: its default adds a bias ramping at 0.05 deg/s per minute
+        # (AP_InertialSensor_SITL::gyro_drift) that the EKF tracks late, so its velocity is
+        # 1.5-2.7 cm/s off while the GPS says 0 (XKF1 against SIM2, on the ground before arming),
+        # and the position controller (PSC_POSXY_P 1/s) holds that much short of the target it
+        # is given: the ~2 cm touchdown residual, measured with the SITL's own truth. A real
+        # gyro's bias does not ramp like that; `--sitl-param SIM_DRIFT_SPEED=0.05` puts it back.
+        "SIM_DRIFT_SPEED": 0,
     }
 
 

@@ -52,6 +52,7 @@ from landing_target.sim.scenario import Scenario
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
 from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
+from landing_target.sim.sitl_truth import DataflashTruth
 from landing_target.sim.vehicle import VehicleState
 from landing_target.types import FloatArray
 
@@ -122,6 +123,11 @@ class BridgeResult:
     blank_below_m: float = 0.0
     dropped: dict[str, int] = field(default_factory=dict)
     commands: list[str] = field(default_factory=list)
+    # ArduCopter: where the camera's and the touchdown's position came from (SIM_STATE moves in
+    # 1 cm steps; the SITL's dataflash log has the exact one, :mod:`.sitl_truth`), and the
+    # stepping error removed at touchdown.
+    truth_source: str = ""
+    truth_correction_ne_m: tuple[float, float] | None = None
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -158,6 +164,8 @@ class BridgeResult:
             "seed": self.seed,
             "pad_ne_m": list(self.pad_ne_m),
             "blank_below_m": self.blank_below_m,
+            "truth_source": self.truth_source,
+            "truth_correction_ne_m": list(self.truth_correction_ne_m) if self.truth_correction_ne_m else None,
         }
 
 
@@ -268,6 +276,7 @@ class SitlBridge:
         )  # fmt: skip
         self._pos_ned = np.zeros(3)
         self._att = np.zeros(3)
+        self._truth: DataflashTruth | None = None
         self._est_ne: FloatArray | None = None
         self._pose_t_ns = 0
         self._landed_state = 0
@@ -290,6 +299,8 @@ class SitlBridge:
     # -- process --------------------------------------------------------------------------------
     def _start(self, work: Path) -> None:
         self._log_path = work / "sitl.log"
+        if self.kind == "ardupilot":
+            self._truth = DataflashTruth(work / "logs")
         log_file = self._log_path.open("wb")
         cmd, env = self.ap.start(self.binary, work, self.home)
         log.info("starting %s in %s", " ".join(cmd), work)
@@ -365,7 +376,12 @@ class SitlBridge:
                 # takes its own SIH_LOC_* origin whatever we ask for).
                 self.home = (lat, lon, alt)
                 self._home_set = True
-            self._pos_ned = np.array([*ne_from_latlon(lat, lon, self.home), -(alt - self.home[2])])
+            stepped = np.array([*ne_from_latlon(lat, lon, self.home), -(alt - self.home[2])])
+            corr = self._truth.correction_ne_m if self._truth is not None else None
+            if t == "SIM_STATE" and corr is not None:
+                # Its position moves in 1 cm steps; the log's SIM2 does not (:mod:`.sitl_truth`).
+                stepped[:2] -= np.array(corr)
+            self._pos_ned = stepped
             self._att = np.array(att)
             self._pose_t_ns = time.monotonic_ns()
         elif t == "GLOBAL_POSITION_INT" and self.kind == "ardupilot":
@@ -399,12 +415,15 @@ class SitlBridge:
                 return
             self._handle(m)
 
-    def _read_console(self) -> None:
+    def _read_console(self, force: bool = False) -> None:
         """Note the SITL's own console lines about the flight (PX4 reports its precland states
-        only there: "Precland: switching to ...", "Lost landing target ..."), a few times a second."""
-        if self._log_path is None or self.now_s() < self._console_next_s:
+        only there: "Precland: switching to ...", "Lost landing target ..."), and read its
+        dataflash truth (ArduCopter), a few times a second."""
+        if self._log_path is None or (self.now_s() < self._console_next_s and not force):
             return
         self._console_next_s = self.now_s() + 0.25
+        if self._truth is not None and self._home_set:
+            self._truth.poll(self.home)
         try:
             with self._log_path.open("rb") as f:
                 f.seek(self._console_pos)
@@ -692,6 +711,19 @@ class SitlBridge:
             r = self.result
             r.landed = True
             r.time_to_land_s = self.now_s() - t_land
+            if self._truth is not None:
+                self._read_console(force=True)
+                r.truth_correction_ne_m = self._truth.correction_ne_m
+                r.truth_source = (
+                    f"SIM_STATE corrected by the SITL's dataflash SIM2 ({self._truth.pairs} pairs read)"
+                    if self._truth.correction_ne_m is not None
+                    else "SIM_STATE (1 cm steps: the SITL's dataflash log was not readable)"
+                )
+                if self._truth.latest_ne_m is not None:
+                    # The SITL's own double-precision position, the newest the log holds.
+                    self._pos_ned[:2] = np.array(self._truth.latest_ne_m)
+            else:
+                r.truth_source = "HIL_STATE_QUATERNION (SIH ground truth, 1e-7 degree steps)"
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
             if self._est_ne is not None:
                 r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
