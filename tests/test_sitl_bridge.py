@@ -103,6 +103,9 @@ def test_sitl_hold_without_a_sitl_or_out_of_range_is_one_line() -> None:
         (["--sitl-hold", "-1", "--px4-sitl", sys.executable], "expected 0 to 600"),
         (["--sitl-param", "PLD_FAPPR_ALT", "--px4-sitl", sys.executable], "expected NAME=VALUE"),
         (["--sitl-blank-below", "30", "--px4-sitl", sys.executable], "expected 0 to 20 metres"),
+        (["--sitl-signing-key", "k", "--px4-sitl", sys.executable], "ArduCopter SITL only"),
+        (["--sitl-signing-key", "/nonexistent/key", "--ardupilot-sitl", sys.executable], "signing key file not found"),
+        (["--sitl-unsigned-targets", "--ardupilot-sitl", sys.executable], "only with --sitl-signing-key"),
     )
     for extra, want in cases:
         out = subprocess.run(
@@ -327,3 +330,24 @@ def test_the_ardupilot_path_sets_guided_again_after_the_rc_switch_and_reads_back
     # and GUIDED was set again after the simulated RC switch took it away.
     assert out.stdout.count("setting GUIDED: MAV_CMD_DO_SET_MODE ACCEPTED") >= 2
     assert "entering LAND: MAV_CMD_DO_SET_MODE ACCEPTED" in out.stdout
+
+
+@pytest.mark.skipif(not os.environ.get(ENV_ARDUPILOT), reason=f"set {ENV_ARDUPILOT} to an ArduCopter SITL binary")
+def test_ardupilot_sitl_with_signing_takes_the_signed_stream_and_ignores_the_unsigned_one(tmp_path: Path) -> None:
+    """Issue 14 on the real SITL: with our key put on it by SETUP_SIGNING, the signed stream finds
+    the target and lands on the pad; the same stream unsigned is dropped (ArduPilot accepts
+    unsigned input only on its channel 0), so no target is ever found and LAND comes down where
+    it started, metres from the pad."""
+    key = tmp_path / "signing.key"
+    key.write_text("9f" * 32 + "\n")
+    key.chmod(0o600)
+    signed = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT], "--sitl-signing-key", str(key))
+    assert signed["landed"] is True and signed["target_found"] is True
+    assert "daemon's stream signed" in str(signed["signing"])
+    assert isinstance(signed["touchdown_error_m"], float) and signed["touchdown_error_m"] < 0.03
+    unsigned = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT], "--sitl-signing-key", str(key),
+                    "--sitl-unsigned-targets")  # fmt: skip
+    assert "NOT signed" in str(unsigned["signing"])
+    assert unsigned["target_found"] is False
+    assert unsigned["landed"] is True  # a plain LAND where it was: the bridge reports it as it is
+    assert isinstance(unsigned["touchdown_error_m"], float) and unsigned["touchdown_error_m"] > 1.0

@@ -44,6 +44,16 @@ def add_parser(subparsers: Any) -> None:
         help="with a SITL: the camera sees nothing below M metres over the pad during the landing (a target "
         "lost near the ground)",
     )  # fmt: skip
+    p.add_argument(
+        "--sitl-signing-key", type=Path, metavar="FILE",
+        help="with --ardupilot-sitl: put this MAVLink 2 signing key (a [mavlink] signing_key_file: 0600, "
+        "yours) on the SITL with SETUP_SIGNING before arming, and sign the daemon's stream with it",
+    )  # fmt: skip
+    p.add_argument(
+        "--sitl-unsigned-targets", action="store_true",
+        help="with --sitl-signing-key: the SITL gets the key but the daemon's stream stays unsigned (the SITL "
+        "should ignore it: no 'PrecLand: Target Found')",
+    )  # fmt: skip
     p.set_defaults(run=run)
 
 
@@ -71,6 +81,7 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
     result = SitlBridge(
         kind, binary, scenario, pad_ne_m=pad, altitude_m=alt, hold_s=args.sitl_hold, seed=args.seed,
         blank_below_m=args.sitl_blank_below, extra_params=_sitl_params(args.sitl_param),
+        signing_key=args.sitl_signing_key, sign_targets=not args.sitl_unsigned_targets,
     ).fly()  # fmt: skip
     s = result.summary()
     err = result.touchdown_error_m
@@ -99,6 +110,8 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
     print(_line("frames/s landing", f"{bands or '-'} (camera {result.camera_fps:g})"))
     if s["target_gaps_over_1s"]:
         print(_line("target gaps", f"{s['target_gaps_over_1s']} over 1 s, longest {s['max_target_gap_s']:.2f} s"))
+    if result.signing is not None:
+        print(_line("signing", result.signing))
     found = s["target_found_after_in_view_s"]
     print(_line("target found", f"{found:.2f} s after the pad came into view" if found is not None else "-"))
     for why in result.sitl_restarts:
@@ -149,7 +162,17 @@ def run(args: argparse.Namespace) -> int:
         _sitl_params(args.sitl_param)  # a bad one is one line before anything starts
         if not 0.0 <= args.sitl_blank_below <= 20.0:
             raise InputError(f"--sitl-blank-below {args.sitl_blank_below:g}: expected 0 to 20 metres")
+        if args.sitl_signing_key is not None:
+            if args.px4_sitl is not None:
+                raise InputError("--sitl-signing-key: ArduCopter SITL only (PX4 v1.16's signing: see the README)")
+            from landing_target.mavlink.signing_key import load_signing_key
+
+            load_signing_key(args.sitl_signing_key)  # a bad key file is one line before anything starts
+        elif args.sitl_unsigned_targets:
+            raise InputError("--sitl-unsigned-targets: only with --sitl-signing-key")
         return _run_sitl(args, scenario)
+    if args.sitl_signing_key is not None or args.sitl_unsigned_targets:
+        raise InputError("--sitl-signing-key / --sitl-unsigned-targets: only with --ardupilot-sitl")
     if args.sitl_param:
         raise InputError("--sitl-param: only with --ardupilot-sitl or --px4-sitl")
     if args.sitl_blank_below:

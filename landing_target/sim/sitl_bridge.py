@@ -127,6 +127,7 @@ class BridgeResult:
     # 1 cm steps; the SITL's dataflash log has the exact one, :mod:`.sitl_truth`), and the
     # stepping error removed at touchdown.
     truth_source: str = ""
+    signing: str | None = None  # None: no signing; else what was set up and whether we signed
     truth_correction_ne_m: tuple[float, float] | None = None
 
     def summary(self) -> dict[str, Any]:
@@ -165,6 +166,8 @@ class BridgeResult:
             "pad_ne_m": list(self.pad_ne_m),
             "blank_below_m": self.blank_below_m,
             "truth_source": self.truth_source,
+            "signing": self.signing,
+            "target_found": any("Target Found" in t or "switching to horizontal approach" in t for _, t in self.status),
             "truth_correction_ne_m": list(self.truth_correction_ne_m) if self.truth_correction_ne_m else None,
         }
 
@@ -249,6 +252,8 @@ class SitlBridge:
         seed: int = 0,
         blank_below_m: float = 0.0,
         extra_params: dict[str, float] | None = None,
+        signing_key: Path | None = None,
+        sign_targets: bool = True,
     ) -> None:
         self.kind = kind
         self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, extra_params)
@@ -260,6 +265,11 @@ class SitlBridge:
         self.timeout_s = timeout_s
         self.seed = seed
         self.blank_below_m = blank_below_m
+        # MAVLink 2 signing (ArduCopter): the key is put on the SITL with SETUP_SIGNING before
+        # arming; the daemon's stream is signed with it unless ``sign_targets`` is False (the check
+        # that the SITL then ignores it).
+        self.signing_key = signing_key
+        self.sign_targets = sign_targets
         self.attempts = 3
         self._reset()
 
@@ -277,6 +287,7 @@ class SitlBridge:
         self._pos_ned = np.zeros(3)
         self._att = np.zeros(3)
         self._truth: DataflashTruth | None = None
+        self._signed_heartbeat_s = -1.0  # when the autopilot's last HEARTBEAT verified with our key
         self._est_ne: FloatArray | None = None
         self._pose_t_ns = 0
         self._landed_state = 0
@@ -399,6 +410,8 @@ class SitlBridge:
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
             self._armed = bool(m.base_mode & 128)
             self._custom_mode = int(m.custom_mode)
+            if m.get_signed():
+                self._signed_heartbeat_s = self.now_s()
         elif t == "COMMAND_ACK" and self._channel is not None:
             self._channel.on_ack(int(m.command), int(m.result))
         elif t == "PARAM_VALUE":
@@ -587,6 +600,29 @@ class SitlBridge:
             if not math.isclose(got, want, rel_tol=1e-4, abs_tol=1e-6):
                 raise FlightFailed(f"parameter {name} is {got:g} on the autopilot; the bridge set {want:g}")
 
+    def _setup_signing(self, gcs: Any, secret: bytes, tick: Callable[[], None]) -> None:
+        """SETUP_SIGNING with our key (ArduPilot takes it only disarmed, answers nothing, and
+        then signs on every link): confirmed by a HEARTBEAT that verifies with the key, sent at
+        most three times, else the flight fails naming it."""
+        from landing_target.mavlink.signing import timestamp_from_unix_ns
+
+        self._phase = "setting up MAVLink 2 signing"
+        for attempt in range(3):
+            t_sent = self.now_s()
+            gcs.mav.setup_signing_send(gcs.target_system, gcs.target_component, list(secret),
+                                       timestamp_from_unix_ns(time.time_ns()))  # fmt: skip
+            while self.now_s() < t_sent + 3.0:
+                self._step(gcs, tick, None)
+                if self._signed_heartbeat_s > t_sent:
+                    self.result.signing = (
+                        f"set up on the SITL (SETUP_SIGNING, send {attempt + 1}); the daemon's stream "
+                        + ("signed" if self.sign_targets else "NOT signed (the check that the SITL ignores it)")
+                    )
+                    log.info("the SITL signs with our key: %s", self.result.signing)
+                    return
+        raise FlightFailed("SETUP_SIGNING sent 3 times: no HEARTBEAT signed with our key came back; "
+                           f"the autopilot's last words: {self.last_words() or '-'}")  # fmt: skip
+
     def _fly(self, mavutil: Any, open_sender: Any) -> BridgeResult:
         ap = self.ap
         if ap.gcs_url.startswith("tcp:"):
@@ -594,8 +630,20 @@ class SitlBridge:
         gcs = mavutil.mavlink_connection(ap.gcs_url, source_system=255, source_component=190)
         if gcs.wait_heartbeat(timeout=60) is None:
             raise SitlStartFault("the SITL sent no HEARTBEAT within 60 s")
+        mav_cfg = self.sc.config.mavlink
+        secret: bytes | None = None
+        if self.signing_key is not None:
+            from landing_target.mavlink.signing_key import load_signing_key
+
+            secret = load_signing_key(self.signing_key).secret
+            # The GCS link verifies what the SITL signs (and accepts it unsigned before that);
+            # ArduPilot takes unsigned input on its channel 0 (this link) whatever the key.
+            gcs.setup_signing(secret, sign_outgoing=False, allow_unsigned_callback=lambda _mav, _msg_id: True)
+            assert self._log_path is not None
+            mav_cfg = replace(mav_cfg, signing_key_file=self.signing_key if self.sign_targets else None,
+                              signing_state_dir=self._log_path.parent)  # fmt: skip
         sender = open_sender(
-            self.sc.config.mavlink, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
+            mav_cfg, url=ap.companion_url, autopilot=self.kind, clock=SystemClock(),
             camera_offset_frd_m=self.sc.config.camera.mount.offset_frd_m,
         )  # fmt: skip
         # The pose arrives as it is; a real camera's latency is the daemon's real processing here.
@@ -651,6 +699,8 @@ class SitlBridge:
             for msg_id, hz in (*ap.truth_messages, (MSG_GLOBAL_POSITION_INT, 20.0), (MSG_EXTENDED_SYS_STATE, 5.0)):
                 self._request_stream(msg_id, hz)
             self._verify_params(gcs, tick)
+            if secret is not None:
+                self._setup_signing(gcs, secret, tick)
             # Arming is refused until the EKF and GPS are ready (15-40 s after boot): asked again
             # every 2 s for 120 s while the answer is a refusal.
             self._phase = "arming"
