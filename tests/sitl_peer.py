@@ -13,7 +13,8 @@ Script keys: ``set_mode`` ("accept", "deny", "ignore", "accept_no_effect", "undo
 the mode falls back to loiter), ``arm_rejections`` (TEMPORARILY_REJECTED answers before
 accepting), ``unknown_params`` (names it does not answer), ``statustext_at_land`` (a text sent
 as the landing starts), ``sensor_loss_starts`` (the first N starts print "No valid data from
-Baro 0" and stop sending truth).
+Baro 0" and stop sending truth), ``signing`` ("take": SETUP_SIGNING makes it sign all it sends;
+"ignore").
 """
 
 from __future__ import annotations
@@ -167,6 +168,13 @@ def main() -> int:
                             if how == "undo":
                                 undo_at = now + 0.3
                     link.command_ack_send(m.command, result)
+                elif t == "SETUP_SIGNING" and script.get("signing", "take") == "take":
+                    # As ArduPilot: from now on every message it sends is signed with that key.
+                    link.signing.secret_key = bytes(m.secret_key)
+                    link.signing.sign_outgoing = True
+                    link.signing.link_id = 0
+                    link.signing.timestamp = int(m.initial_timestamp)
+                    link.signing.allow_unsigned_callback = lambda _mav, _msg_id: True  # channel 0 takes unsigned
                 elif t == "PARAM_REQUEST_READ":
                     name = m.param_id.rstrip("\0") if isinstance(m.param_id, str) else m.param_id.decode()
                     if name in params and name not in unknown:

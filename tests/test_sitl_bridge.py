@@ -332,6 +332,31 @@ def test_the_ardupilot_path_sets_guided_again_after_the_rc_switch_and_reads_back
     assert "entering LAND: MAV_CMD_DO_SET_MODE ACCEPTED" in out.stdout
 
 
+@_needs_netns
+def test_signing_is_set_up_before_arming_and_a_sitl_that_does_not_sign_fails_naming_it(tmp_path: Path) -> None:
+    key = tmp_path / "signing.key"
+    key.write_text("correct horse battery staple\n")
+    key.chmod(0o600)
+    for case, script in (("takes", {}), ("ignores", {"signing": "ignore"})):
+        binary = _peer_binary(tmp_path / case, script)
+        copter = binary.parent / "arducopter"
+        binary.rename(copter)
+        out = subprocess.run(
+            [sys.executable, "-m", "landing_target", "sim", "--scenario", str(ROOT / "sitl/bridge_nominal.toml"),
+             "--ardupilot-sitl", str(copter), "--json", "--sitl-signing-key", str(key)],
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )  # fmt: skip
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        if case == "takes":
+            assert out.returncode == 0 and r["landed"] is True, (out.stdout + out.stderr)[-3000:]
+            assert r["signing"] == "set up on the SITL (SETUP_SIGNING, send 1); the daemon's stream signed"
+        else:
+            assert out.returncode == 1 and r["landed"] is False
+            assert r["failure"].startswith("SETUP_SIGNING sent 3 times: no HEARTBEAT signed with our key came back")
+            assert r["signing"] is None
+        assert "correct horse" not in out.stdout + out.stderr
+
+
 @pytest.mark.skipif(not os.environ.get(ENV_ARDUPILOT), reason=f"set {ENV_ARDUPILOT} to an ArduCopter SITL binary")
 def test_ardupilot_sitl_with_signing_takes_the_signed_stream_and_ignores_the_unsigned_one(tmp_path: Path) -> None:
     """Issue 14 on the real SITL: with our key put on it by SETUP_SIGNING, the signed stream finds
