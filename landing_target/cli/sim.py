@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         if args.sitl_signing_key is not None:
             if args.px4_sitl is not None:
                 raise InputError("--sitl-signing-key: ArduCopter SITL only (PX4 v1.16's signing: see the README)")
-            from landing_target.mavlink.signing_key import load_signing_key
+            from landing_target.config.signing_key import load_signing_key
 
             load_signing_key(args.sitl_signing_key)  # a bad key file is one line before anything starts
         elif args.sitl_unsigned_targets:

@@ -207,7 +207,7 @@ class MavlinkConfig:
       position form (it needs it).
     * ``heartbeat_rate_hz``: our HEARTBEAT rate (1 Hz is what the MAVLink spec asks for).
     * ``state_rate_hz``: the rate asked for LOCAL_POSITION_NED and ATTITUDE_QUATERNION (PX4).
-    * ``signing_key_file``: MAVLink 2 signing (:mod:`landing_target.mavlink.signing_key`): every
+    * ``signing_key_file``: MAVLink 2 signing (:mod:`landing_target.config.signing_key`): every
       message sent is signed with this key, link id ``signing_link_id``. The file is checked at
       load (owner, mode 0600, form) but the key itself is read by the component, never kept here.
     * ``require_signed_incoming``: drop unsigned messages (wrongly signed ones are always

@@ -633,7 +633,7 @@ class SitlBridge:
         mav_cfg = self.sc.config.mavlink
         secret: bytes | None = None
         if self.signing_key is not None:
-            from landing_target.mavlink.signing_key import load_signing_key
+            from landing_target.config.signing_key import load_signing_key
 
             secret = load_signing_key(self.signing_key).secret
             # The GCS link verifies what the SITL signs (and accepts it unsigned before that);
