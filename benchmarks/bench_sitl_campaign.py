@@ -2,14 +2,17 @@
 
     .venv/bin/python benchmarks/bench_sitl_campaign.py [--flights 20] [--ardupilot-sitl PATH]
         [--px4-sitl PATH] [--seed0 1] [--sitl-blank-below M] [--sitl-hold S] [--sitl-param N=V]
-        [--nice N] [--json-out FILE]
+        [--nice N] [--json-out FILE] [--lock FILE]
 
 (or LANDING_TARGET_ARDUPILOT_SITL / LANDING_TARGET_PX4_SITL). Each flight is one
 ``landing-target sim --scenario sitl/bridge_nominal.toml --ardupilot-sitl|--px4-sitl PATH --json
 --seed K`` (seeds seed0, seed0+1, ...: each moves the pad up to 0.5 m and seeds the camera),
 run one after another at normal priority (the SITL runs in real time: two at once, or one under
 ``nice`` beside a loaded machine, starve the pipeline; ``--nice N`` lowers it anyway). The load
-average is recorded before each flight (``load_1min``): the machine is shared.
+average is recorded before each flight (``load_1min``): the machine is shared. ``--lock FILE``
+holds an exclusive ``flock`` on FILE through each flight (one SITL at a time on a machine where
+others fly SITLs too); it is taken per flight, so their flights can come in between, and the
+load and the timeout count from when it is held.
 Per flight: landed, the failure, touchdown error, time to land, pad in view to target
 found, the height of the last LANDING_TARGET, restarts and their reasons. Totals: landed of N,
 touchdown median / p95 / worst over the landed flights, and the target's pass counts (ArduCopter
@@ -20,12 +23,15 @@ against "landed" and has no touchdown figure.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import os
 import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +41,23 @@ WITHIN_M = {"ardupilot": 0.03, "px4": 0.15}
 ENV = {"ardupilot": "LANDING_TARGET_ARDUPILOT_SITL", "px4": "LANDING_TARGET_PX4_SITL"}
 
 
-def fly(kind: str, binary: str, seed: int, extra: list[str], timeout_s: float, nice: int = 0) -> dict[str, Any]:
+@contextlib.contextmanager
+def held(lock: Path | None) -> Iterator[None]:
+    if lock is None:
+        yield
+        return
+    with lock.open("a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)  # released when the file closes
+        yield
+
+
+def fly(kind: str, binary: str, seed: int, extra: list[str], timeout_s: float, nice: int = 0,
+        lock: Path | None = None) -> dict[str, Any]:
+    with held(lock):
+        return _fly(kind, binary, seed, extra, timeout_s, nice)
+
+
+def _fly(kind: str, binary: str, seed: int, extra: list[str], timeout_s: float, nice: int) -> dict[str, Any]:
     cmd = [*(["nice", "-n", str(nice)] if nice else []), sys.executable, "-m", "landing_target", "sim",
            "--scenario", str(SCENARIO), f"--{kind}-sitl", binary, "--json", "--seed", str(seed), *extra]  # fmt: skip
     load = os.getloadavg()[0]
@@ -133,6 +155,7 @@ def main() -> int:
     ap.add_argument("--sitl-hold", type=float, default=0.0)
     ap.add_argument("--timeout", type=float, default=600.0, help="per flight, seconds")
     ap.add_argument("--json-out", type=Path, help="append each flight's JSON line to this file")
+    ap.add_argument("--lock", type=Path, help="hold flock FILE through each flight (e.g. /work/sitl.lock)")
     ap.add_argument("--nice", type=int, default=0, help="run each flight under nice -n N (default: normal priority)")
     ap.add_argument("--sitl-param", action="append", default=[], metavar="NAME=VALUE", help="passed to every flight")
     args = ap.parse_args()
@@ -153,7 +176,7 @@ def main() -> int:
     for kind, binary in sitls:
         flights = []
         for i in range(args.flights):
-            r = fly(kind, binary, args.seed0 + i, extra, args.timeout, args.nice)
+            r = fly(kind, binary, args.seed0 + i, extra, args.timeout, args.nice, args.lock)
             r.setdefault("seed", args.seed0 + i)
             flights.append(r)
             print(f"{kind} seed {r['seed']}: {'landed' if r.get('landed') else 'FAILED'} "
