@@ -13,7 +13,8 @@ Script keys: ``set_mode`` ("accept", "deny", "ignore", "accept_no_effect", "undo
 the mode falls back to loiter), ``arm_rejections`` (TEMPORARILY_REJECTED answers before
 accepting), ``unknown_params`` (names it does not answer), ``statustext_at_land`` (a text sent
 as the landing starts), ``sensor_loss_starts`` (the first N starts print "No valid data from
-Baro 0" and stop sending truth).
+Baro 0" and stop sending truth), ``signing`` ("take": SETUP_SIGNING makes it sign all it sends;
+"ignore").
 """
 
 from __future__ import annotations
@@ -167,6 +168,13 @@ def main() -> int:
                             if how == "undo":
                                 undo_at = now + 0.3
                     link.command_ack_send(m.command, result)
+                elif t == "SETUP_SIGNING" and script.get("signing", "take") == "take":
+                    # As ArduPilot: from now on every message it sends is signed with that key.
+                    link.signing.secret_key = bytes(m.secret_key)
+                    link.signing.sign_outgoing = True
+                    link.signing.link_id = 0
+                    link.signing.timestamp = int(m.initial_timestamp)
+                    link.signing.allow_unsigned_callback = lambda _mav, _msg_id: True  # channel 0 takes unsigned
                 elif t == "PARAM_REQUEST_READ":
                     name = m.param_id.rstrip("\0") if isinstance(m.param_id, str) else m.param_id.decode()
                     if name in params and name not in unknown:
@@ -175,12 +183,15 @@ def main() -> int:
             custom, flip_at = STABILIZE, None
         if undo_at is not None and now >= undo_at:
             custom, undo_at, landing = (GUIDED if ardupilot else mode(AUTO, LOITER)), None, False
+        vd = 0.0  # the simulator's own vertical speed (down), as SIM_STATE carries it
         if armed and climbing and not landing:
             height = min(climb_to, height + speed * dt)
+            vd = -speed if height < climb_to else 0.0
             if height >= climb_to:
                 climbing = False
                 custom = custom if ardupilot else mode(AUTO, LOITER)
         if landing:
+            vd = speed if height > 0.0 else 0.0
             height = max(0.0, height - speed * dt)
         if now >= next_hb:
             next_hb = now + 0.2
@@ -189,7 +200,7 @@ def main() -> int:
         lat = int(HOME[0] * 1e7)
         lon = int(HOME[1] * 1e7)
         if ardupilot:
-            link.sim_state_send(1, 0, 0, 0, 0, 0, 0, 0, 0, -9.8, 0, 0, 0, lat, lon, HOME[2] + height, 0, 0, 0, 0, 0,
+            link.sim_state_send(1, 0, 0, 0, 0, 0, 0, 0, 0, -9.8, 0, 0, 0, lat, lon, HOME[2] + height, 0, 0, 0, 0, vd,
                                 lat, lon)  # fmt: skip
             with contextlib.suppress(BlockingIOError):
                 companions.append(servers[1].accept()[0])  # the companion's link: accepted, not read

@@ -103,6 +103,9 @@ def test_sitl_hold_without_a_sitl_or_out_of_range_is_one_line() -> None:
         (["--sitl-hold", "-1", "--px4-sitl", sys.executable], "expected 0 to 600"),
         (["--sitl-param", "PLD_FAPPR_ALT", "--px4-sitl", sys.executable], "expected NAME=VALUE"),
         (["--sitl-blank-below", "30", "--px4-sitl", sys.executable], "expected 0 to 20 metres"),
+        (["--sitl-signing-key", "k", "--px4-sitl", sys.executable], "ArduCopter SITL only"),
+        (["--sitl-signing-key", "/nonexistent/key", "--ardupilot-sitl", sys.executable], "signing key file not found"),
+        (["--sitl-unsigned-targets", "--ardupilot-sitl", sys.executable], "only with --sitl-signing-key"),
     )
     for extra, want in cases:
         out = subprocess.run(
@@ -129,7 +132,12 @@ def _fly(flag: str, binary: str, *extra: str) -> dict[str, object]:
 def test_ardupilot_sitl_lands_on_the_pad() -> None:
     r = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT])
     assert r["landed"] is True
-    assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.15
+    # Measured from the SITL's own double-precision position (its dataflash log), not the
+    # 1 cm steps of SIM_STATE; the issue's bound for every ArduCopter landing is 3 cm.
+    assert "dataflash" in str(r["truth_source"])
+    assert isinstance(r["touchdown_error_m"], float) and r["touchdown_error_m"] < 0.03
+    last = r["last_target_height_m"]
+    assert isinstance(last, float) and last <= 1.0
     found = r["target_found_after_in_view_s"]
     assert isinstance(found, float) and found < 1.0
 
@@ -322,3 +330,49 @@ def test_the_ardupilot_path_sets_guided_again_after_the_rc_switch_and_reads_back
     # and GUIDED was set again after the simulated RC switch took it away.
     assert out.stdout.count("setting GUIDED: MAV_CMD_DO_SET_MODE ACCEPTED") >= 2
     assert "entering LAND: MAV_CMD_DO_SET_MODE ACCEPTED" in out.stdout
+
+
+@_needs_netns
+def test_signing_is_set_up_before_arming_and_a_sitl_that_does_not_sign_fails_naming_it(tmp_path: Path) -> None:
+    key = tmp_path / "signing.key"
+    key.write_text("correct horse battery staple\n")
+    key.chmod(0o600)
+    for case, script in (("takes", {}), ("ignores", {"signing": "ignore"})):
+        binary = _peer_binary(tmp_path / case, script)
+        copter = binary.parent / "arducopter"
+        binary.rename(copter)
+        out = subprocess.run(
+            [sys.executable, "-m", "landing_target", "sim", "--scenario", str(ROOT / "sitl/bridge_nominal.toml"),
+             "--ardupilot-sitl", str(copter), "--json", "--sitl-signing-key", str(key)],
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )  # fmt: skip
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        if case == "takes":
+            assert out.returncode == 0 and r["landed"] is True, (out.stdout + out.stderr)[-3000:]
+            assert r["signing"] == "set up on the SITL (SETUP_SIGNING, send 1); the daemon's stream signed"
+        else:
+            assert out.returncode == 1 and r["landed"] is False
+            assert r["failure"].startswith("SETUP_SIGNING sent 3 times: no HEARTBEAT signed with our key came back")
+            assert r["signing"] is None
+        assert "correct horse" not in out.stdout + out.stderr
+
+
+@pytest.mark.skipif(not os.environ.get(ENV_ARDUPILOT), reason=f"set {ENV_ARDUPILOT} to an ArduCopter SITL binary")
+def test_ardupilot_sitl_with_signing_takes_the_signed_stream_and_ignores_the_unsigned_one(tmp_path: Path) -> None:
+    """Issue 14 on the real SITL: with our key put on it by SETUP_SIGNING, the signed stream finds
+    the target and lands on the pad; the same stream unsigned is dropped (ArduPilot accepts
+    unsigned input only on its channel 0), so no target is ever found and LAND comes down where
+    it started, metres from the pad."""
+    key = tmp_path / "signing.key"
+    key.write_text("9f" * 32 + "\n")
+    key.chmod(0o600)
+    signed = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT], "--sitl-signing-key", str(key))
+    assert signed["landed"] is True and signed["target_found"] is True
+    assert "daemon's stream signed" in str(signed["signing"])
+    assert isinstance(signed["touchdown_error_m"], float) and signed["touchdown_error_m"] < 0.03
+    unsigned = _fly("--ardupilot-sitl", os.environ[ENV_ARDUPILOT], "--sitl-signing-key", str(key),
+                    "--sitl-unsigned-targets")  # fmt: skip
+    assert "NOT signed" in str(unsigned["signing"])
+    assert unsigned["target_found"] is False
+    assert unsigned["landed"] is True  # a plain LAND where it was: the bridge reports it as it is
+    assert isinstance(unsigned["touchdown_error_m"], float) and unsigned["touchdown_error_m"] > 1.0

@@ -218,7 +218,7 @@ class MavlinkConfig:
       of the instant ArduPilot pairs it with (arrival - PLND_LAG) from the attitude at the
       board's exposure (:mod:`landing_target.attitude_comp`); the state streams are then asked
       of ArduPilot too. Without the stream or PLND_LAG a message goes uncompensated.
-    * ``signing_key_file``: MAVLink 2 signing (:mod:`landing_target.mavlink.signing_key`): every
+    * ``signing_key_file``: MAVLink 2 signing (:mod:`landing_target.config.signing_key`): every
       message sent is signed with this key, link id ``signing_link_id``. The file is checked at
       load (owner, mode 0600, form) but the key itself is read by the component, never kept here.
     * ``require_signed_incoming``: drop unsigned messages (wrongly signed ones are always
