@@ -48,3 +48,40 @@ def read_regular_file(path: str | Path, max_bytes: int) -> bytes:
 
 def _size(n: int) -> str:
     return f"{n / MB:.3g} MB" if n >= MB else f"{n} bytes"
+
+
+def read_private_file(path: str | Path, max_bytes: int, uid: int | None = None) -> bytes:
+    """The content of a secret file (a signing key, a token): a regular file, not a symlink,
+    owned by ``uid`` (default: this process's) and closed to group and others, of at most
+    ``max_bytes``. Anything else is an :class:`OSError` whose ``strerror`` says what to do
+    (``chown``, ``chmod 600``); the content itself never appears in a message."""
+    name = os.fspath(path)
+    want_uid = os.geteuid() if uid is None else uid
+    # O_NOFOLLOW: a symlink could point the check at one file and a later read at another.
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        why = "a symbolic link, expected the file itself" if exc.errno == errno.ELOOP else exc.strerror
+        raise OSError(exc.errno, f"cannot open: {why}", name) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise OSError(errno.EINVAL, "expected a regular file", name)
+        if st.st_uid != want_uid:
+            raise OSError(
+                errno.EPERM, f"owned by uid {st.st_uid}, expected the service user (uid {want_uid}): chown it", name
+            )
+        if st.st_mode & 0o077:
+            raise OSError(
+                errno.EPERM,
+                f"mode {stat.S_IMODE(st.st_mode):04o} lets group or others in, expected 0600 or 0400: chmod 600 it",
+                name,
+            )
+        data = os.read(fd, max_bytes + 1)
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:
+        raise OSError(errno.EFBIG, f"longer than {max_bytes} bytes", name)
+    return data

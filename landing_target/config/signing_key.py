@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import hashlib
 import os
-import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from landing_target.errors import ConfigError
+from landing_target.fileio import read_private_file
 
 _KEY_NAME = "[mavlink] signing_key_file"
 _HEX = frozenset(b"0123456789abcdefABCDEF")
@@ -55,34 +55,16 @@ def key_from_bytes(data: bytes) -> tuple[bytes, str]:
 def load_signing_key(path: str | Path, uid: int | None = None) -> SigningKey:
     """Read and check the key file; ``uid`` is the owner required (default: this process's)."""
     file = Path(path)
-    want_uid = os.geteuid() if uid is None else uid
+    problem = None
     try:
-        fd = os.open(file, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+        data = read_private_file(file, 4096, uid)
     except FileNotFoundError:
-        raise ConfigError(str(file), _KEY_NAME, "signing key file not found") from None
+        problem = "signing key file not found"
     except OSError as exc:
-        raise ConfigError(str(file), _KEY_NAME, f"cannot open signing key file: {exc.strerror}") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(str(file), _KEY_NAME, "expected a regular file")
-        if st.st_uid != want_uid:
-            raise ConfigError(
-                str(file), _KEY_NAME,
-                f"owned by uid {st.st_uid}, expected the service user (uid {want_uid}): chown it",
-            )
-        if st.st_mode & 0o077:
-            raise ConfigError(
-                str(file), _KEY_NAME,
-                f"mode {stat.S_IMODE(st.st_mode):04o} lets group or others in, expected 0600 or 0400: chmod 600 it",
-            )
-        data = os.read(fd, 4097)
-    except OSError as exc:
-        raise ConfigError(str(file), _KEY_NAME, f"cannot read signing key file: {exc.strerror}") from None
-    finally:
-        os.close(fd)
-    if len(data) > 4096:
-        raise ConfigError(str(file), _KEY_NAME, "longer than 4096 bytes: not a key or passphrase")
+        problem = f"signing key file: {exc.strerror}"
+    if problem is not None:
+        # Raised outside the handler, so no OS error rides along as its context.
+        raise ConfigError(str(file), _KEY_NAME, problem)
     try:
         secret, form = key_from_bytes(data)
     except ValueError as exc:

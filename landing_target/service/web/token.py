@@ -3,11 +3,10 @@ MAVLink signing key: a regular file, owned by the service user, no access for gr
 
 from __future__ import annotations
 
-import os
-import stat
 from pathlib import Path
 
 from landing_target.errors import ConfigError
+from landing_target.fileio import read_private_file
 
 _KEY = "service.web_token_file"
 MIN_CHARS = 16
@@ -17,33 +16,16 @@ MAX_BYTES = 4096
 def load_token(path: str | Path, uid: int | None = None) -> bytes:
     """The token (surrounding white space stripped); ConfigError (one line) otherwise."""
     file = Path(path)
-    want_uid = os.geteuid() if uid is None else uid
+    problem = None
     try:
-        fd = os.open(file, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+        data = read_private_file(file, MAX_BYTES, uid)
     except FileNotFoundError:
-        raise ConfigError(str(file), _KEY, "token file not found") from None
+        problem = "token file not found"
     except OSError as exc:
-        raise ConfigError(str(file), _KEY, f"cannot open the token file: {exc.strerror}") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(str(file), _KEY, "expected a regular file")
-        if st.st_uid != want_uid:
-            raise ConfigError(
-                str(file), _KEY, f"owned by uid {st.st_uid}, expected the service user (uid {want_uid}): chown it"
-            )
-        if st.st_mode & 0o077:
-            raise ConfigError(
-                str(file), _KEY,
-                f"mode {stat.S_IMODE(st.st_mode):04o} lets group or others in, expected 0600 or 0400: chmod 600 it",
-            )  # fmt: skip
-        data = os.read(fd, MAX_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(str(file), _KEY, f"cannot read the token file: {exc.strerror}") from None
-    finally:
-        os.close(fd)
-    if len(data) > MAX_BYTES:
-        raise ConfigError(str(file), _KEY, f"longer than {MAX_BYTES} bytes: not a token")
+        problem = f"token file: {exc.strerror}"
+    if problem is not None:
+        # Raised outside the handler, so no OS error rides along as its context.
+        raise ConfigError(str(file), _KEY, problem)
     token = data.strip()
     # The token travels in a URL and a cookie: printable ASCII without spaces, never echoed.
     if len(token) < MIN_CHARS or not all(33 <= b < 127 and b not in b";,\"\\" for b in token):
