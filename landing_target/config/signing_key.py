@@ -18,8 +18,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from landing_target.config.secret_file import read_secret_file
 from landing_target.errors import ConfigError
-from landing_target.fileio import read_private_file
 
 _KEY_NAME = "[mavlink] signing_key_file"
 _HEX = frozenset(b"0123456789abcdefABCDEF")
@@ -55,16 +55,7 @@ def key_from_bytes(data: bytes) -> tuple[bytes, str]:
 def load_signing_key(path: str | Path, uid: int | None = None) -> SigningKey:
     """Read and check the key file; ``uid`` is the owner required (default: this process's)."""
     file = Path(path)
-    problem = None
-    try:
-        data = read_private_file(file, 4096, uid)
-    except FileNotFoundError:
-        problem = "signing key file not found"
-    except OSError as exc:
-        problem = f"signing key file: {exc.strerror}"
-    if problem is not None:
-        # Raised outside the handler, so no OS error rides along as its context.
-        raise ConfigError(str(file), _KEY_NAME, problem)
+    data = read_secret_file(file, _KEY_NAME, "signing key file", 4096, uid)
     try:
         secret, form = key_from_bytes(data)
     except ValueError as exc:

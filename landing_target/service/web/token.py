@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from landing_target.config.secret_file import read_secret_file
 from landing_target.errors import ConfigError
-from landing_target.fileio import read_private_file
 
 _KEY = "service.web_token_file"
 MIN_CHARS = 16
@@ -16,16 +16,7 @@ MAX_BYTES = 4096
 def load_token(path: str | Path, uid: int | None = None) -> bytes:
     """The token (surrounding white space stripped); ConfigError (one line) otherwise."""
     file = Path(path)
-    problem = None
-    try:
-        data = read_private_file(file, MAX_BYTES, uid)
-    except FileNotFoundError:
-        problem = "token file not found"
-    except OSError as exc:
-        problem = f"token file: {exc.strerror}"
-    if problem is not None:
-        # Raised outside the handler, so no OS error rides along as its context.
-        raise ConfigError(str(file), _KEY, problem)
+    data = read_secret_file(file, _KEY, "token file", MAX_BYTES, uid)
     token = data.strip()
     # The token travels in a URL and a cookie: printable ASCII without spaces, never echoed.
     if len(token) < MIN_CHARS or not all(33 <= b < 127 and b not in b";,\"\\" for b in token):
