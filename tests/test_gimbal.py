@@ -160,17 +160,16 @@ def _q_gimbal(roll_deg: float, pitch_off_nadir_deg: float) -> np.ndarray:
     return rotation_to_quaternion_wxyz(r)
 
 
-@pytest.mark.parametrize("report", [True, False])
-def test_the_gimbals_reported_attitude_turns_the_target_over_udp(report: bool) -> None:
-    """The camera is held 4 deg rolled and 3 deg pitched off nadir (a gimbal lagging, or told to);
-    the gimbal reports that in GIMBAL_DEVICE_ATTITUDE_STATUS over a real UDP socket. With the
-    report the LANDING_TARGET angles are the level frame's; without, they are off by the tilt."""
+def _sent_over_udp(gimbal: GimbalParams, report: tuple[np.ndarray, int] | None) -> tuple[float, tuple[int, int]]:
+    """The camera held by ``gimbal`` on a tilted vehicle at heading 30 deg; ``report`` (q, flags)
+    sent in GIMBAL_DEVICE_ATTITUDE_STATUS over a real UDP socket before the target. Returns the
+    sent angles' distance from the level frame's truth (rad) and the sender's (corrected,
+    nominal) counts."""
     from landing_target.clock import ManualClock
     from landing_target.mavlink.sender import open_sender
     from landing_target.sim.link import AutopilotEnd
 
     cfg = load_config(ROOT / "sitl" / "pad_640x360_stabilised.toml")
-    gimbal = GimbalParams(lag_s=0.0, bias_deg=(4.0, -3.0), noise_deg=0.0)  # lag 0: the camera is off by the "bias"
     cam = CameraSim(cfg, CameraSimParams(), np.random.default_rng(2), gimbal=gimbal)
     yaw = 30.0
     clock = ManualClock(5_000_000_000)
@@ -189,8 +188,8 @@ def test_the_gimbals_reported_attitude_turns_the_target_over_udp(report: bool) -
         s = replace(s, attitude_rad=np.radians([6.0, -5.0, yaw]))  # the vehicle's tilt: the gimbal's to remove
         r = Pipeline(cfg).process(cam.capture(s, np.zeros(3)).frame)
         assert r.target is not None
-        if report:
-            end.send_gimbal_status(_q_gimbal(4.0, -3.0), 5000)
+        if report is not None:
+            end.send_gimbal_status(report[0], 5000, report[1])
         for _ in range(20):
             time.sleep(0.005)
             sender.poll(clock.monotonic_ns())
@@ -198,18 +197,71 @@ def test_the_gimbals_reported_attitude_turns_the_target_over_udp(report: bool) -
         assert sender.submit(r, clock.monotonic_ns())
         f = sender.last_fields
         assert f is not None and f.frame == MAV_FRAME_LOCAL_FRD
-        assert sender.gimbal is not None and (sender.gimbal.corrected, sender.gimbal.nominal) == (
-            (1, 0) if report else (0, 1)
-        )
+        assert sender.gimbal is not None
         want_x, want_y = _level_angles(yaw)
-        err = math.hypot(f.angle_x_rad - want_x, f.angle_y_rad - want_y)
-        if report:
-            assert err < 2e-3
-        else:
-            assert err > math.radians(3.0)
+        counts = (sender.gimbal.corrected, sender.gimbal.nominal)
         sender.close()
+        return math.hypot(f.angle_x_rad - want_x, f.angle_y_rad - want_y), counts
     finally:
         end.close()
+
+
+@pytest.mark.parametrize("report", [True, False])
+def test_the_gimbals_reported_attitude_turns_the_target_over_udp(report: bool) -> None:
+    """The camera is held 4 deg rolled and 3 deg pitched off nadir (a gimbal lagging, or told to);
+    the gimbal reports that. With the report the LANDING_TARGET angles are the level frame's;
+    without, they are off by the tilt."""
+    gimbal = GimbalParams(lag_s=0.0, bias_deg=(4.0, -3.0), noise_deg=0.0)  # lag 0: the camera is off by the "bias"
+    err, counts = _sent_over_udp(gimbal, (_q_gimbal(4.0, -3.0), 4 | 8 | 32) if report else None)
+    assert counts == ((1, 0) if report else (0, 1))
+    if report:
+        assert err < 2e-3
+    else:
+        assert err > math.radians(3.0)
+
+
+@pytest.mark.parametrize("report", [True, False])
+def test_arducopter_mount_report_of_a_pitched_gimbal_turns_the_target(report: bool) -> None:
+    """ArduPilot's MNT1_TYPE 7 mount in its neutral mode at MNT1_NEUTRAL_Y = -84: the camera
+    looks 6 deg ahead of the nadir, and ArduPilot reports the demanded attitude as its
+    AP_Mount_Servo does (Quaternion::from_euler(0, -84 deg, 0); flags NEUTRAL | ROLL_LOCK |
+    PITCH_LOCK | YAW_IN_VEHICLE_FRAME), what sitl/bridge_stabilised_mount.toml flies. Without
+    the report the target is the 6 deg off that the bridge's flight would chase."""
+    gimbal = GimbalParams(lag_s=0.0, bias_deg=(0.0, 0.0), noise_deg=0.0, pitch_deg=-84.0)
+    q = rotation_to_quaternion_wxyz(r_ned_body(0.0, math.radians(-84.0), 0.0))
+    err, counts = _sent_over_udp(gimbal, (q, 2 | 4 | 8 | 32) if report else None)
+    assert counts == ((1, 0) if report else (0, 1))
+    if report:
+        assert err < 2e-3
+    else:
+        assert err > math.radians(5.0)
+
+
+def test_the_bridges_mount_pitch_is_read_back_from_the_servo_pulse() -> None:
+    """SRV_Channels::move_servo maps the pitch (deg*10) from MNT1_PITCH_MIN..MAX onto
+    SERVO9_MIN..MAX and cuts to a whole microsecond; the bridge reads the pitch back from it."""
+    from landing_target.sim.sitl_ardupilot import MOUNT_PITCH_RANGE_DEG, MOUNT_PWM, mount_pitch_deg_from_pwm
+
+    lo, hi = MOUNT_PITCH_RANGE_DEG
+    for pitch in (-90.0, -84.0, -80.0, -45.5, 0.0):
+        v = (round(pitch * 10) - lo * 10) / ((hi - lo) * 10)
+        pwm = int(MOUNT_PWM[0] + v * (MOUNT_PWM[1] - MOUNT_PWM[0]))
+        assert abs(mount_pitch_deg_from_pwm(pwm) - pitch) <= (hi - lo) / (MOUNT_PWM[1] - MOUNT_PWM[0])
+    assert mount_pitch_deg_from_pwm(900) == lo and mount_pitch_deg_from_pwm(2100) == hi
+
+
+def test_sitl_mount_scenario_checks(tmp_path: Path) -> None:
+    sc = load_scenario(ROOT / "sitl" / "bridge_stabilised_mount.toml")
+    assert sc.gimbal is not None and sc.gimbal.sitl_mount and sc.gimbal.pitch_deg == -84.0
+    text = (ROOT / "sitl" / "bridge_stabilised_mount.toml").read_text()
+    text = text.replace('"nested_pad_stabilised.toml"', f'"{ROOT / "sitl" / "nested_pad_stabilised.toml"}"')
+    bad = tmp_path / "s.toml"
+    bad.write_text(text.replace("sitl_mount = true", "sitl_mount = true\nreport = true"))
+    with pytest.raises(ConfigError, match="report"):
+        load_scenario(bad)
+    bad.write_text(text.replace("pitch_deg = -84.0", "pitch_deg = -60.0"))
+    with pytest.raises(ConfigError, match="pitch_deg"):
+        load_scenario(bad)
 
 
 def test_gimbal_reports_in_each_yaw_frame() -> None:

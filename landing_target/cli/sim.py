@@ -112,6 +112,10 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
         print(_line("target gaps", f"{s['target_gaps_over_1s']} over 1 s, longest {s['max_target_gap_s']:.2f} s"))
     if result.signing is not None:
         print(_line("signing", result.signing))
+    g = s["gimbal"]
+    if g is not None:
+        print(_line("gimbal reports", f"{g['reports']} used, {g['unusable']} unusable; targets turned through one "
+                    f"{g['corrected']}, nadir assumed {g['nominal']}"))  # fmt: skip
     found = s["target_found_after_in_view_s"]
     print(_line("target found", f"{found:.2f} s after the pad came into view" if found is not None else "-"))
     for why in result.sitl_restarts:
@@ -156,6 +160,9 @@ def run(args: argparse.Namespace) -> int:
     from landing_target.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    if scenario.gimbal is not None and scenario.gimbal.sitl_mount and args.ardupilot_sitl is None:
+        raise InputError(f"{args.scenario}: [gimbal] sitl_mount = true needs --ardupilot-sitl (the ArduCopter SITL's "
+                         "mount commands the gimbal and reports it)")
     if args.ardupilot_sitl is not None or args.px4_sitl is not None:
         if not 0.0 <= args.sitl_hold <= 600.0:
             raise InputError(f"--sitl-hold {args.sitl_hold:g}: expected 0 to 600 seconds")

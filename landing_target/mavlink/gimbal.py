@@ -76,6 +76,8 @@ class GimbalAttitudes:
         self.unusable = 0
         self.corrected = 0  # observations turned through a report
         self.nominal = 0  # observations left at the configured nadir pointing
+        self.last_flags: int | None = None  # of the newest report read, usable or not
+        self.last_r_level_gimbal: FloatArray | None = None  # the newest usable report's rotation
         self._said_unusable = False
 
     def on_messages(self, msgs: list[Any], now_ns: int) -> None:
@@ -84,6 +86,7 @@ class GimbalAttitudes:
             if m.get_type() != "GIMBAL_DEVICE_ATTITUDE_STATUS" or ap is None or m.get_srcSystem() != ap.system_id:
                 continue
             r = gimbal_in_vehicle_frame(m.q, int(m.flags), float(getattr(m, "delta_yaw", math.nan)))
+            self.last_flags = int(m.flags)
             if r is None:
                 self.unusable += 1
                 if not self._said_unusable:
@@ -93,6 +96,7 @@ class GimbalAttitudes:
                                 "pointing is used", m.get_srcComponent(), int(m.flags))  # fmt: skip
                 continue
             self.reports += 1
+            self.last_r_level_gimbal = r
             self._reports.append((now_ns, r_level_cam_from_gimbal(r, self.mount)))
 
     def correct(self, obs: TargetObservation, t_capture_ns: int) -> TargetObservation:

@@ -27,6 +27,14 @@ def r_ned_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
     return np.asarray(rz @ ry @ rx, dtype=np.float64)
 
 
+def euler_from_rotation(r: FloatArray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a body FRD -> NED rotation, the inverse of :func:`r_ned_body`
+    (pitch within +-90 deg)."""
+    m = np.asarray(r, dtype=np.float64)
+    pitch = -math.asin(max(-1.0, min(1.0, float(m[2, 0]))))
+    return math.atan2(float(m[2, 1]), float(m[2, 2])), pitch, math.atan2(float(m[1, 0]), float(m[0, 0]))
+
+
 def rot_z(angle_rad: float) -> FloatArray:
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -22,7 +22,7 @@ import numpy as np
 from landing_target.config.model import Config
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import project_points
-from landing_target.model.rotation import r_ned_body, rotation_to_quaternion_wxyz
+from landing_target.model.rotation import euler_from_rotation, r_ned_body, rotation_to_quaternion_wxyz
 from landing_target.sim.vehicle import VehicleState
 from landing_target.synth.descent import R_ENU_NED, VehiclePose, camera_pose
 from landing_target.synth.effects import CameraEffects
@@ -56,12 +56,19 @@ class GimbalParams:
     (roll, pitch) and a random ``noise_deg`` per frame. With ``report`` it tells the autopilot's
     link its attitude at every frame (GIMBAL_DEVICE_ATTITUDE_STATUS, yaw in the vehicle's frame):
     the lag's and the noise's part of the residual, which it knows, not its bias, which it does
-    not (the bias is its own level reference's error)."""
+    not (the bias is its own level reference's error).
+
+    ``pitch_deg`` is the pitch it is told to hold (earth frame, -90: straight down; -80 looks
+    10 deg ahead of the nadir). With ``sitl_mount`` (the SITL bridge, ArduCopter) the gimbal is
+    the SITL's own mount (MNT1, a self-stabilising PWM gimbal): its pitch is the one the SITL's
+    servo output commands, and the report is the SITL's, not this model's."""
 
     lag_s: float = 0.05
     bias_deg: tuple[float, float] = (0.3, -0.2)
     noise_deg: float = 0.1
     report: bool = False
+    pitch_deg: float = -90.0
+    sitl_mount: bool = False
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,9 @@ class CameraSim:
         # The gimbal's report at the last capture: its frame in the level, heading-aligned frame
         # (x along the lens), w-x-y-z; None without a gimbal or before the first frame.
         self.gimbal_report_q_wxyz: FloatArray | None = None
+        # The pitch the gimbal holds (earth frame): its configured one, or what the SITL's mount
+        # commands (:meth:`set_gimbal_pitch`).
+        self.gimbal_pitch_rad = math.radians(gimbal.pitch_deg) if gimbal is not None else -math.pi / 2
         self.config = config
         self.params = params
         self.camera = config.camera.model
@@ -140,7 +150,18 @@ class CameraSim:
             return v
         tilt = np.array([v.roll_rad, v.pitch_rad])
         res = tilt - self._gimbal_tilt + np.radians(np.asarray(g.bias_deg)) + self._gimbal_noise
-        return replace(v, roll_rad=float(res[0]), pitch_rad=float(res[1]))
+        ahead = self.gimbal_pitch_rad + math.pi / 2
+        if abs(ahead) < 1e-9:
+            return replace(v, roll_rad=float(res[0]), pitch_rad=float(res[1]))
+        # Pitched off the nadir: the camera's frame is the residual's, then the gimbal's pitch
+        # (r_body_cam is the camera at pitch -90, so the rest is a pitch of ahead about y).
+        r = r_ned_body(float(res[0]), float(res[1]), v.yaw_rad) @ r_ned_body(0.0, ahead, 0.0)
+        roll, pitch, yaw = euler_from_rotation(r)
+        return replace(v, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw)
+
+    def set_gimbal_pitch(self, pitch_rad: float) -> None:
+        """The pitch the gimbal is commanded to (earth frame): the SITL's mount output."""
+        self.gimbal_pitch_rad = pitch_rad
 
     def _gimbal_step(self, s: VehicleState) -> None:
         g = self.gimbal
@@ -156,7 +177,7 @@ class CameraSim:
         self._gimbal_t_ns = s.t_ns
         self._gimbal_noise = self._rng.normal(0.0, math.radians(g.noise_deg), 2)
         known = tilt - self._gimbal_tilt + self._gimbal_noise  # what it holds, less its bias
-        r_level_gimbal = r_ned_body(float(known[0]), float(known[1]), 0.0) @ r_ned_body(0.0, -math.pi / 2, 0.0)
+        r_level_gimbal = r_ned_body(float(known[0]), float(known[1]), 0.0) @ r_ned_body(0.0, self.gimbal_pitch_rad, 0.0)
         self.gimbal_report_q_wxyz = rotation_to_quaternion_wxyz(r_level_gimbal)
 
     def due(self, t_ns: int) -> bool:

@@ -96,11 +96,12 @@ class AutopilotEnd:
         )
         self._write(msg.pack(self._mav))
 
-    def send_gimbal_status(self, q_wxyz: Any, time_boot_ms: int) -> None:
+    def send_gimbal_status(self, q_wxyz: Any, time_boot_ms: int, flags: int = 4 | 8 | 32) -> None:
         """GIMBAL_DEVICE_ATTITUDE_STATUS as ArduPilot sends it for its mount: yaw in the vehicle's
-        frame (flags ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME), delta_yaw unknown."""
+        frame (flags ROLL_LOCK | PITCH_LOCK | YAW_IN_VEHICLE_FRAME, and NEUTRAL (2) in the
+        mount's neutral mode), delta_yaw unknown."""
         msg = self._mav.gimbal_device_attitude_status_encode(
-            0, 0, time_boot_ms % 2**32, 4 | 8 | 32, [float(v) for v in q_wxyz], float("nan"), float("nan"),
+            0, 0, time_boot_ms % 2**32, flags, [float(v) for v in q_wxyz], float("nan"), float("nan"),
             float("nan"), 0, float("nan"), float("nan"), 1,
         )  # fmt: skip
         self._write(msg.pack(self._mav))

@@ -38,6 +38,9 @@ Layout (every table and key is optional except ``config``; units are in the key 
     [gimbal]     lag_s = 0.05, bias_deg = [0.3, -0.2], noise_deg = 0.1  # a gimbal holds the camera
                  # level (the config's [camera.mount] stabilised = true must say so)
                  report = false  # true: it sends GIMBAL_DEVICE_ATTITUDE_STATUS at every frame
+                 pitch_deg = -90.0  # the pitch it holds, earth frame (-90 to -70; -90: straight down)
+                 sitl_mount = false  # true: the ArduCopter SITL's own mount (MNT1) commands it and
+                 # reports its attitude (SITL bridge only: sitl/bridge_stabilised_mount.toml)
 
 The frames: north/east/down around the pad's starting point on the ground.
 """
@@ -237,7 +240,10 @@ def parse_scenario(data: dict[str, Any], file: Path) -> Scenario:
         if any(abs(v) > 10.0 for v in bias):
             raise gt.error("bias_deg", f"{list(bias)} is out of range: each within +-10 deg")
         gimbal = GimbalParams(gt.float("lag_s", d.lag_s, 0.0, 2.0), bias, gt.float("noise_deg", d.noise_deg, 0.0, 5.0),
-                              gt.bool("report", d.report))  # fmt: skip
+                              gt.bool("report", d.report), gt.float("pitch_deg", d.pitch_deg, -90.0, -70.0),
+                              gt.bool("sitl_mount", d.sitl_mount))  # fmt: skip
+        if gimbal.sitl_mount and gimbal.report:
+            raise gt.error("report", "true with sitl_mount = true: the SITL's mount reports, not the bridge's gimbal")
         gt.finish()
     if (gimbal is not None) != config.camera.mount.stabilised:
         raise root.error(

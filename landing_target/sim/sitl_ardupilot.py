@@ -49,6 +49,45 @@ def precland_params(lag_s: float) -> dict[str, float]:
     }
 
 
+# [gimbal] sitl_mount: the camera on ArduPilot's own mount driver, MNT1_TYPE 7 (BrushlessPWM: a
+# gimbal that stabilises itself and takes its earth-frame pitch as a PWM; AP_Mount.cpp makes it an
+# AP_Mount_Servo without stabilisation). Its pitch goes out on SERVO9 (function 7, mount tilt),
+# mapped linearly from MNT1_PITCH_MIN..MAX onto SERVO9_MIN..MAX (SRV_Channels::move_servo), and
+# the bridge's gimbal model holds the pitch it reads back from SERVO_OUTPUT_RAW. ArduPilot has no
+# feedback from such a gimbal: its GIMBAL_DEVICE_ATTITUDE_STATUS is the demanded attitude
+# (AP_Mount_Servo::get_attitude_quaternion), roll/pitch earth-frame, yaw in the vehicle's frame
+# (AP_Mount_Backend::get_gimbal_device_flags), sent in the EXTRA3 stream group, so MAV2_EXTRA3
+# turns it on for the companion's port. The mount starts in MNT1_DEFLT_MODE 1 (neutral), at
+# MNT1_NEUTRAL_Y. Not MNT1_TYPE 1 (Servo): with its stabilisation on it reports the servo
+# angles, which are body-frame, under the same earth-frame flags (docs/landing.md).
+MOUNT_SERVO = 9
+MOUNT_PWM = (1000.0, 2000.0)
+MOUNT_PITCH_RANGE_DEG = (-90.0, 0.0)
+MOUNT_REPORT_HZ = 20
+
+
+def mount_params(pitch_deg: float) -> dict[str, float]:
+    return {
+        "MNT1_TYPE": 7,
+        "MNT1_DEFLT_MODE": 1,  # MAV_MOUNT_MODE_NEUTRAL
+        "MNT1_NEUTRAL_Y": pitch_deg,
+        "MNT1_PITCH_MIN": MOUNT_PITCH_RANGE_DEG[0],
+        "MNT1_PITCH_MAX": MOUNT_PITCH_RANGE_DEG[1],
+        f"SERVO{MOUNT_SERVO}_FUNCTION": 7,  # mount tilt
+        f"SERVO{MOUNT_SERVO}_MIN": MOUNT_PWM[0],
+        f"SERVO{MOUNT_SERVO}_MAX": MOUNT_PWM[1],
+        f"SERVO{MOUNT_SERVO}_TRIM": sum(MOUNT_PWM) / 2,
+        "MAV2_EXTRA3": MOUNT_REPORT_HZ,
+    }
+
+
+def mount_pitch_deg_from_pwm(pwm_us: float) -> float:
+    """The pitch a SERVO9 pulse commands (the inverse of SRV_Channels::move_servo, to its 1 us step)."""
+    lo, hi = MOUNT_PITCH_RANGE_DEG
+    v = (pwm_us - MOUNT_PWM[0]) / (MOUNT_PWM[1] - MOUNT_PWM[0])
+    return lo + min(1.0, max(0.0, v)) * (hi - lo)
+
+
 # What a fresh ArduCopter SITL ("--model quad", a + frame) needs to arm when the tree's
 # copter.parm is not at hand: the frame, and calibrations matching the simulated sensors
 # (SIM_MAG*_OFS default to 5, 13, -18 mGauss; the accelerometers only need to look calibrated).

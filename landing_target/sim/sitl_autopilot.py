@@ -69,6 +69,11 @@ class SitlAutopilot(ABC):
     def takeoff_params(self, altitude_m: float, home_alt_m: float) -> tuple[float, ...]:
         """MAV_CMD_NAV_TAKEOFF's parameters to climb ``altitude_m`` above home."""
 
+    def heading_command(self, yaw_rad: float) -> tuple[int, tuple[float, ...]] | None:
+        """The command (id, parameters) that turns the hovering vehicle to ``yaw_rad`` (true
+        heading) where it is, before the landing ([start] yaw_deg); None: the bridge has none."""
+        return None
+
     @abstractmethod
     def takeoff_ended(self, custom_mode: int | None, height_m: float, altitude_m: float) -> bool:
         """True once the takeoff is over and the autopilot takes the landing-mode command."""

@@ -73,8 +73,12 @@ MSG_RANGEFINDER = 173  # ArduPilot's dialect
 MSG_EXTENDED_SYS_STATE = 245
 MSG_LOCAL_POSITION_NED = 32
 MSG_POSITION_TARGET_LOCAL_NED = 85
+MSG_SERVO_OUTPUT_RAW = 36
+MSG_DISTANCE_SENSOR = 132
+MSG_ALTITUDE = 141
 MSG_NAMES = {33: "GLOBAL_POSITION_INT", 245: "EXTENDED_SYS_STATE", 32: "LOCAL_POSITION_NED",
-             85: "POSITION_TARGET_LOCAL_NED", 108: "SIM_STATE", 115: "HIL_STATE_QUATERNION"}  # fmt: skip
+             85: "POSITION_TARGET_LOCAL_NED", 108: "SIM_STATE", 115: "HIL_STATE_QUATERNION",
+             36: "SERVO_OUTPUT_RAW"}  # fmt: skip
 HOLD_SETTLE_S = 10.0  # of a hold, what is left of the climb is not counted
 MAV_LANDED_STATE_ON_GROUND = 1
 STALL_S = 30.0  # a landing that has not come 0.2 m lower in this long is stuck
@@ -139,11 +143,18 @@ class BridgeResult:
     # per DISTANCE_SENSOR sent; and the autopilot's own RANGEFINDER reading against the same truth.
     distance_errors_m: list[tuple[float, float]] = field(default_factory=list)  # (true range, error)
     autopilot_range_errors_m: list[tuple[float, float]] = field(default_factory=list)
+    # PX4: its EKF's height above the ground (ALTITUDE.bottom_clearance, vehicle_local_position's
+    # dist_bottom, sent only while dist_bottom_valid) against the true height: (true, error).
+    autopilot_hagl_errors_m: list[tuple[float, float]] = field(default_factory=list)
     pad_yaw_deg: float = 0.0  # the pad's board +y heading (scenario [pad] yaw_deg)
     # Several pads (scenario [pads]): the touchdown's distance from each other pad placed, and
     # how many of their markers the pipeline saw and ignored.
     other_pads_m: dict[str, float] = field(default_factory=dict)
     other_pad_ids_seen: int = 0
+    # [camera.mount] stabilised: the gimbal reports the daemon read and what it did with each
+    # target; with [gimbal] sitl_mount also the pitch the SITL's mount commanded (its servo output)
+    # and the pitch in the last report the daemon read.
+    gimbal: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -195,8 +206,10 @@ class BridgeResult:
             "yaw_turns": list(self.yaw_turns),
             "distance_sensor": _range_errors(self.distance_errors_m),
             "autopilot_rangefinder": _range_errors(self.autopilot_range_errors_m),
+            "autopilot_hagl": _range_errors(self.autopilot_hagl_errors_m),
             "other_pads_m": dict(self.other_pads_m),
             "other_pad_ids_seen": self.other_pad_ids_seen,
+            "gimbal": dict(self.gimbal) if self.gimbal is not None else None,
         }
 
 
@@ -215,6 +228,20 @@ def _range_errors(pairs: list[tuple[float, float]]) -> dict[str, Any] | None:
         if sel.size:
             bands[f"{lo:g}-{hi:g}" if hi < 1e9 else f">{lo:g}"] = round(float(np.median(sel)), 4)
     out["abs_median_by_range_m"] = bands
+    return out
+
+
+def _gimbal_summary(g: Any, mount_pitches_deg: list[float]) -> dict[str, Any]:
+    """What the daemon did with the gimbal's reports (:class:`~landing_target.mavlink.gimbal.GimbalAttitudes`)."""
+    out: dict[str, Any] = {"reports": g.reports, "unusable": g.unusable, "corrected": g.corrected,
+                           "nominal": g.nominal, "last_report_flags": g.last_flags}  # fmt: skip
+    if g.last_r_level_gimbal is not None:
+        # The gimbal's lens axis (its x) in the level frame: its pitch below the horizon.
+        x = g.last_r_level_gimbal[:, 0]
+        out["last_report_pitch_deg"] = round(-math.degrees(math.asin(max(-1.0, min(1.0, float(x[2]))))), 3)
+    if mount_pitches_deg:
+        out["sitl_mount_pitch_deg"] = {"min": round(min(mount_pitches_deg), 3), "max": round(max(mount_pitches_deg), 3),
+                                       "n": len(mount_pitches_deg)}  # fmt: skip
     return out
 
 
@@ -309,7 +336,19 @@ class SitlBridge:
         sign_targets: bool = True,
     ) -> None:
         self.kind = kind
+        # [gimbal] sitl_mount: the SITL's own mount commands the gimbal and reports it.
+        self.sitl_mount = scenario.gimbal is not None and scenario.gimbal.sitl_mount
+        if self.sitl_mount:
+            if kind != "ardupilot":
+                raise InputError("[gimbal] sitl_mount = true: ArduCopter SITL only (PX4's SIH simulates no mount)")
+            from landing_target.sim.sitl_ardupilot import mount_params
+
+            assert scenario.gimbal is not None
+            extra_params = {**mount_params(scenario.gimbal.pitch_deg), **(extra_params or {})}
         self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, extra_params)
+        if scenario.start_yaw_rad and self.ap.heading_command(scenario.start_yaw_rad) is None:
+            raise InputError(f"[start] yaw_deg: the {kind} SITL bridge has no heading command "
+                             "(turn the pad instead: [pad] yaw_deg)")
         self.hold_s = hold_s
         self.binary = binary
         self.sc = scenario
@@ -359,6 +398,8 @@ class SitlBridge:
         self._hold_est: list[tuple[float, float, float]] = []
         self._hold_sp: list[tuple[float, float, float]] = []
         self._channel: CommandChannel | None = None
+        self._mount_pitch_deg: float | None = None  # what the SITL's mount commands (its SERVO9)
+        self._mount_pitches: list[float] = []
 
     # -- process --------------------------------------------------------------------------------
     def _start(self, work: Path) -> None:
@@ -461,6 +502,26 @@ class SitlBridge:
         elif t == "RANGEFINDER" and self._landing and self._pose_t_ns and m.distance > 0:
             truth = _true_range_m(self._pos_ned, self._att)
             self.result.autopilot_range_errors_m.append((truth, float(m.distance) - truth))
+        elif (
+            t == "DISTANCE_SENSOR" and self.kind == "px4" and self._landing and self._pose_t_ns
+            and m.get_srcComponent() == 1 and 0 < m.current_distance < 65535
+        ):  # fmt: skip
+            # PX4's own stream of its distance_sensor topic (the daemon's, SIH's own is off),
+            # not the daemon's message forwarded (that comes from the daemon's component).
+            truth = _true_range_m(self._pos_ned, self._att)
+            self.result.autopilot_range_errors_m.append((truth, m.current_distance / 100.0 - truth))
+        elif t == "ALTITUDE" and self.kind == "px4" and self._landing and self._pose_t_ns:
+            if math.isfinite(m.bottom_clearance):
+                truth = self.height_m
+                self.result.autopilot_hagl_errors_m.append((truth, float(m.bottom_clearance) - truth))
+        elif t == "SERVO_OUTPUT_RAW" and self.sitl_mount:
+            from landing_target.sim.sitl_ardupilot import MOUNT_SERVO, mount_pitch_deg_from_pwm
+
+            pwm = int(getattr(m, f"servo{MOUNT_SERVO}_raw", 0) or 0)
+            if pwm > 0:
+                self._mount_pitch_deg = mount_pitch_deg_from_pwm(pwm)
+                if self._landing:
+                    self._mount_pitches.append(self._mount_pitch_deg)
         elif t == "EXTENDED_SYS_STATE":
             self._landed_state = m.landed_state
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
@@ -592,6 +653,24 @@ class SitlBridge:
                 result.commands = list(self._channel.log)
             result.sitl_restarts = restarts
             return result
+
+    def _turn_to(self, gcs: Any, tick: Callable[[], None], yaw_rad: float) -> None:
+        """Turn the hovering vehicle to the scenario's start heading before the landing: the
+        command acknowledged, the simulator's own heading within 2 deg of it and the autopilot
+        back in its hover mode (the landing-mode command needs it)."""
+        assert self._channel is not None
+        got = self.ap.heading_command(yaw_rad)
+        assert got is not None
+        cmd, params = got
+
+        def off() -> float:
+            return abs((float(self._att[2]) - yaw_rad + math.pi) % (2 * math.pi) - math.pi)
+
+        self._channel.run(f"turning to heading {math.degrees(yaw_rad):.0f} deg", cmd, params,
+                          confirm=lambda: off() < math.radians(2.0), confirm_timeout_s=30.0)  # fmt: skip
+        settled = self.now_s() + 3.0
+        self._wait(gcs, lambda: self.now_s() > settled, 10.0, "settling on the start heading", tick,
+                   lambda: None if self._armed else "the autopilot disarmed")  # fmt: skip
 
     def _hold(self, gcs: Any, tick: Callable[[], None]) -> None:
         """Hold at the landing's start height for ``hold_s`` (the camera and the daemon running as
@@ -734,6 +813,8 @@ class SitlBridge:
                 return
             state = VehicleState(self._pose_t_ns, self._pos_ned.copy(), np.zeros(3), self._att.copy(),
                                  np.zeros(3), np.zeros(3))  # fmt: skip
+            if self._mount_pitch_deg is not None:
+                camera.set_gimbal_pitch(math.radians(self._mount_pitch_deg))
             cf = camera.capture(state, pad)
             camera.next_capture_ns = now + round(1e9 / self.sc.camera.fps)
             frame = cf.frame
@@ -767,6 +848,8 @@ class SitlBridge:
             self._phase = "requesting the simulator's truth and the autopilot's state"
             for msg_id, hz in (*ap.truth_messages, (MSG_GLOBAL_POSITION_INT, 20.0), (MSG_EXTENDED_SYS_STATE, 5.0)):
                 self._request_stream(msg_id, hz)
+            if self.sitl_mount:
+                self._request_stream(MSG_SERVO_OUTPUT_RAW, 50.0)
             self._verify_params(gcs, tick)
             if secret is not None:
                 self._setup_signing(gcs, secret, tick)
@@ -793,6 +876,8 @@ class SitlBridge:
             disarmed = lambda: None if self._armed else f"the autopilot disarmed {self.height_m:.1f} m up"  # noqa: E731
             self._wait(gcs, lambda: ap.takeoff_ended(self._custom_mode, self.height_m, self.alt), 90,
                        "climbing", tick, disarmed)  # fmt: skip
+            if self.sc.start_yaw_rad:
+                self._turn_to(gcs, tick, self.sc.start_yaw_rad)
             if self.hold_s > 0:
                 self._hold(gcs, tick)
             t_land = self.now_s()
@@ -800,7 +885,10 @@ class SitlBridge:
             if self.sc.config.landing is not None and self.sc.config.landing.distance_sensor:
                 # The autopilot's own rangefinder reading, to hold against the truth (not part of
                 # the confirmed handshakes: an autopilot without a rangefinder sends none).
-                send(MAV_CMD_SET_MESSAGE_INTERVAL, (MSG_RANGEFINDER, 1e6 / 10.0))
+                # ArduCopter: RANGEFINDER. PX4: DISTANCE_SENSOR (what it took in) and ALTITUDE
+                # (its EKF's height above the ground).
+                for msg_id in (MSG_RANGEFINDER,) if self.kind == "ardupilot" else (MSG_DISTANCE_SENSOR, MSG_ALTITUDE):
+                    send(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / 10.0))
             self._landing = True
             last_tick[0] = time.monotonic()
             self._set_mode(ap.landing_mode, f"entering {ap.mode_name(ap.landing_mode)}")
@@ -867,6 +955,8 @@ class SitlBridge:
             raise FlightFailed(str(exc)) from exc
         finally:
             self.result.dropped = dict(sender.stats().dropped)
+            if sender.gimbal is not None:
+                self.result.gimbal = _gimbal_summary(sender.gimbal, self._mount_pitches)
             if sender.yaw is not None:
                 al = sender.yaw.aligner
                 self.result.yaw_turns = [f"{al.turns_sent} turns, state {al.state} {al.stop_reason}".strip(),

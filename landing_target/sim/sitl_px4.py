@@ -20,6 +20,7 @@ PX4_MAIN_AUTO = 4
 PX4_AUTO_TAKEOFF = 2
 PX4_AUTO_LOITER = 3
 PX4_AUTO_PRECLAND = 9
+MAV_CMD_DO_REPOSITION = 192
 
 
 def px4_mode(main: int, sub: int = 0) -> int:
@@ -102,6 +103,13 @@ class Px4Sitl(SitlAutopilot):
 
     def takeoff_params(self, altitude_m: float, home_alt_m: float) -> tuple[float, ...]:
         return (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, home_alt_m + altitude_m)  # AMSL
+
+    def heading_command(self, yaw_rad: float) -> tuple[int, tuple[float, ...]] | None:
+        # MAV_CMD_DO_REPOSITION with the position left NaN: navigator keeps the current setpoint's
+        # position and takes param4 as the yaw, in radians as it stands (navigator_main.cpp, no
+        # conversion on the way); flag 1 (CHANGE_MODE) keeps it in AUTO_LOITER. NAV_TAKEOFF's yaw
+        # is dropped by navigator ("Don't set a yaw setpoint for takeoff").
+        return MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, yaw_rad, math.nan, math.nan, math.nan)
 
     def takeoff_ended(self, custom_mode: int | None, height_m: float, altitude_m: float) -> bool:
         return custom_mode == px4_mode(PX4_MAIN_AUTO, PX4_AUTO_LOITER) and height_m > altitude_m - 1.0
