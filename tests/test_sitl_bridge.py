@@ -376,3 +376,63 @@ def test_ardupilot_sitl_with_signing_takes_the_signed_stream_and_ignores_the_uns
     assert unsigned["target_found"] is False
     assert unsigned["landed"] is True  # a plain LAND where it was: the bridge reports it as it is
     assert isinstance(unsigned["touchdown_error_m"], float) and unsigned["touchdown_error_m"] > 1.0
+
+
+def _from(src_component: int, encode: str, *fields: object) -> object:
+    """A message as the bridge gets it from pymavlink: encoded by a MAVLink 2 peer, parsed back."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    peer = mav.MAVLink(None, srcSystem=1, srcComponent=src_component)
+    peer.robust_parsing = True
+    buf = getattr(peer, encode)(*fields).pack(peer)
+    reader = mav.MAVLink(None)
+    msgs = reader.parse_buffer(buf)
+    assert msgs is not None and len(msgs) == 1
+    return msgs[0]
+
+
+def test_px4_distance_readbacks_and_the_landing_heading_are_taken_from_the_right_messages() -> None:
+    """PX4's own DISTANCE_SENSOR stream (component 1) and its EKF's bottom clearance (ALTITUDE)
+    are held against the truth during the landing; the daemon's own message forwarded by PX4
+    (another component) and a NaN clearance (dist_bottom not valid) are not; the heading is
+    noted as the landing comes down through each mark."""
+    import math
+
+    from landing_target.sim.scenario import load_scenario
+    from landing_target.sim.sitl_bridge import SitlBridge
+
+    bridge = SitlBridge("px4", Path(sys.executable), load_scenario(ROOT / "sitl/bridge_distance.toml"))
+    q_yaw30 = [math.cos(math.radians(15)), 0.0, 0.0, math.sin(math.radians(15))]
+    truth = _from(1, "hil_state_quaternion_encode", 0, q_yaw30, 0, 0, 0, 473977040, 85455440, 488000 + 9500,
+                  0, 0, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    bridge._handle(truth)  # home: where the truth first puts the vehicle
+    bridge._landing = True
+    bridge._handle(_from(1, "hil_state_quaternion_encode", 0, q_yaw30, 0, 0, 0, 473977040, 85455440,
+                         488000 + 9500 + 4000, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    assert abs(bridge.height_m - 4.0) < 1e-9
+    assert bridge.result.heading_by_height_deg == {"5": 30.0, "10": 30.0, "14": 30.0}
+    bridge._handle(_from(1, "distance_sensor_encode", 0, 20, 4000, 412, 0, 0, 25, 0))
+    bridge._handle(_from(197, "distance_sensor_encode", 0, 20, 4000, 999, 0, 0, 25, 0))  # the daemon's, forwarded
+    bridge._handle(_from(1, "altitude_encode", 0, 0, 0, 0, 0, 0, math.nan))
+    bridge._handle(_from(1, "altitude_encode", 0, 0, 0, 0, 0, 0, 4.25))
+    assert [round(e, 6) for _, e in bridge.result.autopilot_range_errors_m] == [0.12]
+    assert [round(e, 6) for _, e in bridge.result.autopilot_hagl_errors_m] == [0.25]
+    s = bridge.result.summary()
+    assert s["autopilot_hagl"]["n"] == 1 and s["autopilot_rangefinder"]["n"] == 1
+
+
+def test_the_sitl_mount_is_read_from_servo9_and_refused_on_px4() -> None:
+    from landing_target.sim.scenario import load_scenario
+    from landing_target.sim.sitl_bridge import SitlBridge
+
+    sc = load_scenario(ROOT / "sitl/bridge_stabilised_mount.toml")
+    bridge = SitlBridge("ardupilot", Path(sys.executable), sc)
+    params = bridge.ap.parameters()
+    assert (params["MNT1_TYPE"], params["MNT1_NEUTRAL_Y"], params["SERVO9_FUNCTION"], params["MAV2_EXTRA3"]) == (
+        7, -84.0, 7, 20
+    )
+    # 1066 us: what move_servo makes of -84 deg over -90..0 onto 1000..2000 us.
+    bridge._handle(_from(1, "servo_output_raw_encode", 0, 0, *([1500] * 8), *([1066] + [0] * 7)))
+    assert bridge._mount_pitch_deg is not None and abs(bridge._mount_pitch_deg + 84.06) < 1e-9
+    with pytest.raises(InputError, match="ArduCopter SITL only"):
+        SitlBridge("px4", Path(sys.executable), sc)

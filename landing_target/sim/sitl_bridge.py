@@ -84,6 +84,7 @@ MAV_LANDED_STATE_ON_GROUND = 1
 STALL_S = 30.0  # a landing that has not come 0.2 m lower in this long is stuck
 TARGET_GAP_S = 1.0
 MAX_REENTRIES = 2  # times the landing mode is entered again after the autopilot left it
+HEADING_MARKS_M = (14.0, 10.0, 5.0, 2.0, 1.0, 0.5)  # heights the landing's heading is noted at
 # The console lines worth keeping: the flight's own (commander, navigator), not start-up noise.
 _CONSOLE_KEYS = ("[navigator]", "[commander]", "Failsafe", "failsafe", "No valid data")
 _LAST_WORDS = 3
@@ -138,6 +139,8 @@ class BridgeResult:
     truth_correction_ne_m: tuple[float, float] | None = None
     touchdown_yaw_deg: float | None = None  # the simulator's own heading at touchdown
     landing_start_yaw_deg: float | None = None  # ... and as the landing mode was entered
+    # ... and as the landing first came down through each of HEADING_MARKS_M (metres: degrees)
+    heading_by_height_deg: dict[str, float] = field(default_factory=dict)
     yaw_turns: list[str] = field(default_factory=list)  # [landing] align_yaw: turns asked, acks
     # [landing] distance_sensor: (sent - true) range along the body's down axis to the pad's plane,
     # per DISTANCE_SENSOR sent; and the autopilot's own RANGEFINDER reading against the same truth.
@@ -197,6 +200,7 @@ class BridgeResult:
             "truth_correction_ne_m": list(self.truth_correction_ne_m) if self.truth_correction_ne_m else None,
             "landing_start_yaw_deg": self.landing_start_yaw_deg,
             "touchdown_yaw_deg": self.touchdown_yaw_deg,
+            "heading_by_height_deg": dict(self.heading_by_height_deg),
             "pad_yaw_deg": self.pad_yaw_deg,
             # The heading at touchdown against the pad's (its board +y), wrapped to +-180.
             "touchdown_heading_error_deg": (
@@ -489,6 +493,11 @@ class SitlBridge:
             self._pos_ned = stepped
             self._att = np.array(att)
             self._pose_t_ns = time.monotonic_ns()
+            if self._landing:
+                marks = self.result.heading_by_height_deg
+                for mark in HEADING_MARKS_M:
+                    if self.height_m <= mark and f"{mark:g}" not in marks:
+                        marks[f"{mark:g}"] = round(math.degrees(float(att[2])), 2)
         elif t == "GLOBAL_POSITION_INT" and self.kind == "ardupilot":
             self._est_ne = ne_from_latlon(m.lat / 1e7, m.lon / 1e7, self.home)
             if self._holding:
