@@ -267,7 +267,7 @@ def test_check_autopilot_says_what_each_firmware_offers(
     if kind == "px4":
         assert code == 1
         assert "WARNING: [landing] align_yaw: PX4 honours no heading command" in out
-        assert "PX4's EKF2 fuses it as its range finder per EKF2_RNG_CTRL" in out
+        assert "PX4's EKF2 fuses it as its range finder with the defaults (EKF2_RNG_CTRL 1" in out
     else:
         assert "align_yaw: turns are asked with MAV_CMD_CONDITION_YAW during LAND, RTL" in out
         assert "set RNGFND1_TYPE = 10 (MAVLink), RNGFND1_ORIENT = 25 (down), RNGFND1_MAX = 62 m" in out

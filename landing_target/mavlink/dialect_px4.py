@@ -88,15 +88,21 @@ class PX4Dialect(BytewiseParams, Dialect):
     def feature_notes(self, features: LinkFeatures, flight_sw_version: int | None = None) -> list[FeatureNote]:
         notes = []
         if features.align_modes is not None:
+            # Flown on PX4 SIH (2eac6cca38, sitl/bridge_heading_px4.toml): the nose 60 deg off,
+            # nothing sent; the target, in LOCAL_NED, still landed it on the pad (docs/landing.md).
             notes.append(FeatureNote(f"WARNING: [landing] align_yaw: {self.no_heading_command}: the vehicle lands "
-                                     "at the heading it arrives with; set align_yaw = false", True))  # fmt: skip
+                                     "at the heading PX4 gives it (flown: kept, or changed by up to 24 deg of "
+                                     "its own); the target is not affected; set align_yaw = false", True))  # fmt: skip
         if features.distance_max_m is not None:
-            # Read in PX4's source (2eac6cca38), not flown: mavlink_receiver publishes it as a
-            # distance_sensor (variance = covariance / 1e4), EKF2 fuses the first downward one
-            # updated within 0.1 s per EKF2_RNG_CTRL, and its dist_bottom is what precland uses.
+            # Flown on PX4 SIH (2eac6cca38, sitl/bridge_distance.toml with SIH's own rangefinder
+            # off): PX4 took it as its distance_sensor and EKF2's dist_bottom followed it, with the
+            # defaults (EKF2_RNG_CTRL 1); mavlink_receiver makes variance = covariance / 1e4;
+            # EKF2::UpdateRangeSample keeps one sensor until it has been silent for 1 s.
             notes.append(FeatureNote("distance_sensor: DISTANCE_SENSOR (down) is sent; PX4's EKF2 fuses it as its "
-                                     "range finder per EKF2_RNG_CTRL (1, the default: low and slow only; 2: "
-                                     "always); read in PX4's source, not flown here"))  # fmt: skip
+                                     "range finder with the defaults (EKF2_RNG_CTRL 1: terrain always, height "
+                                     "aid only below EKF2_RNG_A_HMAX; 2: always). EKF2 uses one downward sensor "
+                                     "at a time (the first fresh one, another only after 1 s of silence): a "
+                                     "vehicle's own rangefinder mostly wins"))  # fmt: skip
         if features.stabilised:
             notes.append(FeatureNote("stabilised: the target is sent in LOCAL_NED, turned by the heading alone "
                                      "(no firmware support needed)"))  # fmt: skip
