@@ -436,3 +436,19 @@ def test_the_sitl_mount_is_read_from_servo9_and_refused_on_px4() -> None:
     assert bridge._mount_pitch_deg is not None and abs(bridge._mount_pitch_deg + 84.06) < 1e-9
     with pytest.raises(InputError, match="ArduCopter SITL only"):
         SitlBridge("px4", Path(sys.executable), sc)
+
+
+def test_a_local_frd_target_is_placed_on_the_ground_from_the_true_pose() -> None:
+    """Heading east 10 m up, the pad 2 m east and 1 m south: 2 m ahead, 1 m to the right."""
+    import math
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from landing_target.sim.sitl_bridge import _level_target_error_m
+    from landing_target.sim.vehicle import initial_state
+
+    state = initial_state(np.array([0.0, 0.0, -10.0]), math.radians(90.0))
+    f = SimpleNamespace(angle_x_rad=math.atan2(1.0, 10.0), angle_y_rad=-math.atan2(2.0, 10.0))
+    assert _level_target_error_m(f, state, np.array([-1.0, 2.0, 0.0])) < 1e-9
+    assert abs(_level_target_error_m(f, state, np.array([1.0, 2.0, 0.0])) - 2.0) < 1e-9

@@ -46,6 +46,7 @@ import numpy as np
 from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.mavlink.distance_sensor import distance_range_for
+from landing_target.mavlink.fields import MAV_FRAME_LOCAL_FRD
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
@@ -158,6 +159,10 @@ class BridgeResult:
     # target; with [gimbal] sitl_mount also the pitch the SITL's mount commanded (its servo output)
     # and the pitch in the last report the daemon read.
     gimbal: dict[str, Any] | None = None
+    # Targets sent in MAV_FRAME_LOCAL_FRD (a stabilised camera) during the landing: where each
+    # puts the pad on the ground (the line of sight from the simulator's true position and
+    # heading), against the pad: (true height, horizontal distance).
+    level_target_errors_m: list[tuple[float, float]] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -214,6 +219,7 @@ class BridgeResult:
             "other_pads_m": dict(self.other_pads_m),
             "other_pad_ids_seen": self.other_pad_ids_seen,
             "gimbal": dict(self.gimbal) if self.gimbal is not None else None,
+            "level_target_error": _range_errors(self.level_target_errors_m),
         }
 
 
@@ -247,6 +253,18 @@ def _gimbal_summary(g: Any, mount_pitches_deg: list[float]) -> dict[str, Any]:
         out["sitl_mount_pitch_deg"] = {"min": round(min(mount_pitches_deg), 3), "max": round(max(mount_pitches_deg), 3),
                                        "n": len(mount_pitches_deg)}  # fmt: skip
     return out
+
+
+def _level_target_error_m(f: Any, state: VehicleState, pad_ned_m: FloatArray) -> float:
+    """How far from the pad a LOCAL_FRD target's line of sight meets the ground, from the
+    simulator's true position and heading (angle_x = atan2(right, down), angle_y =
+    -atan2(forward, down): :func:`landing_target.vision.geometry.los_angles`)."""
+    h = float(-state.position_ned_m[2])
+    fwd, right = -math.tan(f.angle_y_rad) * h, math.tan(f.angle_x_rad) * h
+    yaw = float(state.attitude_rad[2])
+    n = float(state.position_ned_m[0]) + fwd * math.cos(yaw) - right * math.sin(yaw)
+    e = float(state.position_ned_m[1]) + fwd * math.sin(yaw) + right * math.cos(yaw)
+    return math.hypot(n - float(pad_ned_m[0]), e - float(pad_ned_m[1]))
 
 
 def _true_range_m(position_ned_m: FloatArray, attitude_rad: FloatArray) -> float:
@@ -846,6 +864,9 @@ class SitlBridge:
                 self.result.messages_sent += 1
                 if self._landing:
                     stats.add_sent(self.now_s(), h)
+                    f = sender.last_fields
+                    if f is not None and f.frame == MAV_FRAME_LOCAL_FRD and h > 0.3:
+                        self.result.level_target_errors_m.append((h, _level_target_error_m(f, state, pad)))
 
         def send(cmd: int, params: Sequence[float]) -> None:
             p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
