@@ -160,11 +160,13 @@ def _q_gimbal(roll_deg: float, pitch_off_nadir_deg: float) -> np.ndarray:
     return rotation_to_quaternion_wxyz(r)
 
 
-def _sent_over_udp(gimbal: GimbalParams, report: tuple[np.ndarray, int] | None) -> tuple[float, tuple[int, int]]:
+def _sent_over_udp(
+    gimbal: GimbalParams, report: tuple[np.ndarray, int] | None, mount_type: float | None = 7.0
+) -> tuple[float, tuple[int, int]]:
     """The camera held by ``gimbal`` on a tilted vehicle at heading 30 deg; ``report`` (q, flags)
     sent in GIMBAL_DEVICE_ATTITUDE_STATUS over a real UDP socket before the target. Returns the
     sent angles' distance from the level frame's truth (rad) and the sender's (corrected,
-    nominal) counts."""
+    nominal) counts. ``mount_type``: the MNT1_TYPE the autopilot answers (None: it does not)."""
     from landing_target.clock import ManualClock
     from landing_target.mavlink.sender import open_sender
     from landing_target.sim.link import AutopilotEnd
@@ -173,7 +175,7 @@ def _sent_over_udp(gimbal: GimbalParams, report: tuple[np.ndarray, int] | None) 
     cam = CameraSim(cfg, CameraSimParams(), np.random.default_rng(2), gimbal=gimbal)
     yaw = 30.0
     clock = ManualClock(5_000_000_000)
-    end = AutopilotEnd("udp")
+    end = AutopilotEnd("udp", params={"MNT1_TYPE": mount_type} if mount_type is not None else {})
     try:
         sender = open_sender(cfg.mavlink, url=end.url, autopilot="ardupilot", clock=clock,
                              gimbal_mount=cfg.camera.mount)  # fmt: skip
@@ -189,7 +191,13 @@ def _sent_over_udp(gimbal: GimbalParams, report: tuple[np.ndarray, int] | None) 
         r = Pipeline(cfg).process(cam.capture(s, np.zeros(3)).frame)
         assert r.target is not None
         if report is not None:
-            end.send_gimbal_status(report[0], 5000, report[1])
+            # The first report asks for the mount's MNT1_TYPE; the ones after its answer are used.
+            for _ in range(3):
+                end.send_gimbal_status(report[0], 5000, report[1])
+                for _ in range(10):
+                    time.sleep(0.005)
+                    sender.poll(clock.monotonic_ns())
+                    end.read(clock.monotonic_ns())
         for _ in range(20):
             time.sleep(0.005)
             sender.poll(clock.monotonic_ns())
@@ -235,6 +243,18 @@ def test_arducopter_mount_report_of_a_pitched_gimbal_turns_the_target(report: bo
         assert err < 2e-3
     else:
         assert err > math.radians(5.0)
+
+
+@pytest.mark.parametrize("mount_type", [1.0, None])
+def test_an_arducopter_servo_mounts_reports_and_an_unknown_mounts_are_not_used(mount_type: float | None) -> None:
+    """MNT1_TYPE 1 (Servo): ArduPilot reports the stabilising servo angles, body-frame, under
+    earth-frame flags; a report read as the message defines it would put the vehicle's tilt back
+    in. Such reports, and those of a mount whose type never comes, are not used: nadir is."""
+    gimbal = GimbalParams(lag_s=0.0, bias_deg=(0.0, 0.0), noise_deg=0.0)  # held level, as the servo gimbal does
+    body_frame_q = _q_gimbal(-6.0, 5.0)  # what a Servo mount reports on the vehicle tilted (6, -5) deg
+    err, counts = _sent_over_udp(gimbal, (body_frame_q, 4 | 8 | 32), mount_type=mount_type)
+    assert counts == (0, 1)
+    assert err < 2e-3  # the camera is level and nadir is assumed: right
 
 
 def test_the_bridges_mount_pitch_is_read_back_from_the_servo_pulse() -> None:

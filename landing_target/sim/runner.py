@@ -214,6 +214,9 @@ def ardupilot_params(scenario: Scenario) -> dict[str, float]:
         "PLND_TIMEOUT": ap.retry_timeout_s,
         "PLND_XY_DIST_MAX": ap.xy_dist_max_m,
         "PLND_OPTIONS": float(ap.options),
+        # A gimbal that reports: a self-stabilising one (BrushlessPWM), whose reports the daemon
+        # uses (mavlink/gimbal.py asks for it).
+        **({"MNT1_TYPE": 7.0} if scenario.gimbal is not None and scenario.gimbal.report else {}),
     }
 
 

@@ -244,7 +244,9 @@ def _range_errors(pairs: list[tuple[float, float]]) -> dict[str, Any] | None:
 def _gimbal_summary(g: Any, mount_pitches_deg: list[float]) -> dict[str, Any]:
     """What the daemon did with the gimbal's reports (:class:`~landing_target.mavlink.gimbal.GimbalAttitudes`)."""
     out: dict[str, Any] = {"reports": g.reports, "unusable": g.unusable, "corrected": g.corrected,
-                           "nominal": g.nominal, "last_report_flags": g.last_flags}  # fmt: skip
+                           "nominal": g.nominal, "last_report_flags": g.last_flags,
+                           "awaiting_mount_type": g.awaiting_type,
+                           "mount_types": {f"MNT{k}_TYPE": v for k, v in g.mount_types.items()}}  # fmt: skip
     if g.last_r_level_gimbal is not None:
         # The gimbal's lens axis (its x) in the level frame: its pitch below the horizon.
         x = g.last_r_level_gimbal[:, 0]
