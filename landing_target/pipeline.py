@@ -138,7 +138,7 @@ class Pipeline:
         t_exposure_ns = None
         if outcome.pose is not None:
             t_exposure_ns = frame.t_capture_ns
-            if rolling is not None and not outcome.pose.method.endswith("+rs"):
+            if rolling is not None and "+rs" not in outcome.pose.method:
                 # A rigid fit of a rolling-shutter frame describes the board when its rows were read.
                 rows = [c[1] for d in on_board if d.marker_id in outcome.pose.marker_ids for c in d.corners_px]
                 t_exposure_ns = exposure_instant_ns(frame.t_capture_ns, rows, frame.height_px,

@@ -26,7 +26,7 @@ from landing_target.synth.descent import DescentSpec, write_descent
 from landing_target.synth.effects import CameraEffects
 from landing_target.synth.render import Appearance
 from landing_target.types import MarkerDetection
-from landing_target.vision import pose_rolling
+from landing_target.vision import pose_rolling, pose_vibration
 from landing_target.vision.pose import estimate_pose
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -204,3 +204,83 @@ def test_real_webcam_frames_keep_every_rigid_pose_with_readout_ms_set(tmp_path: 
         assert b is not None, f"frame {i}: the rigid board has a pose, the rolling-shutter one none"
         rng = float(np.linalg.norm(a.tvec_m))
         assert float(np.linalg.norm(b.tvec_m - a.tvec_m)) < 0.05 * rng, i
+
+
+# Jello: the camera shaking at about 120 Hz (each axis its own tone) through the readout.
+TONES_HZ = np.array([120.0, 128.4, 111.6])
+JITTER_RAD = np.radians([0.4, 0.4, 0.2])
+PHASE = np.array([0.3, 2.1, 4.0])
+
+
+def jello(rvec: np.ndarray, tvec: np.ndarray, ids: tuple[int, ...] = tuple(range(9)),
+          moved: dict[int, np.ndarray] | None = None) -> list[MarkerDetection]:
+    """Each corner where a vibrating rolling-shutter camera sees it: the board still, the camera
+    turned by its jitter at the instant of the row the corner lands on (fixed-point iteration),
+    relative to its attitude at the frame's stamp. ``moved``: pixel offsets added to markers."""
+    r, _ = cv2.Rodrigues(rvec)
+
+    def jitter(tau: float) -> np.ndarray:
+        return JITTER_RAD * (np.sin(2 * np.pi * TONES_HZ * tau + PHASE) - np.sin(PHASE))
+
+    out = []
+    for i in ids:
+        m = BOARD.marker(i)
+        assert m is not None
+        p = m.corners_board_m() @ r.T + tvec
+        tau = np.zeros(4)
+        for _ in range(8):
+            seen = np.array([cv2.Rodrigues(jitter(ti))[0] @ pi for pi, ti in zip(p, tau, strict=True)])
+            px = project_points(CAM, seen)
+            tau = ((px[:, 1] + 0.5) / CAM.height_px - 0.5) * READOUT_S
+        out.append(MarkerDetection(i, px + (moved or {}).get(i, 0.0)))
+    return out
+
+
+def test_a_jello_board_fails_the_rates_and_the_vibration_pose_recovers_it() -> None:
+    rvec, tvec = looking_down(), np.array([0.2, -0.1, 1.8])
+    dets = jello(rvec, tvec)
+    rolling = pose_rolling.RollingShutter(CAM.height_px, READOUT_S, None)
+    pose_vibration.ENGAGE_FRACTION = 10.0  # the rates alone, for the record
+    try:
+        rates = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=rolling)
+    finally:
+        pose_vibration.ENGAGE_FRACTION = 1.0
+    assert rates.pose is None and rates.reason is not None and "reprojection error" in rates.reason
+    out = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=rolling)
+    assert out.pose is not None, out.reason
+    assert out.pose.method == "sqpnp+rs+vib"
+    assert np.linalg.norm(out.pose.tvec_m - tvec) / np.linalg.norm(tvec) < 0.003
+    assert out.pose.reproj_rms_px < 0.5
+
+
+@pytest.mark.parametrize("offset_px", [3.0, 8.0])
+def test_a_displaced_marker_on_a_jello_board_is_not_taken_in(offset_px: float) -> None:
+    # One marker moved alone is not a tone: its row neighbours are not moved with it.
+    rvec, tvec = looking_down(), np.array([0.2, -0.1, 1.8])
+    dets = jello(rvec, tvec, moved={6: np.array([offset_px, -offset_px])})
+    out = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=pose_rolling.RollingShutter(CAM.height_px, READOUT_S))
+    assert out.pose is None or 6 not in out.pose.marker_ids, (out.pose.method, out.pose.reproj_rms_px)
+    if out.pose is not None:
+        assert np.linalg.norm(out.pose.tvec_m - tvec) / np.linalg.norm(tvec) < 0.005
+
+
+def test_a_misdecoded_marker_on_a_jello_board_is_not_taken_in() -> None:
+    # Marker 6's image read as id 7 (a bit flipped): 0.72 m away on the board.
+    rvec, tvec = looking_down(), np.array([0.2, -0.1, 1.8])
+    dets = [MarkerDetection(7 if d.marker_id == 6 else d.marker_id, d.corners_px)
+            for d in jello(rvec, tvec, ids=(0, 1, 2, 3, 4, 5, 6, 8))]
+    out = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=pose_rolling.RollingShutter(CAM.height_px, READOUT_S))
+    assert out.pose is None or 7 not in out.pose.marker_ids
+    if out.pose is not None:
+        assert np.linalg.norm(out.pose.tvec_m - tvec) / np.linalg.norm(tvec) < 0.005
+
+
+def test_scattered_corners_are_not_a_tone_either() -> None:
+    # Pixels of random scatter on a jello board: no frequency explains them (reweighting off,
+    # so nothing is dropped and the gate alone must refuse).
+    rvec, tvec = looking_down(), np.array([0.2, -0.1, 1.8])
+    rng = np.random.default_rng(5)
+    dets = [MarkerDetection(d.marker_id, d.corners_px + rng.normal(0.0, 2.5, (4, 2))) for d in jello(rvec, tvec)]
+    out = estimate_pose(dets, BOARD, CAM, PoseConfig(reweight_markers=False),
+                        rolling=pose_rolling.RollingShutter(CAM.height_px, READOUT_S))
+    assert out.pose is None and out.reason is not None and "reprojection error" in out.reason

@@ -33,7 +33,7 @@ from landing_target.config.model import PoseConfig
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel, undistort_to_normalized
 from landing_target.types import BoardPose, FloatArray, MarkerDetection, PoseSolution
-from landing_target.vision import pose_rolling
+from landing_target.vision import pose_rolling, pose_vibration
 
 _NO_DIST = np.zeros(5)
 
@@ -297,6 +297,21 @@ def estimate_pose(
                 obj, img, corners = obj[sel], img[sel], corners[sel]
             method = "sqpnp+rs"
             best = PoseSolution(rvec, tvec, rs.rms_px, cov)
+            if rolling is not None and gate_rms_px > pose_vibration.ENGAGE_FRACTION * config.max_reproj_rms_px:
+                # The rates did not explain the frame: try the camera's jitter as well ("jello").
+                vib = pose_vibration.fit(obj, img, corners[:, 1], rolling.height_px, rolling.readout_s, k, rs,
+                                         rolling.prior)
+                if vib is not None and vib.fit.gate_rms_px < gate_rms_px:
+                    vf = vib.fit
+                    gate_rms_px = vf.gate_rms_px
+                    if not vf.keep.all():
+                        drop = {pairs[i][0].marker_id for i in np.flatnonzero(~vf.keep)}
+                        pairs = [p for p in pairs if p[0].marker_id not in drop]
+                        ids = tuple(d.marker_id for d, _ in pairs)
+                        sel = np.repeat(vf.keep, 4)
+                        obj, img, corners = obj[sel], img[sel], corners[sel]
+                    method = "sqpnp+rs+vib"
+                    best = PoseSolution(vf.rvec, vf.tvec_m, vf.rms_px, vf.cov_tvec_m2)
         elif config.reweight_markers:
             rvec, tvec, keep, cov = reweighted_fit(obj, img, k, rvec, tvec)
             if not keep.all():

@@ -117,7 +117,7 @@ def motion_between(
     return BoardMotion(omega, v)
 
 
-def _skew(a: FloatArray) -> FloatArray:
+def skew_stack(a: FloatArray) -> FloatArray:
     """Stacked cross-product matrices [a]x of N vectors (N x 3 x 3)."""
     z = np.zeros(len(a))
     return np.stack(
@@ -150,9 +150,9 @@ def _project(
     dpi[:, 1, 1] = fy * iz
     dpi[:, 1, 2] = -fy * y * iz
     om = np.broadcast_to(omega, (n, 3))
-    m = np.eye(3)[None] + tau[:, None, None] * _skew(om)  # dQ/dP
-    dq_dw = -m @ _skew(a)
-    dq_domega = -tau[:, None, None] * _skew(p)
+    m = np.eye(3)[None] + tau[:, None, None] * skew_stack(om)  # dQ/dP
+    dq_dw = -m @ skew_stack(a)
+    dq_domega = -tau[:, None, None] * skew_stack(p)
     dq_dv = tau[:, None, None] * np.eye(3)[None]
     dq = np.concatenate([dq_dw, m, dq_domega, dq_dv], axis=2)  # N x 3 x 12
     jac = (dpi @ dq).reshape(2 * n, 12)
