@@ -20,7 +20,7 @@ from landing_target.errors import FrameSizeError
 from landing_target.frame_time import exposure_instant_ns, is_gap
 from landing_target.model.camera import CameraModel
 from landing_target.types import BoardPose, Frame, FrameResult, StageTimes
-from landing_target.vision import pose_filter, pose_rolling
+from landing_target.vision import pose_filter, pose_rolling, pose_vibration
 from landing_target.vision.detect import Detector, make_detector, make_logo_detector
 from landing_target.vision.geometry import observe
 from landing_target.vision.logo_pose import estimate_pose_with_logo
@@ -47,6 +47,7 @@ class Pipeline:
         self._logo_detector = make_logo_detector(logo) if logo is not None else None
         self._prior: PosePrior | None = None
         self._motion: pose_rolling.BoardMotion | None = None  # between the last two poses
+        self._jitter: tuple[int, float] | None = None  # (t_capture_ns, px): the camera's jitter, measured
         self._track: pose_filter.FilterState | None = None
         self._filter_params = pose_filter.FilterParams(max_coast_s=max(config.pose.max_prior_age_s, 1e-3))
         self._last_t_ns: int | None = None
@@ -83,6 +84,7 @@ class Pipeline:
         """Forget the previous pose, the filter's track and the detector's tracking."""
         self._prior = None
         self._motion = None
+        self._jitter = None
         self._track = None
         if self._detector is not None:
             self._detector.reset()
@@ -131,8 +133,14 @@ class Pipeline:
         rolling = None
         if self._config.camera.readout_ms > 0:
             motion = self._motion if prior is not None else None
-            rolling = pose_rolling.RollingShutter(frame.height_px, self._config.camera.readout_ms / 1e3, motion)
+            jitter = 0.0
+            if self._jitter is not None and frame.t_capture_ns - self._jitter[0] < pose_vibration.JITTER_MEMORY_S * 1e9:
+                jitter = self._jitter[1]
+            rolling = pose_rolling.RollingShutter(frame.height_px, self._config.camera.readout_ms / 1e3, motion,
+                                                  jitter)
         outcome = estimate_pose_with_logo(on_board, logo, board, camera, self._config.pose, prior, rolling)
+        if outcome.jitter_rms_px is not None:
+            self._jitter = (frame.t_capture_ns, outcome.jitter_rms_px)
         target = None
         filter_event = "off"
         t_exposure_ns = None

@@ -213,14 +213,15 @@ PHASE = np.array([0.3, 2.1, 4.0])
 
 
 def jello(rvec: np.ndarray, tvec: np.ndarray, ids: tuple[int, ...] = tuple(range(9)),
-          moved: dict[int, np.ndarray] | None = None) -> list[MarkerDetection]:
+          moved: dict[int, np.ndarray] | None = None, still: bool = False) -> list[MarkerDetection]:
     """Each corner where a vibrating rolling-shutter camera sees it: the board still, the camera
     turned by its jitter at the instant of the row the corner lands on (fixed-point iteration),
-    relative to its attitude at the frame's stamp. ``moved``: pixel offsets added to markers."""
+    relative to its attitude at the frame's stamp. ``moved``: pixel offsets added to markers;
+    ``still``: the same board with the camera still."""
     r, _ = cv2.Rodrigues(rvec)
 
     def jitter(tau: float) -> np.ndarray:
-        return JITTER_RAD * (np.sin(2 * np.pi * TONES_HZ * tau + PHASE) - np.sin(PHASE))
+        return (0.0 if still else 1.0) * JITTER_RAD * (np.sin(2 * np.pi * TONES_HZ * tau + PHASE) - np.sin(PHASE))
 
     out = []
     for i in ids:
@@ -284,3 +285,29 @@ def test_scattered_corners_are_not_a_tone_either() -> None:
     out = estimate_pose(dets, BOARD, CAM, PoseConfig(reweight_markers=False),
                         rolling=pose_rolling.RollingShutter(CAM.height_px, READOUT_S))
     assert out.pose is None and out.reason is not None and "reprojection error" in out.reason
+
+
+def test_the_jitter_a_frame_measures_lets_a_few_marker_frame_through_and_not_a_misread_one() -> None:
+    rvec, tvec = looking_down(), np.array([0.2, -0.1, 1.8])
+    rolling = pose_rolling.RollingShutter(CAM.height_px, READOUT_S)
+    full = estimate_pose(jello(rvec, tvec), BOARD, CAM, PoseConfig(), rolling=rolling)
+    # 0.4 deg about x and y at f = 532 px: 3.71 px of 2-D RMS image motion.
+    assert full.jitter_rms_px == pytest.approx(532.0 * math.radians(0.4), rel=0.05)
+    # Four large markers: too few for the tones, and the rates leave the wave.
+    few = (5, 6, 7, 8)
+    dets = jello(rvec, tvec, ids=few)
+    alone = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=rolling)
+    assert alone.pose is None and alone.reason is not None and "reprojection error" in alone.reason
+    told = replace(rolling, jitter_rms_px=float(full.jitter_rms_px or 0.0))
+    out = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=told)
+    assert out.pose is not None and out.pose.method == "sqpnp+irls+jitter", out.reason
+    # The rigid board averages the wave (a rate over the readout would take the jitter's).
+    assert np.linalg.norm(out.pose.tvec_m - tvec) / np.linalg.norm(tvec) < 0.01
+    # Its covariance says what the wave costs: far wider than the same markers' without it.
+    still = estimate_pose(jello(rvec, tvec, ids=few, still=True), BOARD, CAM, PoseConfig(), rolling=told)
+    assert still.pose is not None and still.pose.solution.cov_tvec_m2 is not None and out.pose.solution.cov_tvec_m2 is not None
+    assert np.trace(out.pose.solution.cov_tvec_m2) > 100.0 * np.trace(still.pose.solution.cov_tvec_m2)
+    # A marker read as another id is tens of pixels off: the jitter's allowance does not cover it.
+    misread = [MarkerDetection({8: 4}.get(d.marker_id, d.marker_id), d.corners_px) for d in dets]
+    bad = estimate_pose(misread, BOARD, CAM, PoseConfig(), rolling=told)
+    assert bad.pose is None or 4 not in bad.pose.marker_ids

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -136,6 +137,21 @@ def estimate_pose_with_logo(
     """The board's pose from its markers (foreign ids removed) and its logo, when found.
     ``rolling`` is for the markers' fit (:func:`estimate_pose`); the logo's own fit is rigid."""
     markers = estimate_pose(detections, board, camera, config, prior, rolling) if detections else None
+    out = _with_logo(markers, detections, logo, board, camera, config, prior)
+    if markers is not None and markers.jitter_rms_px is not None and out.jitter_rms_px is None:
+        out = replace(out, jitter_rms_px=markers.jitter_rms_px)  # what the markers measured stands
+    return out
+
+
+def _with_logo(
+    markers: PoseOutcome | None,
+    detections: Sequence[MarkerDetection],
+    logo: LogoDetection | None,
+    board: BoardSpec,
+    camera: CameraModel,
+    config: PoseConfig,
+    prior: PosePrior | None,
+) -> PoseOutcome:
     if logo is None or board.logo is None:
         return markers if markers is not None else PoseOutcome(None, "no board marker")
     if markers is None or markers.pose is None:

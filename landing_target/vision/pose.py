@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.config.model import PoseConfig
-from landing_target.model.board import BoardSpec
+from landing_target.model.board import BoardSpec, MarkerSpec
 from landing_target.model.camera import CameraModel, undistort_to_normalized
 from landing_target.types import BoardPose, FloatArray, MarkerDetection, PoseSolution
 from landing_target.vision import pose_rolling, pose_vibration
@@ -51,6 +51,8 @@ class PosePrior:
 class PoseOutcome:
     pose: BoardPose | None
     reason: str | None  # why there is no pose, when there is none
+    # The camera's jitter a vibration fit measured on this frame (2-D RMS image motion, px).
+    jitter_rms_px: float | None = None
 
 
 def _rms(obj: FloatArray, img: FloatArray, rvec: FloatArray, tvec: FloatArray, k: FloatArray) -> float:
@@ -239,6 +241,7 @@ def estimate_pose(
 
     With ``rolling`` (a rolling-shutter sensor), each corner is taken at its own row's instant
     and the pose is the board's at the frame's stamp (:mod:`.pose_rolling`)."""
+    jitter: float | None = None
     used = [(d, board.marker(d.marker_id)) for d in detections]
     pairs = [(d, m) for d, m in used if m is not None]
     if not pairs:
@@ -249,6 +252,8 @@ def estimate_pose(
     img = ideal_pixels(camera, corners)
     k = camera.camera_matrix
     ids = tuple(d.marker_id for d, _ in pairs)
+    rigid_start: tuple[FloatArray, FloatArray, FloatArray, list[tuple[MarkerDetection, MarkerSpec]], FloatArray,
+                       FloatArray] | None = None
     if len(pairs) == 1:
         d, m = pairs[0]
         best, alt, ratio = _single_marker(d, m.size_m, m.center_m, img, k, config, prior)
@@ -278,6 +283,7 @@ def estimate_pose(
         # it for accuracy (a down-weighted marker's residual grows), so with every marker kept
         # the gate is judged on the least-squares fit's RMS.
         gate_rms_px = _rms(obj, img, rvec, tvec, k)
+        rigid_start = (obj, img, corners, pairs, rvec, tvec)
         rs = None
         if rolling is not None:
             rs = pose_rolling.fit(obj, img, corners[:, 1], rolling.height_px, rolling.readout_s, k, rvec, tvec,
@@ -303,6 +309,8 @@ def estimate_pose(
                                          rolling.prior)
                 if vib is not None and vib.fit.gate_rms_px < gate_rms_px:
                     vf = vib.fit
+                    # Remembered for the next frames only when the tones explained this one.
+                    jitter = vib.jitter_rms_px(k) if vf.gate_rms_px <= config.max_reproj_rms_px else None
                     gate_rms_px = vf.gate_rms_px
                     if not vf.keep.all():
                         drop = {pairs[i][0].marker_id for i in np.flatnonzero(~vf.keep)}
@@ -327,6 +335,35 @@ def estimate_pose(
             best = PoseSolution(rvec, tvec, _rms(obj, img, rvec, tvec, k), cov)
             gate_rms_px = min(gate_rms_px, best.reproj_rms_px)
         alt, ratio = None, 0.0
+    limit = config.max_reproj_rms_px
+    if rolling is not None and rolling.jitter_rms_px > 0 and gate_rms_px > limit:
+        # The camera shakes (a recent frame's tones measured it), and this frame's markers are too
+        # few for the tones, or their edges too bent by it for the detector to place the corners:
+        # the jitter's image motion is residual the camera model accounts for, so it is allowed on
+        # top of the gate, and the covariance takes it in.
+        limit = math.hypot(limit, rolling.jitter_rms_px)
+        if rigid_start is not None and "+vib" not in method:
+            # Without the tones, a rate over the readout takes the jitter's own rate (5 rad/s at
+            # 0.4 deg and 120 Hz) for the board's motion and tilts the pose (5 % of range on four
+            # markers, where the rigid board is within 0.5-1.3 %: tests/test_pose_rolling.py):
+            # the rigid board averages the wave instead.
+            obj, img, corners, pairs, rvec, tvec = rigid_start
+            cov = None
+            if config.reweight_markers:
+                rvec, tvec, keep, cov = reweighted_fit(obj, img, k, rvec, tvec)
+                if not keep.all():
+                    drop = {pairs[i][0].marker_id for i in np.flatnonzero(~keep)}
+                    pairs = [p for p in pairs if p[0].marker_id not in drop]
+                    sel = np.repeat(keep, 4)
+                    obj, img, corners = obj[sel], img[sel], corners[sel]
+            ids = tuple(d.marker_id for d, _ in pairs)
+            gate_rms_px = _rms(obj, img, rvec, tvec, k)
+            # The re-weighted fit's covariance comes from the markers' own residuals already.
+            best = PoseSolution(rvec, tvec, gate_rms_px, cov)
+            method = "sqpnp+irls+jitter"
+        else:
+            method += "+jitter"
+            best = _inflated(best, gate_rms_px)
     if not (np.all(np.isfinite(best.rvec)) and np.all(np.isfinite(best.tvec_m))):
         return PoseOutcome(None, "non-finite pose")
     if best.tvec_m[2] <= 0:
@@ -334,6 +371,15 @@ def estimate_pose(
     r, _ = cv2.Rodrigues(best.rvec)
     if float(r[:, 2] @ best.tvec_m) >= 0:
         return PoseOutcome(None, "board seen from behind")
-    if gate_rms_px > config.max_reproj_rms_px:
-        return PoseOutcome(None, f"reprojection error {gate_rms_px:.2f} px > {config.max_reproj_rms_px:g} px")
-    return PoseOutcome(BoardPose(best, alt, ratio, ids, len(corners), method), None)
+    if gate_rms_px > limit:
+        return PoseOutcome(None, f"reprojection error {gate_rms_px:.2f} px > {limit:.3g} px", jitter)
+    return PoseOutcome(BoardPose(best, alt, ratio, ids, len(corners), method), None, jitter)
+
+
+def _inflated(sol: PoseSolution, gate_rms_px: float) -> PoseSolution:
+    """``sol`` with its covariance scaled to a corner variance of the residual left (per
+    coordinate) where that is more than the corner noise the fit assumed."""
+    if sol.cov_tvec_m2 is None:
+        return sol
+    scale = max(1.0, gate_rms_px * gate_rms_px / 2.0 / pose_rolling.CORNER_SIGMA_PX**2)
+    return PoseSolution(sol.rvec, sol.tvec_m, sol.reproj_rms_px, sol.cov_tvec_m2 * scale)

@@ -49,6 +49,9 @@ SIGMA_F_HZ = 10.0
 # A soft-mounted camera's jitter is a fraction of a degree; a hard-mounted one a degree or two.
 SIGMA_VIB_RAD = math.radians(1.0)
 MIN_MARKERS = 5
+# How long the jitter a frame measured is taken as the camera's (the pose gate allows it on the
+# next frames): a vehicle's vibration follows its throttle, which changes over seconds.
+JITTER_MEMORY_S = 2.0
 # Tried when the rates' fit leaves more than this fraction of [pose] max_reproj_rms_px.
 ENGAGE_FRACTION = 1.0
 _ITERATIONS = 8
@@ -68,6 +71,13 @@ class VibrationFit:
     fit: RollingFit
     tone_hz: FloatArray
     amplitude_rad: FloatArray
+
+    def jitter_rms_px(self, k: FloatArray) -> float:
+        """The 2-D RMS image motion the jitter causes near the optical axis (px): a turn about
+        the camera's x axis moves the image along y by fy per rad, one about y along x by fx.
+        (The roll about the optical axis moves the image edges only; left out.)"""
+        ax, ay = float(self.amplitude_rad[0]), float(self.amplitude_rad[1])
+        return math.sqrt((float(k[1, 1]) * ax) ** 2 + (float(k[0, 0]) * ay) ** 2) / math.sqrt(2.0)
 
 
 def _parts(
