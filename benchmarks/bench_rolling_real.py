@@ -13,7 +13,8 @@ frame with 4+ board markers, each marker in turn is left out, the pose (and, wit
 the board's motion) fitted to the others, and the left-out marker's corners predicted (each
 at its own row's instant) and compared with where they were detected (RMS px). There is no
 ground truth here; this is how well the camera model explains the real image, judged on
-corners the fit did not see.
+corners the fit did not see. The last column counts the poses the camera-jitter model
+(:mod:`landing_target.vision.pose_vibration`) took.
 """
 
 from __future__ import annotations
@@ -101,7 +102,7 @@ def main() -> int:
             base_pose += b.pose is not None
         print(f"{VIDEO}: {n} frames; OpenCV defaults + SQPNP: a pose in {base_pose}")
         print(f"{'readout_ms':>10} {'poses':>6} {'rejected':>8} {'held-out markers':>16} "
-              f"{'median px':>10} {'p95 px':>8}")
+              f"{'median px':>10} {'p95 px':>8} {'jitter':>8}")
         for ro in (float(x) for x in args.readouts.split(",")):
             cfg = replace(base_cfg, camera=replace(base_cfg.camera, readout_ms=ro))
             results = list(replay(cfg, VideoFileSource(REAL / VIDEO)))
@@ -111,8 +112,12 @@ def main() -> int:
             height = cfg.camera.model.height_px
             for r in results:
                 errs += held_out(cfg, r.detections, height, ro)
+            # Poses the camera's jitter model took (pose_vibration's tones, or the measured
+            # jitter's allowance): a hand-held webcam has no props, so any here are suspect.
+            shaken = sum(r.pose is not None and ("+vib" in r.pose.method or "+jitter" in r.pose.method)
+                         for r in results)
             print(f"{ro:>10g} {poses:>6d} {rejected:>8d} {len(errs):>16d} {np.median(errs):>10.3f} "
-                  f"{np.percentile(errs, 95):>8.3f}")
+                  f"{np.percentile(errs, 95):>8.3f} {shaken:>8d}")
     return 0
 
 

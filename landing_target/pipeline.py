@@ -139,8 +139,8 @@ class Pipeline:
             rolling = pose_rolling.RollingShutter(frame.height_px, self._config.camera.readout_ms / 1e3, motion,
                                                   jitter)
         outcome = estimate_pose_with_logo(on_board, logo, board, camera, self._config.pose, prior, rolling)
-        if outcome.jitter_rms_px is not None:
-            self._jitter = (frame.t_capture_ns, outcome.jitter_rms_px)
+        if outcome.jitter_peak_px is not None:
+            self._jitter = (frame.t_capture_ns, outcome.jitter_peak_px)
         target = None
         filter_event = "off"
         t_exposure_ns = None

@@ -291,22 +291,24 @@ def test_the_jitter_a_frame_measures_lets_a_few_marker_frame_through_and_not_a_m
     rvec, tvec = looking_down(), np.array([0.2, -0.1, 1.8])
     rolling = pose_rolling.RollingShutter(CAM.height_px, READOUT_S)
     full = estimate_pose(jello(rvec, tvec), BOARD, CAM, PoseConfig(), rolling=rolling)
-    # 0.4 deg about x and y at f = 532 px: 3.71 px of 2-D RMS image motion.
-    assert full.jitter_rms_px == pytest.approx(532.0 * math.radians(0.4), rel=0.05)
+    # 0.4 deg about x and about y at f = 532 px: a corner moves by up to 5.25 px.
+    assert full.jitter_peak_px == pytest.approx(532.0 * math.radians(0.4) * math.sqrt(2.0), rel=0.05)
     # Four large markers: too few for the tones, and the rates leave the wave.
     few = (5, 6, 7, 8)
     dets = jello(rvec, tvec, ids=few)
     alone = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=rolling)
     assert alone.pose is None and alone.reason is not None and "reprojection error" in alone.reason
-    told = replace(rolling, jitter_rms_px=float(full.jitter_rms_px or 0.0))
+    told = replace(rolling, jitter_peak_px=float(full.jitter_peak_px or 0.0))
     out = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=told)
     assert out.pose is not None and out.pose.method == "sqpnp+irls+jitter", out.reason
     # The rigid board averages the wave (a rate over the readout would take the jitter's).
     assert np.linalg.norm(out.pose.tvec_m - tvec) / np.linalg.norm(tvec) < 0.01
     # Its covariance says what the wave costs: far wider than the same markers' without it.
     still = estimate_pose(jello(rvec, tvec, ids=few, still=True), BOARD, CAM, PoseConfig(), rolling=told)
-    assert still.pose is not None and still.pose.solution.cov_tvec_m2 is not None and out.pose.solution.cov_tvec_m2 is not None
-    assert np.trace(out.pose.solution.cov_tvec_m2) > 100.0 * np.trace(still.pose.solution.cov_tvec_m2)
+    assert still.pose is not None
+    wide, narrow = out.pose.solution.cov_tvec_m2, still.pose.solution.cov_tvec_m2
+    assert wide is not None and narrow is not None
+    assert np.trace(wide) > 100.0 * np.trace(narrow)
     # A marker read as another id is tens of pixels off: the jitter's allowance does not cover it.
     misread = [MarkerDetection({8: 4}.get(d.marker_id, d.marker_id), d.corners_px) for d in dets]
     bad = estimate_pose(misread, BOARD, CAM, PoseConfig(), rolling=told)

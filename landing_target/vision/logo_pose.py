@@ -138,8 +138,8 @@ def estimate_pose_with_logo(
     ``rolling`` is for the markers' fit (:func:`estimate_pose`); the logo's own fit is rigid."""
     markers = estimate_pose(detections, board, camera, config, prior, rolling) if detections else None
     out = _with_logo(markers, detections, logo, board, camera, config, prior)
-    if markers is not None and markers.jitter_rms_px is not None and out.jitter_rms_px is None:
-        out = replace(out, jitter_rms_px=markers.jitter_rms_px)  # what the markers measured stands
+    if markers is not None and markers.jitter_peak_px is not None and out.jitter_peak_px is None:
+        out = replace(out, jitter_peak_px=markers.jitter_peak_px)  # what the markers measured stands
     return out
 
 

@@ -51,8 +51,8 @@ class PosePrior:
 class PoseOutcome:
     pose: BoardPose | None
     reason: str | None  # why there is no pose, when there is none
-    # The camera's jitter a vibration fit measured on this frame (2-D RMS image motion, px).
-    jitter_rms_px: float | None = None
+    # The camera's jitter a vibration fit measured on this frame (its peak image motion, px).
+    jitter_peak_px: float | None = None
 
 
 def _rms(obj: FloatArray, img: FloatArray, rvec: FloatArray, tvec: FloatArray, k: FloatArray) -> float:
@@ -310,7 +310,7 @@ def estimate_pose(
                 if vib is not None and vib.fit.gate_rms_px < gate_rms_px:
                     vf = vib.fit
                     # Remembered for the next frames only when the tones explained this one.
-                    jitter = vib.jitter_rms_px(k) if vf.gate_rms_px <= config.max_reproj_rms_px else None
+                    jitter = vib.jitter_peak_px(k) if vf.gate_rms_px <= config.max_reproj_rms_px else None
                     gate_rms_px = vf.gate_rms_px
                     if not vf.keep.all():
                         drop = {pairs[i][0].marker_id for i in np.flatnonzero(~vf.keep)}
@@ -336,12 +336,12 @@ def estimate_pose(
             gate_rms_px = min(gate_rms_px, best.reproj_rms_px)
         alt, ratio = None, 0.0
     limit = config.max_reproj_rms_px
-    if rolling is not None and rolling.jitter_rms_px > 0 and gate_rms_px > limit:
+    if rolling is not None and rolling.jitter_peak_px > 0 and gate_rms_px > limit:
         # The camera shakes (a recent frame's tones measured it), and this frame's markers are too
         # few for the tones, or their edges too bent by it for the detector to place the corners:
-        # the jitter's image motion is residual the camera model accounts for, so it is allowed on
-        # top of the gate, and the covariance takes it in.
-        limit = math.hypot(limit, rolling.jitter_rms_px)
+        # the jitter moves each corner by up to its peak, which is residual the camera model
+        # accounts for, so that much is allowed on top of the gate, and the covariance takes it in.
+        limit = math.hypot(limit, rolling.jitter_peak_px)
         if rigid_start is not None and "+vib" not in method:
             # Without the tones, a rate over the readout takes the jitter's own rate (5 rad/s at
             # 0.4 deg and 120 Hz) for the board's motion and tilts the pose (5 % of range on four

@@ -86,12 +86,12 @@ class RollingShutter:
     """What the pose step needs to model a rolling shutter for one frame: the frame's height,
     the sensor's readout (first row to last, s), the board's motion expected from the
     previous poses (None: not known) and the camera's jitter as a recent frame measured it
-    (:mod:`.pose_vibration`: the 2-D RMS image motion it causes, px; 0: none measured)."""
+    (:mod:`.pose_vibration`: how far it can move a corner, px; 0: none measured)."""
 
     height_px: int
     readout_s: float
     prior: BoardMotion | None = None
-    jitter_rms_px: float = 0.0
+    jitter_peak_px: float = 0.0
 
 
 def row_offsets_s(rows_px: FloatArray, height_px: int, readout_s: float) -> FloatArray:

@@ -72,12 +72,13 @@ class VibrationFit:
     tone_hz: FloatArray
     amplitude_rad: FloatArray
 
-    def jitter_rms_px(self, k: FloatArray) -> float:
-        """The 2-D RMS image motion the jitter causes near the optical axis (px): a turn about
-        the camera's x axis moves the image along y by fy per rad, one about y along x by fx.
-        (The roll about the optical axis moves the image edges only; left out.)"""
+    def jitter_peak_px(self, k: FloatArray) -> float:
+        """How far the jitter can move a corner near the optical axis (px, both tones at their
+        peaks): a turn about the camera's x axis moves the image along y by fy per rad, one
+        about y along x by fx. (The roll about the optical axis moves the image edges only;
+        left out.) No corner residual the jitter causes is larger."""
         ax, ay = float(self.amplitude_rad[0]), float(self.amplitude_rad[1])
-        return math.sqrt((float(k[1, 1]) * ax) ** 2 + (float(k[0, 0]) * ay) ** 2) / math.sqrt(2.0)
+        return math.sqrt((float(k[1, 1]) * ax) ** 2 + (float(k[0, 0]) * ay) ** 2)
 
 
 def _parts(
