@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -426,3 +427,19 @@ def test_gustys_wind_alone_holds_a_perfect_camera_several_cm_off_the_pad() -> No
         rms[name] = float(np.sqrt(np.mean(tr.distance_m**2)))
     assert rms["nominal"] < 0.06
     assert rms["gusty"] > 0.06 and rms["gusty"] > 2.5 * rms["nominal"], rms
+
+
+def test_latency_jitter_reaches_the_pairing_and_a_perfect_compensation_takes_it_out() -> None:
+    # latency_jitter.toml's delays (77-177 ms, PLND_LAG at their mean) over the simulated ArduCopter.
+    run = partial(hover_on_late_los, 5.0, 0.127, 0.077, 2, 12.0, 4.0)
+    jittered = run(delay_jitter_s=0.1)
+    compensated = run(delay_jitter_s=0.1, compensate=True)
+    steady = hover_on_late_los(5.0, 0.127, 0.127, 2, 12.0, 4.0)
+    assert 0.115 < float(np.mean(jittered.delay_s)) < 0.14 and float(np.std(jittered.delay_s)) > 0.02
+    # ArduPilot pairs each message with its attitude PLND_LAG before arrival: with the delay off it,
+    # the line of sight sent is turned by the attitude change in between ...
+    assert float(np.sqrt(np.mean(jittered.pairing_error_rad**2))) > 1e-4
+    # ... and not when the delay is PLND_LAG, or when the line of sight is turned to that attitude.
+    assert float(np.max(steady.pairing_error_rad)) < 1e-6  # acos of a rounded 1
+    assert float(np.max(compensated.pairing_error_rad)) < 1e-6  # acos of a rounded 1
+    assert len(jittered.pairing_error_rad) == len(compensated.pairing_error_rad) > 100
