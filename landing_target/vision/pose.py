@@ -307,7 +307,7 @@ def estimate_pose(
                 # The rates did not explain the frame: try the camera's jitter as well ("jello").
                 vib = pose_vibration.fit(obj, img, corners[:, 1], rolling.height_px, rolling.readout_s, k, rs,
                                          rolling.prior)
-                if vib is not None and vib.fit.gate_rms_px < gate_rms_px:
+                if vib is not None and vib.explains(rs) and vib.fit.gate_rms_px < gate_rms_px:
                     vf = vib.fit
                     # Remembered for the next frames only when the tones explained this one.
                     jitter = vib.jitter_peak_px(k) if vf.gate_rms_px <= config.max_reproj_rms_px else None

@@ -49,6 +49,10 @@ SIGMA_F_HZ = 10.0
 # A soft-mounted camera's jitter is a fraction of a degree; a hard-mounted one a degree or two.
 SIGMA_VIB_RAD = math.radians(1.0)
 MIN_MARKERS = 5
+# The share of the rates' residual variance the tones must take out to count as explaining a frame.
+# (The corpus's hand-held webcam clip, which has no props: the tones shave 0.2-0.6 px off 2.1-2.4
+# px, or only by dropping markers; a 0.15-0.4 deg jello render: 2-5 px down to 0.2-1.4 px.)
+MIN_EXPLAINED = 0.5
 # How long the jitter a frame measured is taken as the camera's (the pose gate allows it on the
 # next frames): a vehicle's vibration follows its throttle, which changes over seconds.
 JITTER_MEMORY_S = 2.0
@@ -71,6 +75,13 @@ class VibrationFit:
     fit: RollingFit
     tone_hz: FloatArray
     amplitude_rad: FloatArray
+
+    def explains(self, rates: RollingFit) -> bool:
+        """Whether the tones explain what the rates' fit of the same markers left: every marker
+        kept (a fit that had to drop one to look good explains less, not more) and at least
+        :data:`MIN_EXPLAINED` of the rates' residual variance taken out (a few tenths of a pixel
+        shaved off by 15 more unknowns is fitting the corners' noise, not a tone)."""
+        return bool(self.fit.keep.all()) and self.fit.rms_px**2 <= (1.0 - MIN_EXPLAINED) * rates.rms_px**2
 
     def jitter_peak_px(self, k: FloatArray) -> float:
         """How far the jitter can move a corner near the optical axis (px, both tones at their
