@@ -300,7 +300,7 @@ def test_the_jitter_a_frame_measures_lets_a_few_marker_frame_through_and_not_a_m
     assert alone.pose is None and alone.reason is not None and "reprojection error" in alone.reason
     told = replace(rolling, jitter_peak_px=float(full.jitter_peak_px or 0.0))
     out = estimate_pose(dets, BOARD, CAM, PoseConfig(), rolling=told)
-    assert out.pose is not None and out.pose.method == "sqpnp+irls+jitter", out.reason
+    assert out.pose is not None and out.pose.method == "sqpnp+lm+jitter", out.reason
     # The rigid board averages the wave (a rate over the readout would take the jitter's).
     assert np.linalg.norm(out.pose.tvec_m - tvec) / np.linalg.norm(tvec) < 0.01
     # Its covariance says what the wave costs: far wider than the same markers' without it.

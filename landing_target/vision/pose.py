@@ -348,19 +348,15 @@ def estimate_pose(
             # markers, where the rigid board is within 0.5-1.3 %: tests/test_pose_rolling.py):
             # the rigid board averages the wave instead.
             obj, img, corners, pairs, rvec, tvec = rigid_start
-            cov = None
-            if config.reweight_markers:
-                rvec, tvec, keep, cov = reweighted_fit(obj, img, k, rvec, tvec)
-                if not keep.all():
-                    drop = {pairs[i][0].marker_id for i in np.flatnonzero(~keep)}
-                    pairs = [p for p in pairs if p[0].marker_id not in drop]
-                    sel = np.repeat(keep, 4)
-                    obj, img, corners = obj[sel], img[sel], corners[sel]
             ids = tuple(d.marker_id for d, _ in pairs)
+            # Unweighted (the least-squares fit): the residual is the wave, not each marker's
+            # noise, so weighing markers by it would lean on whichever the wave happened to spare.
+            # The covariance takes the residual as every corner's variance.
             gate_rms_px = _rms(obj, img, rvec, tvec, k)
-            # The re-weighted fit's covariance comes from the markers' own residuals already.
+            var = max(gate_rms_px * gate_rms_px / 2.0, pose_rolling.CORNER_SIGMA_PX**2)
+            cov = _cov_tvec(_information(obj, rvec, tvec, k, np.full(len(obj), 1.0 / var)))
             best = PoseSolution(rvec, tvec, gate_rms_px, cov)
-            method = "sqpnp+irls+jitter"
+            method = "sqpnp+lm+jitter"
         else:
             method += "+jitter"
             best = _inflated(best, gate_rms_px)
