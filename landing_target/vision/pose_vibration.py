@@ -59,7 +59,7 @@ JITTER_MEMORY_S = 2.0
 # Tried when the rates' fit leaves more than this fraction of [pose] max_reproj_rms_px.
 ENGAGE_FRACTION = 1.0
 _ITERATIONS = 8
-_AXIS_ROUNDS = 2
+_AXIS_ROUNDS = 1  # a second sweep changed no pose on the severe jello descents (seeds 0, 1) at 1.7x the CPU
 _PASSES = 2  # search, refine, search again about the refined pose, refine
 _OUTLIER_RATIO = 6.0
 _OUTLIER_MIN_PX = 0.5
