@@ -84,12 +84,14 @@ class RollingFit:
 @dataclass(frozen=True)
 class RollingShutter:
     """What the pose step needs to model a rolling shutter for one frame: the frame's height,
-    the sensor's readout (first row to last, s) and the board's motion expected from the
-    previous poses (None: not known)."""
+    the sensor's readout (first row to last, s), the board's motion expected from the
+    previous poses (None: not known) and the camera's jitter as a recent frame measured it
+    (:mod:`.pose_vibration`: how far it can move a corner, px; 0: none measured)."""
 
     height_px: int
     readout_s: float
     prior: BoardMotion | None = None
+    jitter_peak_px: float = 0.0
 
 
 def row_offsets_s(rows_px: FloatArray, height_px: int, readout_s: float) -> FloatArray:
@@ -117,7 +119,7 @@ def motion_between(
     return BoardMotion(omega, v)
 
 
-def _skew(a: FloatArray) -> FloatArray:
+def skew_stack(a: FloatArray) -> FloatArray:
     """Stacked cross-product matrices [a]x of N vectors (N x 3 x 3)."""
     z = np.zeros(len(a))
     return np.stack(
@@ -150,9 +152,9 @@ def _project(
     dpi[:, 1, 1] = fy * iz
     dpi[:, 1, 2] = -fy * y * iz
     om = np.broadcast_to(omega, (n, 3))
-    m = np.eye(3)[None] + tau[:, None, None] * _skew(om)  # dQ/dP
-    dq_dw = -m @ _skew(a)
-    dq_domega = -tau[:, None, None] * _skew(p)
+    m = np.eye(3)[None] + tau[:, None, None] * skew_stack(om)  # dQ/dP
+    dq_dw = -m @ skew_stack(a)
+    dq_domega = -tau[:, None, None] * skew_stack(p)
     dq_dv = tau[:, None, None] * np.eye(3)[None]
     dq = np.concatenate([dq_dw, m, dq_domega, dq_dv], axis=2)  # N x 3 x 12
     jac = (dpi @ dq).reshape(2 * n, 12)
