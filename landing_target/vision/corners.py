@@ -180,3 +180,61 @@ def refine_quads(
     if min_valid_fraction > 0.0:
         okq &= valid.mean(axis=2).min(axis=1) >= min_valid_fraction
     return np.where(okq[:, None, None], corners, quads), np.asarray(okq, dtype=bool)
+
+
+# A fit started a pixel or more off an edge lands short of it on a soft (blurred) marker: the
+# profile's black and white levels come from a plateau it only partly covers, so the halfway
+# level leans toward the start, and fitted again from where it landed it moves on. A fit is
+# *settled* when its last pass moved at most SETTLE_PX: only then do its corners not depend on
+# where it started (a search's contour, a prediction). SETTLE_PASSES (one) is the default; a
+# tracked fit takes up to TRACK_PASSES and must settle, or the frame is searched (the search's
+# own, see detect_opencv.SEARCH_PASSES, walks only so far from its contour).
+SETTLE_PX = 0.15
+SETTLE_PASSES = 1
+TRACK_PASSES = 3
+
+
+def refine_settled(
+    image: ImageU8,
+    quads_px: FloatArray,
+    cells: int,
+    to_ideal: PointMap | None = None,
+    to_pixels: PointMap | None = None,
+    max_shift_px: float = 3.0,
+    max_reach_px: float = 3.0,
+    min_valid_fraction: float = 0.0,
+    passes: int = SETTLE_PASSES,
+    walk_max_px: float | None = None,
+) -> tuple[FloatArray, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """:func:`refine_quads`, repeated on the quads whose last pass moved more than SETTLE_PX
+    (at most ``passes``): (Mx4x2 corners, fitted, settled). A quad is fitted when
+    its first pass succeeded (as :func:`refine_quads` says); later passes go on while they
+    succeed and keep the corners within ``walk_max_px`` (default ``max_shift_px``) of the
+    start. It is settled when its last pass moved at most SETTLE_PX. Quads not fitted are
+    returned unchanged."""
+    start = np.asarray(quads_px, dtype=np.float64).reshape(-1, 4, 2)
+    out, ok = refine_quads(image, start, cells, to_ideal, to_pixels, max_shift_px, max_reach_px,
+                           min_valid_fraction=min_valid_fraction)
+    moved = np.abs(out - start).max(axis=(1, 2)) if len(start) else np.zeros(0)
+    settled = ok & (moved <= SETTLE_PX)
+    ok_walk = ok.copy()  # still walking: every pass so far succeeded
+    # How far from the start the later passes may take the corners (``walk_max_px``; a quad
+    # whose first pass already went further takes no more).
+    walk = min(max_shift_px, max_shift_px if walk_max_px is None else walk_max_px)
+    ok_walk &= moved <= walk
+    for _ in range(passes - 1):
+        todo = np.flatnonzero(ok_walk & ~settled)
+        if not len(todo):
+            break
+        nxt, ok2 = refine_quads(image, out[todo], cells, to_ideal, to_pixels, max_shift_px, max_reach_px,
+                                min_valid_fraction=min_valid_fraction)
+        # A later pass that fails or would take the corners beyond max_shift_px from the start
+        # ends the walk where the last one left them (fitted, not settled).
+        ok2 &= np.abs(nxt - start[todo]).max(axis=(1, 2)) <= walk
+        step = np.abs(nxt - out[todo]).max(axis=(1, 2))
+        out[todo] = np.where(ok2[:, None, None], nxt, out[todo])
+        settled[todo] = ok2 & (step <= SETTLE_PX)
+        stuck = todo[~ok2]
+        if len(stuck):
+            ok_walk[stuck] = False
+    return out, np.asarray(ok, dtype=bool), np.asarray(settled, dtype=bool)
