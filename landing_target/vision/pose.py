@@ -3,8 +3,9 @@
 * One marker: IPPE_SQUARE, which returns both planar solutions with their errors (a square
   seen nearly head-on is ambiguous). The clearly better one wins; when they are close, the one
   nearer the previous pose wins (as AprilTag and ArduPilot's users learned the hard way).
-* Several markers: SQPNP over every visible corner, polished with Levenberg-Marquardt, then
-  re-weighted marker by marker (below).
+* Several markers: a least-squares fit over every visible corner (Gauss-Newton,
+  :mod:`.pose_fit`), started from the previous pose while tracking and from SQPNP otherwise,
+  then re-weighted marker by marker (below).
 
 Markers do not locate their corners equally well: a small one (cells of two or three pixels)
 has corners a few tenths of a pixel off where a large one's are within a few hundredths, and a
@@ -33,7 +34,7 @@ from landing_target.config.model import PoseConfig
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel, undistort_to_normalized
 from landing_target.types import BoardPose, FloatArray, MarkerDetection, PoseSolution
-from landing_target.vision import pose_rolling
+from landing_target.vision import pose_fit, pose_rolling
 
 _NO_DIST = np.zeros(5)
 
@@ -59,113 +60,51 @@ def _rms(obj: FloatArray, img: FloatArray, rvec: FloatArray, tvec: FloatArray, k
     return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
 
-# Corner noise floor (px): no marker's corners are trusted to better than this, so one whose
-# residual happens to be tiny cannot take all the weight.
-_SIGMA_FLOOR_PX = 0.02
-# A marker whose RMS residual is over this many times the weighted median of the others (and
-# over _OUTLIER_MIN_PX) is left out of the fit.
-_OUTLIER_RATIO = 6.0
-_OUTLIER_MIN_PX = 0.5
-_IRLS_ROUNDS = 3
-
-
-def _project_jacobian(obj: FloatArray, r: FloatArray, t: FloatArray, k: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Ideal-pixel projections (N x 2) of board points and their Jacobian (2N x 6) with respect
-    to a small rotation w (R <- exp(w) R, camera frame) and the translation.
-
-    Written out in numpy rather than through ``cv2.projectPoints``: on a few dozen points the
-    call overhead, not the arithmetic, is the cost, and this runs a few times per frame.
-    """
-    a = obj @ r.T  # rotated points
-    pc = a + t
-    iz = 1.0 / pc[:, 2]
-    fx, skew, cx, fy, cy = k[0, 0], k[0, 1], k[0, 2], k[1, 1], k[1, 2]
-    x, y = pc[:, 0] * iz, pc[:, 1] * iz
-    proj = np.empty((len(obj), 2))
-    proj[:, 0] = fx * x + skew * y + cx
-    proj[:, 1] = fy * y + cy
-    # d(u)/d(pc) = (d0, d1, d2), d(v)/d(pc) = (0, e1, e2); d(f . (w x a))/dw = a x f.
-    d0, d1, d2 = fx * iz, skew * iz, -(fx * x + skew * y) * iz
-    e1, e2 = fy * iz, -fy * y * iz
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    jac = np.empty((2 * len(obj), 6))
-    ju, jv = jac[0::2], jac[1::2]
-    ju[:, 0] = a1 * d2 - a2 * d1
-    ju[:, 1] = a2 * d0 - a0 * d2
-    ju[:, 2] = a0 * d1 - a1 * d0
-    ju[:, 3], ju[:, 4], ju[:, 5] = d0, d1, d2
-    jv[:, 0] = a1 * e2 - a2 * e1
-    jv[:, 1] = -a0 * e2
-    jv[:, 2] = a0 * e1
-    jv[:, 3], jv[:, 4], jv[:, 5] = 0.0, e1, e2
-    return proj, jac
-
-
-def _information(obj: FloatArray, rvec: FloatArray, tvec: FloatArray, k: FloatArray, w_pt: FloatArray) -> FloatArray:
-    """J^T W J of the reprojection of ``obj`` at (rvec, tvec): the information of the pose."""
-    r, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
-    _, j = _project_jacobian(obj, np.asarray(r, dtype=np.float64), np.asarray(tvec, dtype=np.float64), k)
-    return np.asarray(j.T @ (j * np.repeat(w_pt, 2)[:, None]), dtype=np.float64)
-
-
-def _marker_rms_of(proj: FloatArray, img: FloatArray) -> FloatArray:
-    """RMS reprojection residual (px) of each marker's four corners."""
-    d = (proj.reshape(-1, 2) - img.reshape(-1, 2)).reshape(-1, 4, 2)
-    return np.asarray(np.sqrt(np.mean(np.sum(d * d, axis=2), axis=1)), dtype=np.float64)
-
-
-def _cov_tvec(info: FloatArray) -> FloatArray | None:
-    try:
-        cov = np.linalg.inv(info)
-    except np.linalg.LinAlgError:
-        return None
-    c = np.asarray(cov[3:, 3:], dtype=np.float64)
-    c = 0.5 * (c + c.T)
-    return c if np.all(np.isfinite(c)) and np.all(np.diag(c) > 0) else None
+# Beyond this least-squares RMS (px) a fit started from the previous pose is checked against
+# one started from SQPNP (the better one is kept): a wrong basin shows as a large residual,
+# and the check costs only on such frames. Sharp rendered frames fit to about 0.1 px.
+_WARM_CHECK_RMS_PX = 0.5
 
 
 def reweighted_fit(
     obj: FloatArray, img: FloatArray, k: FloatArray, rvec: FloatArray, tvec: FloatArray
 ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_], FloatArray | None]:
     """Per-marker re-weighted refinement of a multi-marker pose (points four per marker, ideal
-    pixels), started from a converged unweighted fit.
+    pixels), started from a converged unweighted fit (:func:`.pose_fit.reweighted`).
 
     Returns (rvec, tvec, inlier markers, covariance of tvec (m^2) or None). Pure.
     """
-    n_markers = len(obj) // 4
-    keep = np.ones(n_markers, dtype=bool)
-    rm, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
-    r = np.asarray(rm, dtype=np.float64)
-    t = np.asarray(tvec, dtype=np.float64).reshape(3)
-    target = img.reshape(-1)
-    info = np.eye(6)
-    # Each round: residuals and Jacobian at the current pose, weights from the residuals, one
-    # weighted Gauss-Newton step (the start is a converged fit, so one step per round is enough;
-    # the Jacobian is the cost here, so it is evaluated once per round and once at the end).
-    for round_i in range(_IRLS_ROUNDS + 1):
-        proj, j = _project_jacobian(obj, r, t, k)
-        res = _marker_rms_of(proj, img)
-        if round_i == _IRLS_ROUNDS:
-            break
-        var = res * res * (8.0 / 2.0) + _SIGMA_FLOOR_PX**2  # 8 residuals per marker share 6 dof: inflate
-        if keep.sum() >= 3:
-            ref = float(np.median(res[keep]))
-            keep = keep & ~(res > max(_OUTLIER_RATIO * ref, _OUTLIER_MIN_PX))
-        w2 = np.repeat(np.where(keep, 1.0 / var, 0.0), 8)
-        jw = j * w2[:, None]
-        info = j.T @ jw
-        g = jw.T @ (proj.reshape(-1) - target)
-        try:
-            step = np.linalg.solve(info + (1e-9 * float(np.trace(info)) / 6.0) * np.eye(6), -g)
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(step)):
-            break
-        dr, _ = cv2.Rodrigues(step[:3].reshape(3, 1))
-        r = np.asarray(dr, dtype=np.float64) @ r
-        t = t + step[3:]
-    rv, _ = cv2.Rodrigues(r)
-    return np.asarray(rv, dtype=np.float64).reshape(3), t, keep, _cov_tvec(info)
+    img_flat = np.ascontiguousarray(img, dtype=np.float64).reshape(-1)
+    start = pose_fit.evaluate(obj, img_flat, k, np.asarray(rvec, dtype=np.float64).reshape(3),
+                              np.asarray(tvec, dtype=np.float64).reshape(3))  # fmt: skip
+    fit = pose_fit.reweighted(obj, img_flat, k, start)
+    return fit.rvec, fit.tvec_m, fit.keep, fit.cov_tvec_m2
+
+
+def least_squares_fit(obj: FloatArray, img: FloatArray, k: FloatArray,
+                      prior: PosePrior | None) -> pose_fit.Evaluation | None:  # fmt: skip
+    """The least-squares multi-marker fit (ideal pixels), or None if no solver found one.
+
+    Started from the previous pose when there is one (a frame later, the board has moved a
+    few pixels: Gauss-Newton converges from there in two or three steps, where SQPNP costs as
+    much as the whole refinement); from SQPNP when there is none, when that fit does not
+    converge, or when its residual is large enough that a wrong basin is possible
+    (:data:`_WARM_CHECK_RMS_PX`: then both are fitted and the smaller residual wins)."""
+    img_flat = img.reshape(-1)
+    warm: pose_fit.Evaluation | None = None
+    if prior is not None:
+        ev, converged = pose_fit.least_squares(obj, img_flat, k, prior.rvec, prior.tvec_m)
+        if converged and ev.rms_px <= _WARM_CHECK_RMS_PX:
+            return ev
+        warm = ev if converged else None
+    ok, rvec, tvec = cv2.solvePnP(obj, img.reshape(-1, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        return warm
+    cold, _ = pose_fit.least_squares(obj, img_flat, k, np.asarray(rvec, dtype=np.float64).reshape(3),
+                                     np.asarray(tvec, dtype=np.float64).reshape(3))  # fmt: skip
+    if warm is not None and float(warm.marker_ms_px2.sum()) < float(cold.marker_ms_px2.sum()):
+        return warm
+    return cold
 
 
 def _rotation_distance(r1: FloatArray, r2: FloatArray) -> float:
@@ -197,22 +136,26 @@ def _single_marker(
         obj, img.reshape(4, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
     offset = np.array([center_m[0], center_m[1], 0.0])
+    img_flat = np.ascontiguousarray(img, dtype=np.float64).reshape(-1)
     sols = []
     for i in range(int(n)):
         # IPPE's solutions come from the homography of the four corners, not from a least-squares
         # fit: on a large marker that alone leaves px-level reprojection error, so each one is
         # polished (it stays in its own basin, so the two solutions remain distinct).
-        rv, tv = cv2.solvePnPRefineLM(obj, img.reshape(4, 1, 2), k, _NO_DIST, rvecs[i], tvecs[i])
-        rvecs_i = np.asarray(rv, dtype=np.float64)
-        tvecs_i = np.asarray(tv, dtype=np.float64)
-        rvec = rvecs_i.reshape(3)
+        ev, _ = pose_fit.least_squares(obj, img_flat, k, np.asarray(rvecs[i], dtype=np.float64).reshape(3),
+                                       np.asarray(tvecs[i], dtype=np.float64).reshape(3))  # fmt: skip
+        rvec = ev.rvec
         r, _ = cv2.Rodrigues(rvec)
-        tvec = tvecs_i.reshape(3) - r @ offset
-        rms = _rms(obj, img, rvecs_i, tvecs_i, k)
+        tvec = ev.tvec_m - r @ offset
+        rms = ev.rms_px
         # Four corners fix all six degrees of freedom, so the residual says little about the
         # corners' noise: the floor keeps the covariance from claiming a perfect fit.
-        var = max(rms * rms * 4.0, _SIGMA_FLOOR_PX**2 * 25.0)
-        cov = _cov_tvec(_information(obj + offset, rvec, tvec, k, np.full(4, 1.0 / var)))
+        var = max(rms * rms * 4.0, pose_fit.SIGMA_FLOOR_PX**2 * 25.0)
+        if offset.any():  # the covariance of the board origin's tvec, not the marker centre's
+            _, jac = pose_fit.evaluate_points(obj + offset, img_flat, k, rvec, tvec)
+        else:
+            jac = ev.jacobian
+        cov = pose_fit.covariance_tvec(jac, np.full(8, 1.0 / var))
         sols.append(PoseSolution(rvec, tvec, rms, cov))
     sols.sort(key=lambda s: s.reproj_rms_px)
     best = sols[0]
@@ -265,19 +208,18 @@ def estimate_pose(
     else:
         by_id = board.corners_by_id_m
         obj = np.concatenate([by_id[m.marker_id] for _, m in pairs])
-        ok, rvec, tvec = cv2.solvePnP(obj, img.reshape(-1, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok:
+        ls = least_squares_fit(obj, img, k, prior)
+        if ls is None:
             return PoseOutcome(None, "solver failed")
-        rvec, tvec = cv2.solvePnPRefineLM(obj, img.reshape(-1, 1, 2), k, _NO_DIST, rvec, tvec)
-        rvec = np.asarray(rvec, dtype=np.float64).reshape(3)
-        tvec = np.asarray(tvec, dtype=np.float64).reshape(3)
+        rvec, tvec = ls.rvec, ls.tvec_m
         method = "sqpnp+lm"
         cov: FloatArray | None = None
         # The gate asks whether a rigid board explains the corners: the least-squares fit has
         # the smallest RMS there is, and a re-weighted fit over the same markers trades some of
         # it for accuracy (a down-weighted marker's residual grows), so with every marker kept
         # the gate is judged on the least-squares fit's RMS.
-        gate_rms_px = _rms(obj, img, rvec, tvec, k)
+        gate_rms_px = ls.rms_px
+        final_rms_px = gate_rms_px
         rs = None
         if rolling is not None:
             rs = pose_rolling.fit(obj, img, corners[:, 1], rolling.height_px, rolling.readout_s, k, rvec, tvec,
@@ -298,7 +240,8 @@ def estimate_pose(
             method = "sqpnp+rs"
             best = PoseSolution(rvec, tvec, rs.rms_px, cov)
         elif config.reweight_markers:
-            rvec, tvec, keep, cov = reweighted_fit(obj, img, k, rvec, tvec)
+            fit = pose_fit.reweighted(obj, img.reshape(-1), k, ls)
+            rvec, tvec, keep, cov, final_rms_px = fit.rvec, fit.tvec_m, fit.keep, fit.cov_tvec_m2, fit.rms_px
             if not keep.all():
                 drop = {pairs[i][0].marker_id for i in np.flatnonzero(~keep)}
                 pairs = [p for p in pairs if p[0].marker_id not in drop]
@@ -309,7 +252,7 @@ def estimate_pose(
                 gate_rms_px = float("inf")  # other markers now: judged on this fit alone
             method = "sqpnp+irls"
         if rs is None:
-            best = PoseSolution(rvec, tvec, _rms(obj, img, rvec, tvec, k), cov)
+            best = PoseSolution(rvec, tvec, final_rms_px, cov)
             gate_rms_px = min(gate_rms_px, best.reproj_rms_px)
         alt, ratio = None, 0.0
     if not (np.all(np.isfinite(best.rvec)) and np.all(np.isfinite(best.tvec_m))):

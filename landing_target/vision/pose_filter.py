@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import cv2
 import numpy as np
 
 from landing_target.types import FloatArray
@@ -90,22 +91,34 @@ class FilterInputError(ValueError):
     """A measurement the filter must not take (non-finite, behind the camera, time backwards)."""
 
 
+# The filter runs once per frame on 3- and 6-vectors, where numpy's cost is its calls, not
+# their arithmetic: so the blocks are written out (no kron, no eye per call) and the 3x3
+# inverse and Cholesky factor are OpenCV's and plain floats (numpy.linalg's wrappers cost
+# more than the maths). The results are those of the textbook forms named in the comments.
+_EYE3 = np.eye(3)
+
+
 def measurement_cov(z_m: FloatArray, cov_m2: FloatArray | None, params: FilterParams) -> FloatArray:
     """The covariance the filter uses for a measurement: the solver's, floored."""
-    floor = max(params.min_sigma_m, params.min_sigma_rel * float(np.linalg.norm(z_m))) ** 2
-    base = np.zeros((3, 3)) if cov_m2 is None else np.asarray(cov_m2, dtype=np.float64)
-    return base + floor * np.eye(3)
+    x, y, z = z_m.tolist()
+    floor = max(params.min_sigma_m, params.min_sigma_rel * math.sqrt(x * x + y * y + z * z)) ** 2
+    if cov_m2 is None:
+        return _EYE3 * floor
+    r = np.array(cov_m2, dtype=np.float64)
+    r.flat[::4] += floor
+    return r
 
 
 def check_measurement(t_ns: int, z_m: FloatArray, cov_m2: FloatArray | None) -> FloatArray:
     z = np.asarray(z_m, dtype=np.float64).reshape(-1)
-    if z.shape != (3,) or not np.all(np.isfinite(z)):
+    # A sum is finite only if every term is (NaN and infinities propagate).
+    if z.shape != (3,) or not math.isfinite(float(z.sum())):
         raise FilterInputError(f"measurement must be 3 finite numbers, got {z_m!r}")
     if z[2] <= 0:
         raise FilterInputError(f"measurement depth must be > 0 m, got {z[2]!r}")
     if cov_m2 is not None:
         c = np.asarray(cov_m2, dtype=np.float64)
-        if c.shape != (3, 3) or not np.all(np.isfinite(c)) or np.any(np.diag(c) < 0):
+        if c.shape != (3, 3) or not math.isfinite(float(c.sum())) or min(c[0, 0], c[1, 1], c[2, 2]) < 0:
             raise FilterInputError("measurement covariance must be a finite 3x3 with a non-negative diagonal")
     return z
 
@@ -113,27 +126,54 @@ def check_measurement(t_ns: int, z_m: FloatArray, cov_m2: FloatArray | None) -> 
 def start(t_ns: int, z_m: FloatArray, cov_m2: FloatArray | None, params: FilterParams,
           event: FilterEvent = "start") -> FilterStep:  # fmt: skip
     """A new track on one measurement: position = the measurement, velocity unknown."""
-    z = check_measurement(t_ns, z_m, cov_m2)
+    return _start(t_ns, check_measurement(t_ns, z_m, cov_m2), cov_m2, params, event)
+
+
+def _start(t_ns: int, z: FloatArray, cov_m2: FloatArray | None, params: FilterParams, event: FilterEvent) -> FilterStep:
     r = measurement_cov(z, cov_m2, params)
     p = np.zeros((6, 6))
     p[:3, :3] = r
-    p[3:, 3:] = np.eye(3) * params.start_velocity_sigma_m_s**2
-    x = np.concatenate([z, np.zeros(3)])
-    state = FilterState(t_ns, x, p, np.zeros(3))
-    return FilterStep(state, z.copy(), r, event, float("nan"))
+    p.flat[21::7] = params.start_velocity_sigma_m_s**2  # the velocity block's diagonal
+    x = np.zeros(6)
+    x[:3] = z
+    return FilterStep(FilterState(t_ns, x, p, np.zeros(3)), z.copy(), r, event, float("nan"))
 
 
 def predict(state: FilterState, t_ns: int, params: FilterParams) -> tuple[FloatArray, FloatArray]:
-    """State and covariance carried forward to ``t_ns`` by the constant-velocity model."""
+    """State and covariance carried forward to ``t_ns`` by the constant-velocity model:
+    ``x' = F x``, ``P' = F P F^T + Q`` with ``F = [[I, dt I], [0, I]]`` and
+    ``Q = [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] (x) A``, ``A`` the acceleration covariance
+    (``accel_sigma`` along the line of sight, ``cross_accel_sigma`` across it)."""
     dt = (t_ns - state.t_ns) / 1e9
+    x = state.x
+    pos = x[:3]
+    u = pos / max(math.sqrt(float(pos @ pos)), 1e-9)
+    sa2, sc2 = params.accel_sigma_m_s2**2, params.cross_accel_sigma_m_s2**2
+    accel = u[:, None] * (u * (sa2 - sc2))  # sa2 u u^T + sc2 (I - u u^T)
+    accel.flat[::4] += sc2
     f = np.eye(6)
-    f[:3, 3:] = np.eye(3) * dt
-    pos = state.x[:3]
-    u = pos / max(float(np.linalg.norm(pos)), 1e-9)
-    along = np.outer(u, u)
-    accel = params.accel_sigma_m_s2**2 * along + params.cross_accel_sigma_m_s2**2 * (np.eye(3) - along)
-    q = np.kron(np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt**2]]), accel)
-    return f @ state.x, f @ state.p @ f.T + q
+    f.flat[3:18:7] = dt  # the dt I block
+    m = np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt * dt]])
+    q = (m[:, None, :, None] * accel[None, :, None, :]).reshape(6, 6)  # kron(m, accel)
+    return f @ x, f @ state.p @ f.T + q
+
+
+def _cholesky3(m: FloatArray) -> FloatArray | None:
+    """Lower Cholesky factor of a 3x3 symmetric positive definite matrix (None if it is not)."""
+    (a, _, _), (b, c, _), (d, e, f) = m.tolist()
+    if not a > 0:
+        return None
+    l00 = math.sqrt(a)
+    l10, l20 = b / l00, d / l00
+    q = c - l10 * l10
+    if not q > 0:
+        return None
+    l11 = math.sqrt(q)
+    l21 = (e - l20 * l10) / l11
+    q = f - l20 * l20 - l21 * l21
+    if not q > 0:
+        return None
+    return np.array([[l00, 0.0, 0.0], [l10, l11, 0.0], [l20, l21, math.sqrt(q)]])
 
 
 def step(state: FilterState | None, t_ns: int, z_m: FloatArray, cov_m2: FloatArray | None,
@@ -141,33 +181,36 @@ def step(state: FilterState | None, t_ns: int, z_m: FloatArray, cov_m2: FloatArr
     """Take one measurement (camera frame, m) captured at ``t_ns``; ``state`` None starts a track."""
     z = check_measurement(t_ns, z_m, cov_m2)
     if state is None:
-        return start(t_ns, z, cov_m2, params)
+        return _start(t_ns, z, cov_m2, params, "start")
     if t_ns <= state.t_ns:
         raise FilterInputError(f"capture time {t_ns} ns is not after the track's {state.t_ns} ns")
     if (t_ns - state.t_ns) / 1e9 > params.max_coast_s:
-        return start(t_ns, z, cov_m2, params, "reset_stale")
+        return _start(t_ns, z, cov_m2, params, "reset_stale")
     x_pred, p_pred = predict(state, t_ns, params)
     r = measurement_cov(z, cov_m2, params)
     s = p_pred[:3, :3] + r
     nu = z - x_pred[:3]
-    try:
-        s_inv = np.linalg.inv(s)
-    except np.linalg.LinAlgError:
-        return start(t_ns, z, cov_m2, params, "reset_jump")
+    ok, s_inv = cv2.invert(s, flags=cv2.DECOMP_CHOLESKY)
+    if not ok or not math.isfinite(float(s_inv.sum())):
+        return _start(t_ns, z, cov_m2, params, "reset_jump")
     nis = float(nu @ s_inv @ nu)
     if not math.isfinite(nis) or nis > params.gate_chi2:
-        return start(t_ns, z, cov_m2, params, "reset_jump")
+        return _start(t_ns, z, cov_m2, params, "reset_jump")
     # Whitened innovation: a drift shows as two in a row beyond the lower gate pointing the same
     # way (their directions agree), which a jump-free track does only rarely.
-    white = np.linalg.cholesky(s_inv).T @ nu
+    chol = _cholesky3(0.5 * (s_inv + s_inv.T))
+    if chol is None:
+        return _start(t_ns, z, cov_m2, params, "reset_jump")
+    white = chol.T @ nu
     prev = state.last_innovation
     if nis > params.drift_chi2 and float(white @ prev) > 0.5 * params.drift_chi2:
-        return start(t_ns, z, cov_m2, params, "reset_drift")
+        return _start(t_ns, z, cov_m2, params, "reset_drift")
     k = p_pred[:, :3] @ s_inv
     x = x_pred + k @ nu
+    # Joseph form, (I - K H) P (I - K H)^T + K R K^T, H = [I 0]: stays symmetric positive definite.
     i_kh = np.eye(6)
     i_kh[:, :3] -= k
-    p = i_kh @ p_pred @ i_kh.T + k @ r @ k.T  # Joseph form: stays symmetric positive definite
+    p = i_kh @ p_pred @ i_kh.T + k @ r @ k.T
     p = 0.5 * (p + p.T)
     mark = white if nis > params.drift_chi2 else np.zeros(3)
     new = FilterState(t_ns, x, p, mark)
