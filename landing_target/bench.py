@@ -1,8 +1,8 @@
 """The core benchmark: our pipeline against a plain OpenCV baseline on the same frames.
 
-Baseline = ``cv2.aruco.ArucoDetector`` with default parameters plus ``cv2.solvePnP`` (default
-iterative solver, distortion passed in) over every detected board corner - what most scripts
-found online do. Both run over the same decoded frames, in the same process, taking turns in
+Baseline = ``cv2.aruco.ArucoDetector`` with default parameters plus ``cv2.solvePnP`` with
+``SOLVEPNP_SQPNP`` (distortion passed in) over every detected board corner: the reference as
+issue 12 defines it. Both run over the same decoded frames, in the same process, taking turns in
 blocks of ``block_frames`` frames (decoded first, then ours over the block, then the
 baseline, which goes first in the next block), so that machine load affects both alike on a
 sub-second scale. Within a block each runs frame after frame as it would in a replay or the
@@ -59,7 +59,7 @@ class BenchResult:
         return self.ours_cpu_ms / self.baseline_cpu_ms
 
 
-def _baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_ns: int) -> FrameResult:
+def baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_ns: int) -> FrameResult:
     t0 = time.perf_counter_ns()
     corners, ids, _ = det.detectMarkers(image)  # type: ignore[attr-defined]
     t1 = time.perf_counter_ns()
@@ -78,7 +78,7 @@ def _baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_
         o = np.concatenate(obj)
         p = np.concatenate(img)
         cam = config.camera.model
-        ok, rvec, tvec = cv2.solvePnP(o, p, cam.camera_matrix, cam.dist_coeffs)
+        ok, rvec, tvec = cv2.solvePnP(o, p, cam.camera_matrix, cam.dist_coeffs, flags=cv2.SOLVEPNP_SQPNP)
         if ok and float(tvec[2, 0]) > 0:
             sol = PoseSolution(np.asarray(rvec, dtype=np.float64).reshape(3),
                                np.asarray(tvec, dtype=np.float64).reshape(3), 0.0)
@@ -117,7 +117,7 @@ def run_bench(config: Config, recording: Path, block_frames: int = 20, threads: 
 
     def run_base(frame: Frame) -> None:
         t = time.process_time_ns()
-        theirs.append(_baseline_frame(base, config, frame.image, frame.seq, frame.t_capture_ns))
+        theirs.append(baseline_frame(base, config, frame.image, frame.seq, frame.t_capture_ns))
         cpu_base.append(time.process_time_ns() - t)
 
     block: list[Frame] = []

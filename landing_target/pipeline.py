@@ -152,7 +152,8 @@ class Pipeline:
                 self._motion = pose_rolling.motion_between(
                     prior.rvec, prior.tvec_m, prior.t_capture_ns, p.rvec, p.tvec_m, frame.t_capture_ns
                 )
-            self._prior = PosePrior(outcome.pose.rvec, outcome.pose.tvec_m, frame.t_capture_ns)
+            self._prior = PosePrior(outcome.pose.rvec, outcome.pose.tvec_m, frame.t_capture_ns,
+                                    outcome.pose.reproj_rms_px)
         t2 = time.perf_counter_ns()
         return FrameResult(
             frame_seq=frame.seq,

@@ -36,7 +36,7 @@ from landing_target.config.model import PoseConfig
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel
 from landing_target.types import BoardPose, FloatArray, LogoDetection, MarkerDetection, PoseSolution
-from landing_target.vision import pose_rolling
+from landing_target.vision import pose_fit, pose_rolling
 from landing_target.vision.pose import (
     PoseOutcome,
     PosePrior,
@@ -44,7 +44,7 @@ from landing_target.vision.pose import (
     _single_marker,
     estimate_pose,
     ideal_pixels,
-    reweighted_fit,
+    least_squares_fit,
 )
 
 _NO_DIST = np.zeros(5)
@@ -155,16 +155,17 @@ def estimate_pose_with_logo(
     by_id = board.corners_by_id_m
     obj = np.concatenate([by_id[d.marker_id] for d in used] + [obj_logo])
     img = np.concatenate([ideal_pixels(camera, d.corners_px) for d in used] + [orders[j]])
-    ok, rvec, tvec = cv2.solvePnP(obj, img.reshape(-1, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_SQPNP)
-    if not ok:
+    # The markers' own pose is the start: the logo's corners agree with it (checked above).
+    ls = least_squares_fit(obj, img, k, PosePrior(mp.rvec, mp.tvec_m, 0))
+    if ls is None:
         return markers
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img.reshape(-1, 1, 2), k, _NO_DIST, rvec, tvec)
-    rv = np.asarray(rvec, dtype=np.float64).reshape(3)
-    tv = np.asarray(tvec, dtype=np.float64).reshape(3)
+    rv, tv = ls.rvec, ls.tvec_m
     cov: FloatArray | None = None
-    gate = _rms(obj, img, rv, tv, k)
+    gate = ls.rms_px
+    final_rms = gate
     if config.reweight_markers:
-        rv, tv, keep, cov = reweighted_fit(obj, img, k, rv, tv)
+        fit = pose_fit.reweighted(obj, img.reshape(-1), k, ls)
+        rv, tv, keep, cov, final_rms = fit.rvec, fit.tvec_m, fit.keep, fit.cov_tvec_m2, fit.rms_px
         if not keep[-1]:
             return markers  # the logo was the outlier
         if not keep.all():
@@ -172,7 +173,7 @@ def estimate_pose_with_logo(
             obj, img = obj[sel], img[sel]
             used = [d for d, kept in zip(used, keep[:-1], strict=True) if kept]
             gate = float("inf")
-    sol = PoseSolution(rv, tv, _rms(obj, img, rv, tv, k), cov)
+    sol = PoseSolution(rv, tv, final_rms, cov)
     gate = min(gate, sol.reproj_rms_px)
     if _checked(PoseSolution(rv, tv, gate), config) is not None:
         return markers

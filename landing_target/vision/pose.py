@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import numpy.typing as npt
 
 from landing_target.config.model import PoseConfig
 from landing_target.model.board import BoardSpec
@@ -41,11 +40,13 @@ _NO_DIST = np.zeros(5)
 
 @dataclass(frozen=True)
 class PosePrior:
-    """The previous accepted pose and when it was seen (monotonic ns)."""
+    """The previous accepted pose, when it was seen (monotonic ns) and its fit's RMS residual
+    (px; None: not known)."""
 
     rvec: FloatArray
     tvec_m: FloatArray
     t_capture_ns: int
+    rms_px: float | None = None
 
 
 @dataclass(frozen=True)
@@ -54,31 +55,12 @@ class PoseOutcome:
     reason: str | None  # why there is no pose, when there is none
 
 
-def _rms(obj: FloatArray, img: FloatArray, rvec: FloatArray, tvec: FloatArray, k: FloatArray) -> float:
-    proj, _ = cv2.projectPoints(obj, rvec, tvec, k, _NO_DIST)
-    d = proj.reshape(-1, 2) - img.reshape(-1, 2)
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-
-
-# Beyond this least-squares RMS (px) a fit started from the previous pose is checked against
-# one started from SQPNP (the better one is kept): a wrong basin shows as a large residual,
-# and the check costs only on such frames. Sharp rendered frames fit to about 0.1 px.
+# A fit started from the previous pose is checked against one started from SQPNP (the better
+# one is kept) when its least-squares RMS is over both this (px) and _WARM_CHECK_GROWTH times the
+# previous fit's: a wrong basin shows as a residual that grew, and the check costs only on such
+# frames. Sharp rendered frames fit to about 0.1 px, real blurred video to 1-2.5 px.
 _WARM_CHECK_RMS_PX = 0.5
-
-
-def reweighted_fit(
-    obj: FloatArray, img: FloatArray, k: FloatArray, rvec: FloatArray, tvec: FloatArray
-) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_], FloatArray | None]:
-    """Per-marker re-weighted refinement of a multi-marker pose (points four per marker, ideal
-    pixels), started from a converged unweighted fit (:func:`.pose_fit.reweighted`).
-
-    Returns (rvec, tvec, inlier markers, covariance of tvec (m^2) or None). Pure.
-    """
-    img_flat = np.ascontiguousarray(img, dtype=np.float64).reshape(-1)
-    start = pose_fit.evaluate(obj, img_flat, k, np.asarray(rvec, dtype=np.float64).reshape(3),
-                              np.asarray(tvec, dtype=np.float64).reshape(3))  # fmt: skip
-    fit = pose_fit.reweighted(obj, img_flat, k, start)
-    return fit.rvec, fit.tvec_m, fit.keep, fit.cov_tvec_m2
+_WARM_CHECK_GROWTH = 1.5
 
 
 def least_squares_fit(obj: FloatArray, img: FloatArray, k: FloatArray,
@@ -88,13 +70,17 @@ def least_squares_fit(obj: FloatArray, img: FloatArray, k: FloatArray,
     Started from the previous pose when there is one (a frame later, the board has moved a
     few pixels: Gauss-Newton converges from there in two or three steps, where SQPNP costs as
     much as the whole refinement); from SQPNP when there is none, when that fit does not
-    converge, or when its residual is large enough that a wrong basin is possible
-    (:data:`_WARM_CHECK_RMS_PX`: then both are fitted and the smaller residual wins)."""
+    converge, or when its residual grew enough that a wrong basin is possible
+    (:data:`_WARM_CHECK_RMS_PX`, :data:`_WARM_CHECK_GROWTH`: then both are fitted and the
+    smaller residual wins)."""
     img_flat = img.reshape(-1)
     warm: pose_fit.Evaluation | None = None
     if prior is not None:
         ev, converged = pose_fit.least_squares(obj, img_flat, k, prior.rvec, prior.tvec_m)
-        if converged and ev.rms_px <= _WARM_CHECK_RMS_PX:
+        usual = _WARM_CHECK_RMS_PX
+        if prior.rms_px is not None:
+            usual = max(usual, _WARM_CHECK_GROWTH * prior.rms_px)
+        if converged and ev.rms_px <= usual:
             return ev
         warm = ev if converged else None
     ok, rvec, tvec = cv2.solvePnP(obj, img.reshape(-1, 1, 2), k, _NO_DIST, flags=cv2.SOLVEPNP_SQPNP)

@@ -49,7 +49,7 @@ SIGMA_V_TRACKED_M_S = 1.5
 # The corners' noise the residuals are weighed against when balancing them with the prior.
 CORNER_SIGMA_PX = 0.3
 _ITERATIONS = 8
-# Per-marker re-weighting, as the rigid fit does (pose.reweighted_fit).
+# Per-marker re-weighting, as the rigid fit does (pose_fit.reweighted).
 _SIGMA_FLOOR_PX = 0.02
 _IRLS_ROUNDS = 2
 
