@@ -24,7 +24,14 @@ Per frame it records the process CPU time (all threads: ``time.process_time_ns``
 * ``observe``: the target observation (body frame, angles, quaternion);
 * ``rest``: the pipeline's own bookkeeping (id sorting, the gap rule, timers, the result).
 
-Figures are medians (and means) per frame over every pass. The CPU ratio is ours over the
+``total`` is the process CPU of the call (every thread), ``caller`` the calling thread's own
+CPU (``time.thread_time_ns``): OpenCV's workers account for the difference. ``caller`` is the
+work left on the frame's critical path when the workers have cores of their own (a 4-core Pi),
+which the wall time on this shared 2-core machine cannot show: there it mostly measures the
+wait for a CPU.
+
+Figures are medians, means and 90th percentiles per frame over every pass (the frames that
+are searched in full are the slow tail). The CPU ratio is ours over the
 baseline's, median per frame, as ``landing-target bench`` prints it.
 """
 
@@ -77,7 +84,7 @@ def render(config: Config, out: Path) -> list[Path]:
         for frame in RecordingSource(png):
             ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
             assert ok
-            image = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+            image = np.asarray(cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE), dtype=np.uint8)
             writer.write_frame(Frame(image, frame.t_capture_ns, frame.seq, buf.tobytes(), ".jpg"))
     shutil.rmtree(png)
     return [bench, flight]
@@ -100,18 +107,23 @@ class StageClock:
         return timed
 
 
+# The stages the pipeline calls by module-level name: (module, attribute, stage).
+_PATCHED = ((pipeline_module, "estimate_pose_with_logo", "pose"), (pose_filter, "step", "filter"),
+            (pipeline_module, "observe", "observe"))  # fmt: skip
+
+
 @contextmanager
 def stage_clock() -> Iterator[StageClock]:
     """Time the pipeline's pose, filter and observe stages (the module-level names it calls)."""
     clock = StageClock()
-    saved = (pipeline_module.estimate_pose_with_logo, pose_filter.step, pipeline_module.observe)
-    pipeline_module.estimate_pose_with_logo = clock.wrap("pose", saved[0])  # type: ignore[assignment]
-    pose_filter.step = clock.wrap("filter", saved[1])  # type: ignore[assignment]
-    pipeline_module.observe = clock.wrap("observe", saved[2])  # type: ignore[assignment]
+    saved = [getattr(module, attr) for module, attr, _ in _PATCHED]
+    for (module, attr, stage), fn in zip(_PATCHED, saved, strict=True):
+        setattr(module, attr, clock.wrap(stage, fn))
     try:
         yield clock
     finally:
-        pipeline_module.estimate_pose_with_logo, pose_filter.step, pipeline_module.observe = saved  # type: ignore[assignment]
+        for (module, attr, _), fn in zip(_PATCHED, saved, strict=True):
+            setattr(module, attr, fn)
 
 
 def run_ours(config: Config, frames: list[Frame], clock: StageClock, rows: list[dict[str, float]]) -> None:
@@ -119,14 +131,15 @@ def run_ours(config: Config, frames: list[Frame], clock: StageClock, rows: list[
     pipe.camera_for(frames[0].width_px, frames[0].height_px)
     det = pipe.detector
     assert det is not None
-    det.detect = clock.wrap("detect", det.detect)  # type: ignore[method-assign]
+    setattr(det, "detect", clock.wrap("detect", det.detect))  # noqa: B010 (an instance's method, wrapped)
     for frame in frames:
         clock.ns = dict.fromkeys(STAGES, 0)
-        w0, c0 = time.perf_counter_ns(), time.process_time_ns()
+        w0, c0, h0 = time.perf_counter_ns(), time.process_time_ns(), time.thread_time_ns()
         pipe.process(frame)
-        c1, w1 = time.process_time_ns(), time.perf_counter_ns()
+        h1, c1, w1 = time.thread_time_ns(), time.process_time_ns(), time.perf_counter_ns()
         row = {k: v / 1e3 for k, v in clock.ns.items()}
         row["total"] = (c1 - c0) / 1e3
+        row["caller"] = (h1 - h0) / 1e3
         row["rest"] = row["total"] - sum(row[k] for k in STAGES)
         row["wall"] = (w1 - w0) / 1e3
         rows.append(row)
@@ -135,10 +148,10 @@ def run_ours(config: Config, frames: list[Frame], clock: StageClock, rows: list[
 def run_base(config: Config, frames: list[Frame], rows: list[dict[str, float]]) -> None:
     det = baseline_detector(config.board)
     for frame in frames:
-        w0, c0 = time.perf_counter_ns(), time.process_time_ns()
+        w0, c0, h0 = time.perf_counter_ns(), time.process_time_ns(), time.thread_time_ns()
         baseline_frame(det, config, frame.image, frame.seq, frame.t_capture_ns)
-        c1, w1 = time.process_time_ns(), time.perf_counter_ns()
-        rows.append({"total": (c1 - c0) / 1e3, "wall": (w1 - w0) / 1e3})
+        h1, c1, w1 = time.thread_time_ns(), time.process_time_ns(), time.perf_counter_ns()
+        rows.append({"total": (c1 - c0) / 1e3, "caller": (h1 - h0) / 1e3, "wall": (w1 - w0) / 1e3})
 
 
 def main() -> int:
@@ -179,17 +192,17 @@ def main() -> int:
     for name, frames in sequences.items():
         f0 = frames[0]
         print(f"\n== {name}: {len(frames)} frames at {f0.width_px}x{f0.height_px}")
-        cols = ["detect", "pose", "filter", "observe", "rest", "total", "wall"]
-        print(f"{'threads':>7} {'':>6} " + " ".join(f"{c:>8}" for c in cols) + f" {'base cpu':>9} {'base wall':>9} "
-              f"{'ratio':>6}")  # fmt: skip
+        cols = ["detect", "pose", "filter", "observe", "rest", "total", "caller", "wall"]
+        print(f"{'threads':>7} {'':>6} " + " ".join(f"{c:>8}" for c in cols) + f" {'base cpu':>9} {'b.caller':>9} "
+              f"{'base wall':>9} {'ratio':>6}")  # fmt: skip
         for t in counts:
             rows, brow = ours[(name, t)], base[(name, t)]
-            for stat, fn in (("median", np.median), ("mean", np.mean)):
+            p90: Callable[[list[float]], float] = lambda v: float(np.percentile(v, 90))  # noqa: E731
+            for stat, fn in (("median", np.median), ("mean", np.mean), ("p90", p90)):
                 vals = [float(fn([r[c] for r in rows])) for c in cols]
-                b_cpu = float(fn([r["total"] for r in brow]))
-                b_wall = float(fn([r["wall"] for r in brow]))
-                print(f"{t:>7} {stat:>6} " + " ".join(f"{v:>8.0f}" for v in vals) + f" {b_cpu:>9.0f} {b_wall:>9.0f} "
-                      f"{vals[5] / b_cpu:>6.3f}")  # fmt: skip
+                b_cpu, b_caller, b_wall = (float(fn([r[c] for r in brow])) for c in ("total", "caller", "wall"))
+                print(f"{t:>7} {stat:>6} " + " ".join(f"{v:>8.0f}" for v in vals) + f" {b_cpu:>9.0f} {b_caller:>9.0f} "
+                      f"{b_wall:>9.0f} {vals[5] / b_cpu:>6.3f}")  # fmt: skip
     return 0
 
 

@@ -98,8 +98,9 @@ class DetectorConfig:
     stays at least ``decimated_min_side_px`` after scaling). Corners are always refined at full
     resolution. ``min_marker_side_px``: smaller candidates are not considered;
     ``adaptive_window_px``: the thresholding windows of a full-resolution full search.
-    ``threads``: OpenCV's worker threads for the whole process (``cv2.setNumThreads``; 0 or 1:
-    none), applied when a detector is built (``vision/threads.py``, which says why this default).
+    ``threads``: OpenCV's threads for the whole process (``cv2.setNumThreads``; 0 or 1: no
+    workers, everything on the calling thread), applied when a detector is built
+    (``vision/threads.py``, which says why this default).
     """
 
     backend: Literal["opencv", "native"] = "opencv"
@@ -111,4 +112,4 @@ class DetectorConfig:
     decimated_min_side_px: float = 24.0
     opencv: OpenCvSettings = field(default_factory=OpenCvSettings)
     native: NativeSettings = field(default_factory=NativeSettings)
-    threads: int = 2
+    threads: int = 1
