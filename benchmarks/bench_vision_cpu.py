@@ -24,6 +24,8 @@ Per frame it records the process CPU time (all threads: ``time.process_time_ns``
 * ``observe``: the target observation (body frame, angles, quaternion);
 * ``rest``: the pipeline's own bookkeeping (id sorting, the gap rule, timers, the result).
 
+It also prints the detector's CPU per frame by the path the frame took (``last_path``).
+
 ``total`` is the process CPU of the call (every thread), ``caller`` the calling thread's own
 CPU (``time.thread_time_ns``): OpenCV's workers account for the difference. ``caller`` is the
 work left on the frame's critical path when the workers have cores of their own (a 4-core Pi),
@@ -142,6 +144,8 @@ def run_ours(config: Config, frames: list[Frame], clock: StageClock, rows: list[
         row["caller"] = (h1 - h0) / 1e3
         row["rest"] = row["total"] - sum(row[k] for k in STAGES)
         row["wall"] = (w1 - w0) / 1e3
+        path = getattr(det, "last_path", None)
+        row["path"] = path if isinstance(path, str) else "?"  # type: ignore[assignment]
         rows.append(row)
 
 
@@ -203,6 +207,15 @@ def main() -> int:
                 b_cpu, b_caller, b_wall = (float(fn([r[c] for r in brow])) for c in ("total", "caller", "wall"))
                 print(f"{t:>7} {stat:>6} " + " ".join(f"{v:>8.0f}" for v in vals) + f" {b_cpu:>9.0f} {b_caller:>9.0f} "
                       f"{b_wall:>9.0f} {vals[5] / b_cpu:>6.3f}")  # fmt: skip
+    print("\ndetect CPU per frame by detection path (us, median over every pass and thread count; frames):")
+    for name in sequences:
+        by_path: dict[str, list[float]] = {}
+        for t in counts:
+            for r in ours[(name, t)]:
+                by_path.setdefault(str(r["path"]), []).append(r["detect"])
+        spread = ", ".join(f"{k} {np.median(v):.0f} ({len(v) // (args.passes * len(counts))})"
+                           for k, v in sorted(by_path.items()))  # fmt: skip
+        print(f"  {name}: {spread}")
     return 0
 
 
