@@ -8,23 +8,30 @@ under the same policy.
 
 Why 1 (no worker threads), on a 4-core Raspberry Pi 4 too: the tracked paths work on small
 windows, so OpenCV's pool has little to split, while every worker costs CPU. Measured with
-``benchmarks/bench_vision_cpu.py --passes 3 --threads 0,1,2,4`` on the two 1280x720 descents
-(shared 2-core machine, load 14-15; medians per frame, ms): ``total`` is the process's CPU over
-all threads, ``caller`` the calling thread's alone, which is what stays on a frame's critical
-path when the workers have cores of their own (as on the Pi), ``p90`` the caller's 90th
-percentile (the frames searched in full)::
+``nice -n 10 python benchmarks/bench_vision_cpu.py --passes 3 --threads 0,1,2,4`` on its two
+1280x720 descents (shared 2-core machine, load 15-17; medians per frame, ms): ``total`` is the
+process's CPU over all threads, ``caller`` the calling thread's alone, which is what stays on
+a frame's critical path when the workers have cores of their own (as on the Pi), ``p90`` the
+caller's 90th percentile (the frames searched in full)::
 
-    threads   ours total  caller  p90   baseline total  caller   (bench descent, 120 frames)
-    0/1       5.5-6.4     5.5-6.4 11.1-11.6   7.8-8.4   7.8-8.4
-    2         7.5         6.2     10.4        8.2       4.9
-    4         10.4        6.3     9.6         10.9      4.1
+    bench descent (120 frames)       ours                   baseline
+    threads                     total  caller  p90       total  caller
+    0                           5.75   5.73    11.2      7.62   7.62
+    1                           5.44   5.44    10.4      6.97   6.97
+    2                           7.98   5.15     8.4      8.35   4.78
+    4                           9.41   5.17     8.7      9.90   4.25
+    flight720 (20 frames)
+    1                           8.47   8.47    12.1      3.77   3.77
+    2                          13.34   8.84    13.9      5.69   3.26
+    4                          24.11  10.19    15.1      8.32   2.98
 
-A pool of two costs this pipeline about a fifth more CPU and shortens only the full searches'
-critical path, by a tenth; four (oversubscribed here) costs 60 % more. The baseline, a
-full-frame search every frame, is what a pool helps: its critical path halves. On the Pi the
-CPU a pool would burn is wanted by the camera's decode, the sender and the field page, and a
-Pi 4 throttles when hot, so the daemon runs OpenCV on its processing thread alone. The wall
-times on the shared machine mostly measure the wait for a CPU (and were no better with a
+A pool of two cost this pipeline 45-60 % more CPU (a fifth in an earlier run of the same
+command) and shortened the critical path of the descent's full searches by a tenth to a fifth,
+of its other frames and of flight720's not at all; four (oversubscribed here) cost far more.
+The baseline, a full-frame search every frame, is what a pool helps: its critical path halves.
+On the Pi the CPU a pool burns is wanted by the camera's decode, the sender and the field
+page, and a Pi 4 throttles when hot, so the daemon runs OpenCV on its processing thread alone.
+The wall times on the shared machine mostly measure the wait for a CPU (no better with a
 pool); on a Pi, ``landing-target bench --threads N`` and the benchmark above print every
 figure for any N.
 """
