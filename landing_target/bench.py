@@ -1,8 +1,8 @@
 """The core benchmark: our pipeline against a plain OpenCV baseline on the same frames.
 
-Baseline = ``cv2.aruco.ArucoDetector`` with default parameters plus ``cv2.solvePnP`` (default
-iterative solver, distortion passed in) over every detected board corner - what most scripts
-found online do. Both run over the same decoded frames, in the same process, taking turns in
+Baseline = ``cv2.aruco.ArucoDetector`` with default parameters plus ``cv2.solvePnP`` with
+``SOLVEPNP_SQPNP`` (distortion passed in) over every detected board corner: the reference as
+issue 12 defines it. Both run over the same decoded frames, in the same process, taking turns in
 blocks of ``block_frames`` frames (decoded first, then ours over the block, then the
 baseline, which goes first in the next block), so that machine load affects both alike on a
 sub-second scale. Within a block each runs frame after frame as it would in a replay or the
@@ -14,7 +14,7 @@ small steps; that figure is printed too, as the cold-cache case.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -27,6 +27,7 @@ from landing_target.evaluate import AccuracySummary, summarize
 from landing_target.pipeline import Pipeline
 from landing_target.types import BoardPose, Frame, FrameResult, MarkerDetection, PoseSolution, StageTimes
 from landing_target.vision.detect_opencv import baseline_detector
+from landing_target.vision.threads import apply_thread_policy
 
 
 @dataclass(frozen=True)
@@ -51,13 +52,14 @@ class BenchResult:
     ours_cpu_ms: float  # median per-frame detect+pose CPU time of the process (all threads)
     baseline_cpu_ms: float
     ours_paths: dict[str, int]  # frames per detection path ("corners", "window", "full"), when the detector says
+    threads: int  # OpenCV's thread count during both runs
 
     @property
     def cpu_ratio(self) -> float:
         return self.ours_cpu_ms / self.baseline_cpu_ms
 
 
-def _baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_ns: int) -> FrameResult:
+def baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_ns: int) -> FrameResult:
     t0 = time.perf_counter_ns()
     corners, ids, _ = det.detectMarkers(image)  # type: ignore[attr-defined]
     t1 = time.perf_counter_ns()
@@ -76,7 +78,7 @@ def _baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_
         o = np.concatenate(obj)
         p = np.concatenate(img)
         cam = config.camera.model
-        ok, rvec, tvec = cv2.solvePnP(o, p, cam.camera_matrix, cam.dist_coeffs)
+        ok, rvec, tvec = cv2.solvePnP(o, p, cam.camera_matrix, cam.dist_coeffs, flags=cv2.SOLVEPNP_SQPNP)
         if ok and float(tvec[2, 0]) > 0:
             sol = PoseSolution(np.asarray(rvec, dtype=np.float64).reshape(3),
                                np.asarray(tvec, dtype=np.float64).reshape(3), 0.0)
@@ -88,7 +90,12 @@ def _baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_
                        StageTimes(detect_ns=t1 - t0, pose_ns=t2 - t1))
 
 
-def run_bench(config: Config, recording: Path, block_frames: int = 20) -> BenchResult:
+def run_bench(config: Config, recording: Path, block_frames: int = 20, threads: int | None = None) -> BenchResult:
+    """``threads``: OpenCV's thread count for both runs (None: the config's, the daemon's policy)."""
+    if threads is not None:
+        config = replace(config, detector=replace(config.detector, threads=threads))
+    # Applied before either run (building our detector applies it again, to the same value).
+    n_threads = apply_thread_policy(config.detector.threads)
     source = RecordingSource(recording)
     truth = read_truth(recording)
     pipe = Pipeline(config)
@@ -110,7 +117,7 @@ def run_bench(config: Config, recording: Path, block_frames: int = 20) -> BenchR
 
     def run_base(frame: Frame) -> None:
         t = time.process_time_ns()
-        theirs.append(_baseline_frame(base, config, frame.image, frame.seq, frame.t_capture_ns))
+        theirs.append(baseline_frame(base, config, frame.image, frame.seq, frame.t_capture_ns))
         cpu_base.append(time.process_time_ns() - t)
 
     block: list[Frame] = []
@@ -155,4 +162,5 @@ def run_bench(config: Config, recording: Path, block_frames: int = 20) -> BenchR
         ours_cpu_ms=float(np.median(cpu_ours)) / 1e6,
         baseline_cpu_ms=float(np.median(cpu_base)) / 1e6,
         ours_paths=paths,
+        threads=n_threads,
     )
