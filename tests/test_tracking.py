@@ -17,11 +17,8 @@ import pytest
 from landing_target.config.model import DetectorConfig, OpenCvSettings
 from landing_target.corpus import image_gray
 from landing_target.model.board import BoardSpec, MarkerSpec
-from landing_target.vision.codebook import build_codebook
 from landing_target.vision.detect_opencv import OpenCvDetector
 from landing_target.vision.tracking import (
-    SCAN_WHOLE_EVERY,
-    MarkerScan,
     confirm_patterns,
     marker_patterns,
     markers_within_image,
@@ -222,84 +219,3 @@ def test_unit_square_homographies_match_opencv() -> None:
     for q, h in zip(quads, got, strict=True):
         ref = cv2.getPerspectiveTransform(SQUARE.astype(np.float32), q.astype(np.float32))
         np.testing.assert_allclose(h / h[2, 2], ref / ref[2, 2], rtol=1e-5, atol=1e-6)
-
-
-# --- The scan's change gate -----------------------------------------------------------------
-
-
-def _descending(photo: np.ndarray, k: int, gain: float = 0.0, zoom: float = 1.015) -> np.ndarray:
-    """Frame k of a camera descending over a real photo: ``zoom`` per frame about a point off
-    centre, a drift, and (``gain`` per frame) the exposure brightening."""
-    h, w = photo.shape
-    m = cv2.getRotationMatrix2D((0.5 * w, 0.5 * h), 0.1 * k, zoom**k)
-    m[:, 2] += [0.7 * k, -0.4 * k]
-    frame = cv2.warpAffine(photo, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return np.asarray(np.clip(frame.astype(np.float64) * (1.0 + gain * k), 0, 255), dtype=np.uint8)
-
-
-def _sheet(corpus: Path) -> np.ndarray:
-    """The real photo's sheet of paper with its six markers (the table and the objects around
-    it cropped away: flat ground, as a landing pad's surroundings mostly are)."""
-    return np.ascontiguousarray(image_gray(corpus, "images/ocv_singlemarkers_6x6_250.jpg")[125:465, 45:605])
-
-
-def _scan_for(dictionary: str) -> MarkerScan:
-    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
-    return MarkerScan(build_codebook(d, None, 0.6), 23)
-
-
-def test_the_scan_looks_where_markers_may_be_and_whole_every_few_frames(corpus: Path) -> None:
-    """While the camera moves smoothly over a flat scene (its exposure drifting), a scan looks
-    only where the last one saw anything like a marker, at the border and where markers
-    vanished, moved with the image; a whole scan every SCAN_WHOLE_EVERY frames. A marker
-    coming in through the border is read at once."""
-    photo = _sheet(corpus)
-    search = _tracker("DICT_6X6_250", [], track_roi=False)
-    scan = _scan_for("DICT_6X6_250")
-    scan.searched(photo, search.detect(photo), scheduled=True)
-    marker = cv2.aruco.generateImageMarker(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250), 200, 50)
-    fractions = []
-    for k in range(1, 10):
-        frame = _descending(photo, k, gain=0.02)
-        if k >= 4:
-            # A marker slides in at the left edge, 12 px a frame, with its white quiet zone.
-            x = min(12 * (k - 4), 30)
-            frame[20:86, : x + 58] = 255
-            frame[28:78, max(x, 0) : x + 50] = marker[:, max(-x, 0) :]
-        found = search.detect(frame)
-        reported = tuple(d for d in found if d.marker_id != 200)
-        unread = scan.unreported(frame, reported)
-        fractions.append(scan.last_scanned_fraction)
-        if 200 in {d.marker_id for d in found}:
-            # Whenever a full search reads it, the scan reads it too.
-            assert unread == [200], k
-            scan.searched_patches(found)
-        else:
-            assert unread == [], k
-    assert 200 in {d.marker_id for d in found}
-    whole = [k for k, f in enumerate(fractions, start=1) if f == 1.0]
-    # Frame 1 follows a search (what looks like a marker is not known yet); then at most
-    # SCAN_WHOLE_EVERY frames apart (or when more than half would be scanned anyway).
-    # Measured: whole in frames 1, 2, 5, 8; 0.44-0.47 of the image (the markers and the
-    # paper's texture) in the others.
-    assert whole[0] == 1 and all(b - a <= SCAN_WHOLE_EVERY for a, b in zip(whole, whole[1:] + [10], strict=True))
-    partial = [f for f in fractions if f < 1.0]
-    assert len(partial) >= 4 and max(partial) <= 0.5, fractions
-
-
-def test_the_scan_is_whole_when_the_motion_is_not_known(corpus: Path) -> None:
-    """No marker in common with the frame before: how the image moved is not known, so what
-    the last scan saw says nothing about where to look now."""
-    photo = _sheet(corpus)
-    search = _tracker("DICT_6X6_250", [], track_roi=False)
-    scan = _scan_for("DICT_6X6_250")
-    scan.searched(photo, search.detect(photo), scheduled=True)
-    fractions = []
-    for k in (1, 2, 3):
-        frame = _descending(photo, k)
-        scan.unreported(frame, search.detect(frame))
-        fractions.append(scan.last_scanned_fraction)
-    assert fractions[0] == 1.0 and min(fractions) < 1.0, fractions  # the first after a search
-    frame = _descending(photo, 4)
-    scan.unreported(frame, ())
-    assert scan.last_scanned_fraction == 1.0

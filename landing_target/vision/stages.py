@@ -102,19 +102,13 @@ class QuadFilter:
     min_border_px: float = 2.0
 
 
-def find_quads(
-    binary: ImageU8,
-    f: QuadFilter,
-    blobs: list[tuple[int, int, int, int]] | None = None,
-    shapes: list[tuple[int, int, int, int]] | None = None,
-) -> FloatArray:
+def find_quads(binary: ImageU8, f: QuadFilter, blobs: list[tuple[int, int, int, int]] | None = None) -> FloatArray:
     """Convex quadrilaterals among the contours of ``binary``, Qx4x2, clockwise in the image.
 
     Every contour is kept (``RETR_LIST``): a marker on a white sheet lying on a dark floor is a
     hole in the floor's blob, and an embedded marker is a hole inside its host marker. Given a
     list, ``blobs`` receives the bounding boxes (x, y, w, h) of the contours at least twice the
-    shortest quad's perimeter that are not quads (markers touching at their corners), and
-    ``shapes`` those of every contour of a quad's length that is not a quad.
+    shortest quad's perimeter that are not quads (markers touching at their corners).
     """
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     h, w = binary.shape[:2]
@@ -128,13 +122,9 @@ def find_quads(
         approx = cv2.approxPolyDP(c, f.approx_rate * n, True)
         if len(approx) == 4 and cv2.isContourConvex(approx):
             found.append(approx)
-            continue
-        if shapes is not None or (blobs is not None and n >= 2.0 * min_len):
+        elif blobs is not None and n >= 2.0 * min_len:
             x, y, bw, bh = cv2.boundingRect(c)
-            if shapes is not None:
-                shapes.append((int(x), int(y), int(bw), int(bh)))
-            if blobs is not None and n >= 2.0 * min_len:
-                blobs.append((int(x), int(y), int(bw), int(bh)))
+            blobs.append((int(x), int(y), int(bw), int(bh)))
     if not found:
         return np.zeros((0, 4, 2))
     # The geometric tests, on all quads at once.

@@ -322,22 +322,19 @@ def settled_where_searches_end(
     return quads, ok
 
 
-# Where the scan looks. A whole scan, then in each following frame only: where the last scan
-# saw anything like a marker (a quad no reported marker explains, or a contour of a marker's
-# size outside the reported markers; read or not: on real footage a marker that fails to read
-# in one frame reads in the next with hardly a change), where a marker reported in the
-# previous frame is no longer reported, and the image's border (a marker coming into view),
-# one tile (SCAN_TILE_PX, full resolution) around each, all moved as the reported markers
-# moved since (a homography fitted to their corners). Everywhere else that scan saw nothing
-# like a marker: a marker there now must have come in from elsewhere (through the border or
-# from a place that is scanned) or have been too small or too blurred to be a shape at all.
-# For those, and whenever that motion is not known (no marker in both frames, a corner more
-# than SCAN_MOTION_MAX_RESIDUAL_PX from where it puts it: the scene is not one plane, a jump),
-# the scan is whole again: at least every SCAN_WHOLE_EVERY frames, a full search's cost spread
-# over them.
+# The scan is gated by an image-change test: a scan that read nothing unreported in a part of
+# the image (or a full search that covered it) leaves that part's decimated pixels as its
+# reference, and later frames scan only the tiles (SCAN_TILE_PX square, full resolution) whose
+# mean absolute difference from that reference exceeds SCAN_CHANGE_GREY, one tile around them,
+# and where a marker reported in the previous frame is no longer reported. An unchanged tile
+# would be read the same again: nothing there that the last scan or search did not account for.
+# A new marker, one sliding in, a jump, a change of light or a camera that moves over texture
+# all change the tiles they touch, so the test costs speed there, never markers. A marker of
+# SCAN_MIN_SIDE_PX covers more than half a tile, so even one whose border contrasts by the
+# scan's minimum (SCAN_MIN_CONTRAST) with what it covered changes its tile by more than the
+# threshold; sensor noise (sigma 3 grey levels) changes a tile's mean by about 0.4.
 SCAN_TILE_PX = 16
-SCAN_MOTION_MAX_RESIDUAL_PX = 1.5
-SCAN_WHOLE_EVERY = 3
+SCAN_CHANGE_GREY = 2.5
 # When more than this fraction of the tiles is to be scanned, the whole image is (one pass
 # costs less than many crops).
 SCAN_WHOLE_FRACTION = 0.5
@@ -367,20 +364,14 @@ class MarkerScan:
     # Per entry of last_found: half the larger side of its bounding box (px), what a search
     # about it must cover (an oblique marker is much longer than its shortest side).
     last_found_reach: list[float] = field(default_factory=list)
-    # Where the next scan looks (see SCAN_WHOLE_EVERY): this frame's decimated image; the
-    # boxes (x0, y0, x1, y1, full-resolution px) of the markers reported in the frame the state
-    # was brought up to, and of what looked like markers in the last scan (None: not known,
-    # the next scan is whole); those markers' corners (id -> 4x2: how the image moved since);
-    # that frame's image (identity only: the motion is applied once per frame however often it
-    # is scanned); frames since the last whole scan; and how much of the image the last scan
-    # covered (for tests and the benchmark).
+    # The change gate's state: the decimated reference image, this frame's decimated image and
+    # the tiles scanned in it, the boxes (x0, y0, x1, y1, full-resolution px) of the markers
+    # reported in the previous frame, and how many tiles the last scan covered (for tests and
+    # the benchmark).
+    _ref: npt.NDArray[np.uint8] | None = None
     _small: npt.NDArray[np.uint8] | None = None
+    _scanned: BoolArray | None = None
     _last_boxes: FloatArray = field(default_factory=lambda: np.zeros((0, 4)))
-    _hot: FloatArray | None = None
-    _hot_boxes: list[FloatArray] = field(default_factory=list)
-    _ref_quads: dict[int, FloatArray] = field(default_factory=dict)
-    _ref_frame: object = None
-    _since_whole: int = 0
     last_scanned_fraction: float = 1.0
     _factor: int = 1
 
@@ -388,11 +379,9 @@ class MarkerScan:
         self._grid = sample_grid(self.book.cells)
 
     def forget(self) -> None:
-        """Drop what the last frames said (after a gap, a reset): the next scan is whole."""
+        """Drop the change gate's reference (after a gap, a reset): the next scan is whole."""
+        self._ref = None
         self._last_boxes = np.zeros((0, 4))
-        self._ref_quads = {}
-        self._ref_frame = None
-        self._hot = None
 
     def unreported(self, image: ImageU8, reported: tuple[MarkerDetection, ...]) -> list[int]:
         """Ids read in ``image`` that no marker of ``reported`` accounts for (none: the
@@ -415,9 +404,10 @@ class MarkerScan:
                 self.last_found.append((int(marker_id), x, y, s))
                 self.last_found_reach.append(float((quads[k].max(axis=0) - quads[k].min(axis=0)).max()) / 2.0)
         if not self.last_found:
-            # Nothing unaccounted for: what was reported is what the next frame must still
-            # report, and what tells the next scan how the image moved.
-            self._keep_reported(reported)
+            # Nothing unaccounted for: the tiles scanned become the reference, and what was
+            # reported is what the next frame must still report.
+            self._adopt(self._scanned)
+            self._last_boxes = _boxes(reported)
         return [f[0] for f in self.last_found]
 
     def searched(self, image: ImageU8, found: tuple[MarkerDetection, ...], scheduled: bool) -> None:
@@ -437,11 +427,9 @@ class MarkerScan:
                 ):
                     self.ignored.append(f)
         self.last_found = []
-        self._since_whole = 0
-        # A search leaves no candidates behind: what looks like a marker is not known.
-        self._hot = None
-        self._ref_frame = image
-        self._keep_reported(found)
+        self._small, self._factor = self._decimated(image)
+        self._adopt(None)
+        self._last_boxes = _boxes(found)
 
     def searched_patches(self, found: tuple[MarkerDetection, ...]) -> None:
         """After a search about each marker the scan read (not a full one): what it did not
@@ -456,15 +444,8 @@ class MarkerScan:
             ):
                 self.ignored.append(f)
         self.last_found = []
-        self._keep_reported(found)
-
-    def _keep_reported(self, found: tuple[MarkerDetection, ...]) -> None:
-        """What this frame reported: where the next frame's scan looks for vanished markers,
-        and what tells it how the image moved."""
+        self._adopt(self._scanned)
         self._last_boxes = _boxes(found)
-        ids = [d.marker_id for d in found]
-        # An id reported twice cannot say which of the two moved where.
-        self._ref_quads = {d.marker_id: d.corners_px for d in found if ids.count(d.marker_id) == 1}
 
     def _decimated(self, image: ImageU8) -> tuple[npt.NDArray[np.uint8], int]:
         h, w = image.shape[:2]
@@ -480,73 +461,43 @@ class MarkerScan:
             return np.asarray(image, np.uint8), 1
         return np.asarray(cv2.resize(image, (w // factor, h // factor), interpolation=cv2.INTER_AREA), np.uint8), factor
 
-    def _follow_motion(self, image: ImageU8, reported: tuple[MarkerDetection, ...]) -> bool:
-        """Move the boxes kept from the frame the state was brought up to as the image moved
-        since (once per frame); False when that motion is not known."""
-        if image is self._ref_frame:
-            return True
-        self._ref_frame = image
-        motion = _motion(self._ref_quads, reported)
-        if motion is None:
-            return False
-        for name in ("_last_boxes", "_hot"):
-            boxes = getattr(self, name)
-            if boxes is None or not len(boxes):
-                continue
-            x0, y0, x1, y1 = boxes.T
-            box = np.stack([np.stack(c, axis=1) for c in ((x0, y0), (x1, y0), (x0, y1), (x1, y1))], axis=1)
-            z = cv2.perspectiveTransform(box.reshape(-1, 1, 2), motion).reshape(-1, 4, 2)
-            setattr(self, name, np.concatenate([z.min(axis=1), z.max(axis=1)], axis=1))
-        return True
-
-    @property
-    def _grid_shape(self) -> tuple[int, int]:
-        """Rows and columns of tiles over the scanned (decimated) image."""
+    def _adopt(self, tiles: BoolArray | None) -> None:
+        """This frame's decimated pixels become the reference in ``tiles`` (None: everywhere)."""
         small = self._small
-        assert small is not None
+        if small is None:
+            return
+        if tiles is None or self._ref is None or self._ref.shape != small.shape:
+            self._ref = small.copy()
+            return
+        h, w = small.shape
         tile = self._tile
-        return -(-small.shape[0] // tile), -(-small.shape[1] // tile)
+        mask = np.repeat(np.repeat(tiles, tile, axis=0), tile, axis=1)[:h, :w]
+        np.copyto(self._ref, small, where=mask)
 
-    def _to_scan(self, image: ImageU8, factor: int, reported: tuple[MarkerDetection, ...]) -> BoolArray | None:
+    def _to_scan(
+        self, small: npt.NDArray[np.uint8], factor: int, reported: tuple[MarkerDetection, ...]
+    ) -> BoolArray | None:
         """The tiles to scan (rows x columns of the decimated image's tiles), None for all."""
-        if image is not self._ref_frame:
-            self._since_whole += 1
-        moved = self._follow_motion(image, reported)
-        if not moved or self._hot is None or self._since_whole >= SCAN_WHOLE_EVERY:
+        ref = self._ref
+        if ref is None or ref.shape != small.shape:
             return None
-        rows, cols = self._grid_shape
-        dirty = np.zeros((rows, cols), dtype=np.uint8)
-        # The image's border: a marker coming into view.
-        dirty[[0, -1], :] = 1
-        dirty[:, [0, -1]] = 1
-        span = float(self._tile * factor)
-
-        def mark(boxes: FloatArray) -> None:
-            # Every box's tiles at once: +1/-1 at its corners of a (rows+1)x(cols+1) array,
-            # summed along both axes, is the count of boxes over each tile.
-            if not len(boxes):
-                return
-            lo = np.clip((boxes[:, :2] // span).astype(np.int64), 0, [cols - 1, rows - 1])
-            hi = np.clip((boxes[:, 2:] // span).astype(np.int64), 0, [cols - 1, rows - 1]) + 1
-            count = np.zeros((rows + 1, cols + 1), dtype=np.int32)
-            np.add.at(count, (lo[:, 1], lo[:, 0]), 1)
-            np.add.at(count, (lo[:, 1], hi[:, 0]), -1)
-            np.add.at(count, (hi[:, 1], lo[:, 0]), -1)
-            np.add.at(count, (hi[:, 1], hi[:, 0]), 1)
-            dirty[count.cumsum(axis=0).cumsum(axis=1)[:rows, :cols] > 0] = 1
-
-        # What looked like a marker in the last scan, moved with the image.
-        mark(self._hot)
-        # Markers reported last frame that no path reports now: look again where they are.
+        tile = self._tile
+        h, w = small.shape
+        rows, cols = -(-h // tile), -(-w // tile)
+        diff = cv2.absdiff(small, ref)
+        if rows * tile != h or cols * tile != w:
+            diff = cv2.copyMakeBorder(diff, 0, rows * tile - h, 0, cols * tile - w, cv2.BORDER_REPLICATE)
+        means = cv2.resize(diff, (cols, rows), interpolation=cv2.INTER_AREA)
+        dirty = np.asarray(means > SCAN_CHANGE_GREY, dtype=np.uint8)
+        # Markers reported last frame that no path reports now: look again where they were.
         now = _boxes(reported)
-        if len(self._last_boxes):
-            cx = 0.5 * (self._last_boxes[:, 0] + self._last_boxes[:, 2])
-            cy = 0.5 * (self._last_boxes[:, 1] + self._last_boxes[:, 3])
-            covered = (
-                (now[None, :, 0] <= cx[:, None]) & (now[None, :, 2] >= cx[:, None])
-                & (now[None, :, 1] <= cy[:, None]) & (now[None, :, 3] >= cy[:, None])
-            ).any(axis=1)
-            mark(self._last_boxes[~covered])
+        for x0, y0, x1, y1 in self._last_boxes:
+            cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            if len(now) and bool(((now[:, 0] <= cx) & (now[:, 2] >= cx) & (now[:, 1] <= cy) & (now[:, 3] >= cy)).any()):
+                continue
+            c0, r0 = int(max(x0, 0) / factor) // tile, int(max(y0, 0) / factor) // tile
+            c1, r1 = int(max(x1, 0) / factor) // tile, int(max(y1, 0) / factor) // tile
+            dirty[min(r0, rows - 1) : min(r1, rows - 1) + 1, min(c0, cols - 1) : min(c1, cols - 1) + 1] = 1
         dirty = np.asarray(cv2.dilate(dirty, np.ones((3, 3), np.uint8)), dtype=np.uint8)
         return np.asarray(dirty > 0, dtype=bool)
 
@@ -563,13 +514,12 @@ class MarkerScan:
         read: that marker is known."""
         small, factor = self._decimated(image)
         self._small, self._factor = small, factor
-        tiles = self._to_scan(image, factor, reported)
+        tiles = self._to_scan(small, factor, reported)
         sh, sw = small.shape[:2]
         regions: list[tuple[int, int, int, int]] = []
         if tiles is None or tiles.mean() > SCAN_WHOLE_FRACTION:
             regions = [(0, 0, sw, sh)]
             tiles = None
-            self._since_whole = 0
             self.last_scanned_fraction = 1.0
         else:
             self.last_scanned_fraction = float(tiles.mean())
@@ -577,6 +527,7 @@ class MarkerScan:
             tile = self._tile
             for x, y, cw, ch, _area in stats[1:n].tolist():
                 regions.append((x * tile, y * tile, min((x + cw) * tile, sw), min((y + ch) * tile, sh)))
+        self._scanned = tiles
         side = SCAN_MIN_SIDE_PX / factor
         # The window for the smallest marker, and where markers touch (a chessboard-like
         # layout) also the largest a full search uses (decimated): with only a small window a
@@ -592,12 +543,11 @@ class MarkerScan:
             for window in sorted(windows):
                 candidates.extend(self._quads_in(crop, (x0, y0), side, float(max(sh, sw)), window, known, factor))
         quads = np.concatenate(candidates)
-        quads = (quads + 0.5) * factor - 0.5
-        if reported and len(quads):
-            quads = quads[~_same_as(quads, known)]
-        self._mark_hot(quads)
         if len(quads) == 0:
             return np.zeros(0, dtype=np.int64), quads
+        quads = (quads + 0.5) * factor - 0.5
+        if reported:
+            quads = quads[~_same_as(quads, known)]
         means = warp_cells(image, quads, self.book.cells, grid=self._grid)
         bits, valid = read_bits(means)
         ok = valid & (border_contrast(means) >= SCAN_MIN_CONTRAST)
@@ -605,18 +555,6 @@ class MarkerScan:
         ids, _, _ = decode(self.book, bits[ok][:, 1:-1, 1:-1])
         found = ids >= 0
         return ids[found], quads[ok][found]
-
-    def _mark_hot(self, quads: FloatArray) -> None:
-        """Keep the boxes of the quads no reported marker explains (``quads``, full-resolution
-        px) and of other shapes of a marker's size outside the reported markers: read or not,
-        they may be markers, and on real footage a marker that failed to read (or to be a
-        quad) in one frame reads in the next with hardly a change. Those places are scanned in
-        every frame. Everything else this scan looked at held nothing like a marker."""
-        boxes = list(self._hot_boxes)
-        self._hot_boxes = []
-        if len(quads):
-            boxes.append(np.concatenate([quads.min(axis=1), quads.max(axis=1)], axis=1))
-        self._hot = np.concatenate(boxes) if boxes else np.zeros((0, 4))
 
     def _quads_in(
         self,
@@ -634,25 +572,14 @@ class MarkerScan:
         binary = adaptive_threshold(crop, window)
         quad_filter = QuadFilter(side, max_side, 0.2, 0.03, 1.0)
         blobs: list[tuple[int, int, int, int]] = []
-        shapes: list[tuple[int, int, int, int]] = []
         ox, oy = offset
-        candidates = [find_quads(binary, quad_filter, blobs, shapes) + [ox, oy]]
+        candidates = [find_quads(binary, quad_filter, blobs) + [ox, oy]]
         # Markers that touch at their corners (a chessboard-like layout, ChArUco's squares)
         # are one dark blob that is no quad: thinned by about two full-resolution pixels, it
         # comes apart into its markers.
         bh, bw = binary.shape[:2]
         known_lo = (known.min(axis=1) + 0.5) / factor - 0.5 - 2.0 - [ox, oy]  # this crop's px, with a margin
         known_hi = (known.max(axis=1) + 0.5) / factor - 0.5 + 2.0 - [ox, oy]
-        if shapes:
-            # Marker-sized shapes that are no quads, outside the known markers: see _mark_hot.
-            box = np.asarray(shapes, dtype=np.float64)
-            lo, hi = box[:, :2], box[:, :2] + box[:, 2:]
-            inside = (
-                (known_lo[None, :, :] <= lo[:, None, :]) & (known_hi[None, :, :] >= hi[:, None, :])
-            ).all(axis=2).any(axis=1)
-            if (~inside).any():
-                at = np.concatenate([lo[~inside], hi[~inside]], axis=1) + [ox, oy, ox, oy]
-                self._hot_boxes.append((at + 0.5) * factor - 0.5)
         for x, y, rw, rh in blobs if self.touching else ():
             # Two markers touching at a corner span two sides each way; a blob inside a known
             # marker is its own cells.
@@ -666,54 +593,6 @@ class MarkerScan:
             if len(parts):
                 candidates.append(parts + [x0 + ox, y0 + oy])
         return candidates
-
-
-def _motion(before: dict[int, FloatArray], now: tuple[MarkerDetection, ...]) -> FloatArray | None:
-    """How the image moved: the 3x3 homography that takes the corners of the markers in
-    ``before`` to those of the same ids in ``now`` (a similarity when only one marker is in
-    both: four corners would fit any homography exactly); None when no id is in both once, or
-    a corner lies further than SCAN_MOTION_MAX_RESIDUAL_PX from where the motion puts it (the
-    scene is not one plane)."""
-    ids = [d.marker_id for d in now]
-    pairs = [(before[d.marker_id], d.corners_px) for d in now if d.marker_id in before and ids.count(d.marker_id) == 1]
-    if not pairs:
-        return None
-    p0 = np.concatenate([p for p, _ in pairs]).astype(np.float64)
-    p1 = np.concatenate([q for _, q in pairs]).astype(np.float64)
-    spread0 = float(np.sum((p0 - p0.mean(axis=0)) ** 2))
-    if spread0 < 1e-9:
-        return None
-    if len(pairs) >= 2:
-        # Direct linear least squares about the points' centroids and spread (h33 = 1): a
-        # tenth of cv2.findHomography's cost, which refines iteratively.
-        c0, c1 = p0.mean(axis=0), p1.mean(axis=0)
-        s0 = math.sqrt(2.0) / max(float(np.sqrt(((p0 - c0) ** 2).sum(axis=1)).mean()), 1e-9)
-        s1 = math.sqrt(2.0) / max(float(np.sqrt(((p1 - c1) ** 2).sum(axis=1)).mean()), 1e-9)
-        n0 = np.array([[s0, 0.0, -s0 * c0[0]], [0.0, s0, -s0 * c0[1]], [0.0, 0.0, 1.0]])
-        n1 = np.array([[s1, 0.0, -s1 * c1[0]], [0.0, s1, -s1 * c1[1]], [0.0, 0.0, 1.0]])
-        x, y = ((p0 - c0) * s0).T
-        u, v = ((p1 - c1) * s1).T
-        one, zero = np.ones_like(x), np.zeros_like(x)
-        a = np.concatenate([
-            np.stack([x, y, one, zero, zero, zero, -u * x, -u * y], axis=1),
-            np.stack([zero, zero, zero, x, y, one, -v * x, -v * y], axis=1),
-        ])
-        try:
-            sol = np.linalg.solve(a.T @ a, a.T @ np.concatenate([u, v]))  # normalised: well conditioned
-        except np.linalg.LinAlgError:
-            return None
-        motion = np.linalg.inv(n1) @ np.append(sol, 1.0).reshape(3, 3) @ n0
-    else:
-        # As complex numbers a similarity is z -> a z + b: least squares in closed form.
-        z0, z1 = p0 @ np.array([1.0, 1.0j]), p1 @ np.array([1.0, 1.0j])
-        m0, m1 = z0.mean(), z1.mean()
-        k = complex(np.sum((z1 - m1) * np.conj(z0 - m0)) / np.sum(np.abs(z0 - m0) ** 2))
-        t = complex(m1 - k * m0)
-        motion = np.array([[k.real, -k.imag, t.real], [k.imag, k.real, t.imag], [0.0, 0.0, 1.0]])
-    moved = cv2.perspectiveTransform(p0.reshape(-1, 1, 2), motion).reshape(-1, 2)
-    if not np.isfinite(moved).all() or float(np.abs(moved - p1).max()) > SCAN_MOTION_MAX_RESIDUAL_PX:
-        return None
-    return np.asarray(motion, dtype=np.float64)
 
 
 def _boxes(found: tuple[MarkerDetection, ...]) -> FloatArray:
