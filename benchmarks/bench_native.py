@@ -53,9 +53,9 @@ DESCENTS = (
 # (label, detector-wide keys, [detector.native] keys); the first OpenCV row is the reference
 # the speed ratios are taken against: cv2.aruco with the project's settings on the full frame.
 OPENCV_VARIANTS = (
-    ("cv2.aruco full", dict(track_roi=False, decimate=False), dict()),
-    ("cv2.aruco full subpix", dict(track_roi=False, decimate=False), dict(corner_refinement="subpix")),
-    ("cv2.aruco tracking", dict(), dict()),
+    ("cv2.aruco full", dict(track_roi=False, decimate=False)),
+    ("cv2.aruco full subpix", dict(track_roi=False, decimate=False, corner_refinement="subpix")),
+    ("cv2.aruco tracking", dict()),
 )
 NATIVE_VARIANTS = (
     ("native plain", dict(track_roi=False, decimate=False), dict(board_ids_only=False)),
@@ -84,9 +84,8 @@ def bench_descent(cfg: Config, folder: Path) -> dict[str, float]:
     cam = cfg.camera.model
     truth = read_truth(folder)
     dets: dict[str, object] = {}
-    for label, shared, own in OPENCV_VARIANTS:
-        opencv = replace(cfg.detector.opencv, **own)  # type: ignore[arg-type]
-        dets[label] = OpenCvDetector(replace(cfg.detector, opencv=opencv, **shared), cfg.board, cam)  # type: ignore[arg-type]
+    for label, kw in OPENCV_VARIANTS:
+        dets[label] = OpenCvDetector(replace(cfg.detector, **kw), cfg.board, cam)  # type: ignore[arg-type]
     for label, shared, own in NATIVE_VARIANTS:
         native = replace(cfg.detector.native, **own)  # type: ignore[arg-type]
         dets[label] = NativeDetector(replace(cfg.detector, native=native, **shared), cfg.board, cam)  # type: ignore[arg-type]

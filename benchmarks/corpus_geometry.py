@@ -18,7 +18,7 @@ import argparse
 from pathlib import Path
 
 from landing_target.camera.calibration import load_calibration
-from landing_target.config.model import DetectorConfig, OpenCvSettings
+from landing_target.config.model import DetectorConfig
 from landing_target.corpus import aruco1_board, board_rms_px, charuco_board, detector_for, image_gray, reference_frames
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +44,7 @@ def main() -> int:
         for k in range(4)
     ]
     refs = {r.file: r for r in reference_frames(c, videos=False)}
-    default_shift = OpenCvSettings().max_refine_shift_px
+    default_shift = DetectorConfig().max_refine_shift_px
     rows: list[tuple[str, float | None]] = [("OpenCV default (reference)", None), ("ours", default_shift),
                                             (f"ours, shift limit {args.max_refine_shift:g} px", args.max_refine_shift)]
     names = ["aruco1 board", "aruco1 chess"] + [f"charuco {k}" for k in range(4)]
@@ -56,7 +56,7 @@ def main() -> int:
             if shift is None:
                 found = {m.marker_id: m.corners_px for m in refs[file].markers}
             else:
-                det = detector_for(c, dictionary, DetectorConfig(opencv=OpenCvSettings(max_refine_shift_px=shift)))
+                det = detector_for(c, dictionary, DetectorConfig(max_refine_shift_px=shift))
                 found = {d.marker_id: d.corners_px for d in det.detect(image_gray(c, file))}
             rms = board_rms_px(found, board, camera)
             cells.append(f"{rms:>14.3f}" if rms is not None else f"{'-':>14}")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import cv2
 
-from landing_target.config.model import DetectorConfig, OpenCvSettings
+from landing_target.config.model import DetectorConfig
 from landing_target.corpus import (
     compare,
     detector_for,
@@ -38,7 +38,7 @@ def main() -> int:
     if not (corpus / "reference_detections.json").exists():
         print(f"no corpus at {corpus}")
         return 1
-    config = DetectorConfig(opencv=OpenCvSettings(corner_refinement=sys.argv[1] if len(sys.argv) > 1 else "lines"))
+    config = DetectorConfig(corner_refinement=sys.argv[1] if len(sys.argv) > 1 else "lines")
     labels = hand_labels(corpus)
     allowed = known_ids(corpus)
     detectors: dict[str, object] = {}

@@ -14,7 +14,7 @@ small steps; that figure is printed too, as the cold-cache case.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -27,7 +27,6 @@ from landing_target.evaluate import AccuracySummary, summarize
 from landing_target.pipeline import Pipeline
 from landing_target.types import BoardPose, Frame, FrameResult, MarkerDetection, PoseSolution, StageTimes
 from landing_target.vision.detect_opencv import baseline_detector
-from landing_target.vision.threads import apply_thread_policy
 
 
 @dataclass(frozen=True)
@@ -52,7 +51,6 @@ class BenchResult:
     ours_cpu_ms: float  # median per-frame detect+pose CPU time of the process (all threads)
     baseline_cpu_ms: float
     ours_paths: dict[str, int]  # frames per detection path ("corners", "window", "full"), when the detector says
-    threads: int  # OpenCV's thread count during both runs
 
     @property
     def cpu_ratio(self) -> float:
@@ -90,12 +88,7 @@ def baseline_frame(det: object, config: Config, image: np.ndarray, seq: int, t_n
                        StageTimes(detect_ns=t1 - t0, pose_ns=t2 - t1))
 
 
-def run_bench(config: Config, recording: Path, block_frames: int = 20, threads: int | None = None) -> BenchResult:
-    """``threads``: OpenCV's thread count for both runs (None: the config's, the daemon's policy)."""
-    if threads is not None:
-        config = replace(config, detector=replace(config.detector, threads=threads))
-    # Applied before either run (building our detector applies it again, to the same value).
-    n_threads = apply_thread_policy(config.detector.threads)
+def run_bench(config: Config, recording: Path, block_frames: int = 20) -> BenchResult:
     source = RecordingSource(recording)
     truth = read_truth(recording)
     pipe = Pipeline(config)
@@ -162,5 +155,4 @@ def run_bench(config: Config, recording: Path, block_frames: int = 20, threads: 
         ours_cpu_ms=float(np.median(cpu_ours)) / 1e6,
         baseline_cpu_ms=float(np.median(cpu_base)) / 1e6,
         ours_paths=paths,
-        threads=n_threads,
     )

@@ -37,17 +37,14 @@ def test_every_frame_runs_through_both_in_any_block_size(descent: Path, block: i
 
 
 def test_the_ratios_follow_a_real_difference_in_cost(descent: Path) -> None:
-    """"> 0" accepted any ratio. Make ours cost several times more (thirty threshold windows
+    """"> 0" accepted any ratio. Make ours cost several times more (nine threshold windows
     instead of three, and every frame a full search) on the same frames: both ratios must
-    grow with it, the wall-clock one and the CPU one. (Thirty, not nine: on these 12 jumpy
-    frames the tracked paths search about most markers again, since the board moves further
-    than the window allows for, so the default config costs about as much as a full search there: with fewer windows the
-    slow config was not reliably 1.5 times dearer on a loaded CI machine.)"""
+    grow with it, the wall-clock one and the CPU one."""
     config = load_config(ROOT / "configs" / "nested_pad.toml")
     slow = replace(
         config,
         detector=replace(
-            config.detector, adaptive_window_px=tuple(range(3, 123, 4)), track_roi=False, decimate=False
+            config.detector, adaptive_window_px=(3, 7, 11, 15, 19, 23, 27, 31, 35), track_roi=False, decimate=False
         ),
     )
     fast_r = run_bench(config, descent, 5)
@@ -55,7 +52,7 @@ def test_the_ratios_follow_a_real_difference_in_cost(descent: Path) -> None:
     assert 0.02 < fast_r.detect_pose_ratio < 50 and 0.02 < fast_r.cpu_ratio < 50
     assert slow_r.detect_pose_ratio > 1.5 * fast_r.detect_pose_ratio, (slow_r, fast_r)
     assert slow_r.cpu_ratio > 1.5 * fast_r.cpu_ratio, (slow_r, fast_r)
-    assert slow_r.ours.detect_ms > 1.5 * fast_r.ours.detect_ms, (slow_r.ours, fast_r.ours)
+    assert slow_r.ours.detect_ms > 1.5 * fast_r.ours.detect_ms
 
 
 def test_bad_block_is_one_line_and_exit_2() -> None:

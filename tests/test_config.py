@@ -39,8 +39,8 @@ def test_good_config_loads_with_paths_relative_to_the_file(tmp_path: Path) -> No
     assert cfg.camera.model.width_px == 1280
     assert cfg.board.ids == {3}
     assert cfg.detector.backend == "opencv"
-    assert cfg.detector.opencv.track_corners
-    assert not load_config(write(tmp_path, GOOD + "[detector]\ntrack_corners = false\n")).detector.opencv.track_corners
+    assert cfg.detector.track_corners
+    assert not load_config(write(tmp_path, GOOD + "[detector]\ntrack_corners = false\n")).detector.track_corners
     assert cfg.board.marker(3) is not None and cfg.board.marker(3).size_m == 0.2  # type: ignore[union-attr]
 
 

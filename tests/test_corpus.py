@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from landing_target.config.model import DetectorConfig, OpenCvSettings
+from landing_target.config.model import DetectorConfig
 from landing_target.corpus import (
     compare,
     detector_for,
@@ -104,5 +104,4 @@ def test_corners_fit_real_calibrated_boards_better_than_opencv_and_the_shift_lim
     # Measured: ChArUco 0.99 (OpenCV) / 0.39 px (ours); chessboard 1.55 / 1.45 / 0.64 px (limit 3 px).
     assert rms(*charuco, DetectorConfig()) < 0.6 * rms(*charuco, None)
     assert rms(*chess, DetectorConfig()) < rms(*chess, None)
-    soft = DetectorConfig(opencv=OpenCvSettings(max_refine_shift_px=3.0))
-    assert rms(*chess, soft) < 0.6 * rms(*chess, DetectorConfig())
+    assert rms(*chess, DetectorConfig(max_refine_shift_px=3.0)) < 0.6 * rms(*chess, DetectorConfig())

@@ -100,8 +100,7 @@ def test_every_opencv_field_has_a_range_and_both_ends_run() -> None:
             lo = spec.lo + (1e-6 if spec.lo_open else 0.0)
             ends = [int(lo), int(spec.hi)] if spec.kind == "int" else [lo, spec.hi]
         for value in ends:
-            opencv = replace(base.detector.opencv, opencv_params=((name, value),))
-            config = replace(base, detector=replace(base.detector, opencv=opencv))
+            config = replace(base, detector=replace(base.detector, opencv_params=((name, value),)))
             from landing_target.pipeline import Pipeline
 
             pipe = Pipeline(config)
@@ -183,8 +182,7 @@ def test_bad_dictionary_files_are_config_errors(tmp_path: Path, content: str) ->
 def test_the_start_up_check_catches_a_config_that_fails_on_every_frame() -> None:
     """What validation cannot see, the daemon's start-up frame does (exit 2 before READY)."""
     base = load_config(fc.BASE_CONFIG)
-    opencv = replace(base.detector.opencv, opencv_params=(("markerBorderBits", 0),))
-    bad = replace(base, detector=replace(base.detector, opencv=opencv))
+    bad = replace(base, detector=replace(base.detector, opencv_params=(("markerBorderBits", 0),)))
     with pytest.raises(ConfigError, match="test frame"):
         check_pipeline(bad)
     assert "board found in 2 of 2" in check_pipeline(base)

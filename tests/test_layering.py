@@ -30,6 +30,11 @@ MODEL_MAY_IMPORT = frozenset({"model", "types", "errors", "fileio"})
 # Known exceptions, each with the work that removes it. Only these names, from these modules:
 # a new name or a new module importing config is still a failure.
 ALLOWED: dict[tuple[str, str], frozenset[str]] = {
+    # The detector settings: issue 12 item 5.3 gives each backend its own settings dataclass,
+    # registered with the backend (another branch); then these go.
+    ("vision/detect.py", "landing_target.config.model"): frozenset({"DetectorConfig"}),
+    ("vision/detect_opencv.py", "landing_target.config.model"): frozenset({"DetectorConfig"}),
+    ("vision/native/detector.py", "landing_target.config.model"): frozenset({"DetectorConfig"}),
     # The pose step's gates ([pose]); pose.py is being edited on two other branches this round.
     ("vision/pose.py", "landing_target.config.model"): frozenset({"PoseConfig"}),
     # The logo's pose step (issue 17) passes the same [pose] gates on to pose.py; it goes with

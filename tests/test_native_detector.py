@@ -14,7 +14,7 @@ import pytest
 from landing_target.camera.recording import read_truth
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
-from landing_target.config.model import Config, DetectorConfig, NativeConfig, OpenCvSettings
+from landing_target.config.model import Config, DetectorConfig, NativeConfig
 from landing_target.corpus import hand_labels, scene_ids, scene_of
 from landing_target.errors import ConfigError
 from landing_target.model.board import BoardSpec, MarkerSpec
@@ -28,8 +28,13 @@ from landing_target.vision.detect import make_detector
 from landing_target.vision.detect_opencv import OpenCvDetector
 from landing_target.vision.native import NativeDetector
 from landing_target.vision.native.detector import STAGES
-from landing_target.vision.native.prediction import board_geometry, choose_decimation, predict_board
-from landing_target.vision.tracking import Region, image_shift
+from landing_target.vision.native.tracking import (
+    Region,
+    board_geometry,
+    choose_decimation,
+    image_shift,
+    predict_board,
+)
 
 _SHARED = {"track_roi", "full_search_interval", "decimate", "decimated_min_side_px"}
 
@@ -43,11 +48,7 @@ def _native(cfg: Config, **kw: object) -> NativeDetector:
 
 
 def _opencv(cfg: Config, **kw: object) -> OpenCvDetector:
-    """The OpenCV detector with detector-wide keys or its own (OpenCvSettings) ones."""
-    own = {k: v for k, v in kw.items() if k in OpenCvSettings.__dataclass_fields__}
-    shared = {k: v for k, v in kw.items() if k not in own}
-    det = replace(cfg.detector, opencv=replace(cfg.detector.opencv, **own), **shared)  # type: ignore[arg-type]
-    return OpenCvDetector(det, cfg.board, cfg.camera.model)
+    return OpenCvDetector(replace(cfg.detector, **kw), cfg.board, cfg.camera.model)  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")

@@ -12,9 +12,9 @@ from landing_target.camera.calibration import load_calibration
 from landing_target.camera.lens_lut import iterative_maps as ideal_maps
 from landing_target.camera.lens_lut import lookup_maps
 from landing_target.model.dictionaries import load_dictionary, marker_bits, predefined_names
-from landing_target.vision.codebook import build_codebook, decode, pack_bits
 from landing_target.vision.corners import refine_quads
-from landing_target.vision.stages import (
+from landing_target.vision.native.codebook import build_codebook, decode, pack_bits
+from landing_target.vision.native.stages import (
     QuadFilter,
     adaptive_threshold,
     border_contrast,

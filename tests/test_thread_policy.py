@@ -14,7 +14,7 @@ import pytest
 
 from landing_target.camera.sources import RecordingSource
 from landing_target.config import load_config
-from landing_target.model.detector import DetectorConfig
+from landing_target.config.model import DetectorConfig
 from landing_target.pipeline import Pipeline
 from landing_target.synth.descent import DescentSpec, write_descent
 from landing_target.types import Frame

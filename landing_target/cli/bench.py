@@ -21,18 +21,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--block", type=int, default=20, metavar="N",
                    help="ours and the baseline take turns every N frames (1: every frame, the cold-cache case)")
-    p.add_argument("--threads", type=int, metavar="N",
-                   help="OpenCV's thread count for both runs (cv2.setNumThreads; 0 = no worker threads); "
-                        "default: the detector's policy (see vision/threads.py)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.block < 1 or args.frames < 2:
         print("landing-target bench: --block must be at least 1 and --frames at least 2", file=sys.stderr)
-        return 2
-    if args.threads is not None and not 0 <= args.threads <= 64:
-        print(f"landing-target bench: --threads {args.threads}: expected 0 to 64", file=sys.stderr)
         return 2
     config = load_config(args.config)
     with tempfile.TemporaryDirectory(prefix="lt-bench-") as tmp:
@@ -43,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
             spec = DescentSpec(start_alt_m=15.0, end_alt_m=0.7, frames=args.frames, seed=args.seed, look=look)
             print(f"rendering a {args.frames}-frame descent 15 m -> 0.7 m (noise 3, blur 0.8 px) ...", flush=True)
             write_descent(config, spec, rec)
-        r = run_bench(config, rec, args.block, args.threads)
+        r = run_bench(config, rec, args.block)
     cam = config.camera.model
     print(f"\n{r.frames} frames at {cam.width_px}x{cam.height_px}, board {config.board.dictionary} "
           f"with {len(config.board.markers)} markers")
@@ -54,7 +48,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'detect+pose':<22}{r.ours.detect_pose_ms:>10.2f}{r.baseline.detect_pose_ms:>10.2f}")
     print(f"ratio ours/baseline (median per-frame detect+pose, wall clock; turns every {args.block} frames): "
           f"{r.detect_pose_ratio:.3f}")
-    print(f"OpenCV threads: {r.threads}")
     print(f"CPU time per frame (process, all threads): ours {r.ours_cpu_ms:.2f} ms, baseline "
           f"{r.baseline_cpu_ms:.2f} ms, ratio {r.cpu_ratio:.3f}")
     if r.ours_paths:

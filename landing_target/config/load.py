@@ -24,8 +24,7 @@ from landing_target.config.model import (
     ExposureConfig,
     MavlinkConfig,
     MountConfig,
-    NativeSettings,
-    OpenCvSettings,
+    NativeConfig,
     PoseConfig,
     RecordingConfig,
     ServiceConfig,
@@ -269,19 +268,19 @@ def _center(m: Table) -> tuple[float, float]:
 
 
 def _detector(t: Table) -> DetectorConfig:
-    d, o = DetectorConfig(), OpenCvSettings()  # the defaults, declared there once
-    backend = t.str("backend", d.backend, choices=("opencv", "native"))
-    refine = t.str("corner_refinement", o.corner_refinement, choices=("none", "subpix", "contour", "apriltag", "lines"))
-    min_side = t.float("min_marker_side_px", d.min_marker_side_px, 4.0, 10000.0)
-    windows = t.ints("adaptive_window_px", d.adaptive_window_px, 3, 301)
+    backend = t.str("backend", "opencv", choices=("opencv", "native"))
+    refine = t.str("corner_refinement", "lines", choices=("none", "subpix", "contour", "apriltag", "lines"))
+    min_side = t.float("min_marker_side_px", 6.0, 4.0, 10000.0)
+    windows = t.ints("adaptive_window_px", (3, 13, 23), 3, 301)
     if not windows or any(w % 2 == 0 for w in windows):
         raise t.error("adaptive_window_px", f"expected a non-empty list of odd window sizes, got {list(windows)}")
-    track = t.bool("track_roi", d.track_roi)
-    interval = t.int("full_search_interval", d.full_search_interval, min_value=1, max_value=10000)
-    decimate = t.bool("decimate", d.decimate)
-    dec_side = t.float("decimated_min_side_px", d.decimated_min_side_px, 12.0, 1000.0)
-    track_corners = t.bool("track_corners", o.track_corners)
-    max_shift = t.float("max_refine_shift_px", o.max_refine_shift_px, 0.5, 10.0)
+    track = t.bool("track_roi", True)
+    interval = t.int("full_search_interval", 15, min_value=1, max_value=10000)
+    decimate = t.bool("decimate", True)
+    dec_side = t.float("decimated_min_side_px", 24.0, 12.0, 1000.0)
+    track_corners = t.bool("track_corners", True)
+    max_shift = t.float("max_refine_shift_px", 1.5, 0.5, 10.0)
+    threads = t.int("threads", DetectorConfig.threads, min_value=0, max_value=64)
     p = t.table("opencv")
     params = []
     probe = cv2.aruco.DetectorParameters()
@@ -291,11 +290,12 @@ def _detector(t: Table) -> DetectorConfig:
         params.append((name, _opencv_param(p, name)))
     p.finish()
     native = _native(t.table("native"))
-    threads = t.int("threads", d.threads, min_value=0, max_value=64)
     t.finish()
-    opencv = OpenCvSettings(refine, tuple(params), track_corners, max_shift)
     return DetectorConfig(
-        backend, min_side, windows, track, interval, decimate, dec_side, opencv, native, threads
+        backend, refine, min_side, windows, tuple(params), track, interval, decimate, dec_side, native,
+        track_corners=track_corners,
+        max_refine_shift_px=max_shift,
+        threads=threads,
     )
 
 
@@ -317,9 +317,9 @@ def _opencv_param(p: Table, name: str) -> float | int | bool:
     return value
 
 
-def _native(t: Table) -> NativeSettings:
-    d = NativeSettings()
-    cfg = NativeSettings(
+def _native(t: Table) -> NativeConfig:
+    d = NativeConfig()
+    cfg = NativeConfig(
         blur_sigma_px=t.float("blur_sigma_px", d.blur_sigma_px, 0.0, 10.0),
         window_cells=t.float("window_cells", d.window_cells, 0.5, 20.0),
         min_border_contrast=t.float("min_border_contrast", d.min_border_contrast, 0.0, 255.0),

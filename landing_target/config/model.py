@@ -11,16 +11,10 @@ from typing import Literal
 
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel
-from landing_target.model.detector import (
-    CornerRefinement as CornerRefinement,  # declared below config: vision needs them too
-)
-from landing_target.model.detector import DetectorConfig as DetectorConfig
-from landing_target.model.detector import NativeConfig as NativeConfig
-from landing_target.model.detector import NativeRefinement as NativeRefinement
-from landing_target.model.detector import NativeSettings as NativeSettings
-from landing_target.model.detector import OpenCvSettings as OpenCvSettings
 from landing_target.model.mount import MountConfig as MountConfig  # [camera.mount]; vision needs it too
 from landing_target.model.pads import PadSet
+
+CornerRefinement = Literal["none", "subpix", "contour", "apriltag", "lines"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +89,87 @@ class CameraConfig:
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     exposure: ExposureConfig = field(default_factory=ExposureConfig)
     readout_ms: float = 0.0
+
+
+NativeRefinement = Literal["lines", "subpix", "none"]
+
+
+@dataclass(frozen=True)
+class NativeConfig:
+    """Settings of the ``native`` backend (``[detector.native]``); see landing_target/vision/native.
+
+    * ``blur_sigma_px``: Gaussian blur before thresholding (0 = off).
+    * ``window_cells``: adaptive-threshold window, in cells of the smallest expected marker.
+    * ``min_border_contrast``: least grey-level step from the quiet zone to the black border.
+    * ``min_side_ratio``: shortest over longest side of a candidate quad.
+    * ``error_correction_rate``: fraction of the dictionary's correction distance used.
+    * ``refine``: corner refinement ("lines": edge line fit, "subpix": cornerSubPix, "none").
+    * ``board_ids_only``: decode against the board's ids only.
+    * ``roi_margin``: the tracking window's margin around the predicted board, as a fraction
+      of its size (plus the board's image motion and 16 px).
+    * ``max_decimation``: the coarsest decimation of a search (a power of two).
+    * ``track_corners``: while tracking, first measure the board's image translation since the
+      last frame, fit the edges at the corners predicted from it and confirm each marker's id
+      there (no threshold, contours or search); the window is searched only when a marker found
+      last frame, or one that should certainly be seen, is not confirmed.
+
+    Tracking and decimation are switched by the detector-wide keys (``track_roi``,
+    ``full_search_interval``, ``decimate``, ``decimated_min_side_px``), as for the OpenCV
+    backend: the native backend searches a window around the board predicted from the previous
+    frame, searches a decimated image when every marker expected is at least
+    ``decimated_min_side_px`` after decimation, and its full-frame search is a pyramid (one pass
+    per decimation level) when ``decimate`` is on.
+    """
+
+    blur_sigma_px: float = 0.7
+    window_cells: float = 3.0
+    min_border_contrast: float = 8.0
+    min_side_ratio: float = 0.2
+    error_correction_rate: float = 0.6
+    refine: NativeRefinement = "lines"
+    board_ids_only: bool = True
+    roi_margin: float = 0.2
+    max_decimation: int = 4
+    track_corners: bool = True
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Marker detection settings.
+
+    ``backend`` picks the detector ("opencv" is cv2.aruco). ``opencv_params`` are raw
+    ``cv2.aruco.DetectorParameters`` overrides, applied after the tuned defaults. ``native``
+    holds the settings of the native backend (``[detector.native]``).
+
+    Board-aware speed-ups (a general-purpose detector cannot make them):
+    ``track_roi`` searches only around where the board was in the previous frame, with a
+    full-frame search every ``full_search_interval`` frames and whenever the board is lost;
+    ``decimate`` searches a downscaled image when the markers seen last were large (the smallest
+    stays at least ``decimated_min_side_px`` after scaling). Corners are always refined at full
+    resolution. ``track_corners`` (OpenCV backend, with ``lines`` refinement; the native backend
+    has its own under ``[detector.native]``): while tracking, first fit and confirm the markers
+    found last frame where they are predicted to be, and search only when one is not confirmed
+    (see :mod:`landing_target.vision.tracked`). ``max_refine_shift_px``: how far the edge fit
+    may move a full-resolution contour corner before the contour corner is kept instead (a fit
+    that moves further may have locked onto a neighbour or glare). OpenCV's contour lies
+    inside a blurred marker's edge, by 1.5-3 px on soft lenses: there 3.0 is more accurate
+    (``benchmarks/corpus_geometry.py``).
+    """
+
+    backend: Literal["opencv", "native"] = "opencv"
+    corner_refinement: CornerRefinement = "lines"
+    min_marker_side_px: float = 6.0
+    adaptive_window_px: tuple[int, ...] = (3, 13, 23)
+    opencv_params: tuple[tuple[str, float | int | bool], ...] = ()
+    track_roi: bool = True
+    full_search_interval: int = 15
+    decimate: bool = True
+    decimated_min_side_px: float = 24.0
+    native: NativeConfig = field(default_factory=NativeConfig)
+    track_corners: bool = True
+    max_refine_shift_px: float = 1.5
+    # OpenCV's worker threads (cv2.setNumThreads; 0 and 1: none). Why 1: vision/threads.py.
+    threads: int = 1
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,6 @@ the simulator all share, importing nothing above them.
 
 * :mod:`.board` - landing boards (:class:`~.board.BoardSpec`): marker ids, positions, sizes.
 * :mod:`.camera` - :class:`~.camera.CameraModel`: intrinsics, distortion, projection.
-* :mod:`.detector` - the detector's settings (``[detector]``), one dataclass per backend.
 * :mod:`.dictionaries` - marker dictionaries (OpenCV's by name, or a custom file).
 * :mod:`.rotation` - rotation matrices and quaternions (body, NED, ENU).
 * :mod:`.mount` - how the camera sits on the vehicle.

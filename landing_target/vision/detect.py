@@ -6,16 +6,13 @@ geometry, no camera model), as AprilTag's detector does. Pose is a separate, pur
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Protocol
 
+from landing_target.config.model import DetectorConfig
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel
-from landing_target.model.detector import DetectorConfig, NativeSettings, OpenCvSettings
 from landing_target.model.logo import LogoSpec
 from landing_target.types import ImageU8, LogoDetection, MarkerDetection
-from landing_target.vision.threads import apply_thread_policy
 
 
 class Detector(Protocol):
@@ -32,42 +29,22 @@ class Detector(Protocol):
         ...
 
 
-@dataclass(frozen=True)
-class Backend:
-    """A detector backend: its own settings dataclass (the field of
-    :class:`~landing_target.model.detector.DetectorConfig` named after the backend) and how to
-    build it. The backend's module is imported only when it is built."""
-
-    settings: type
-    build: Callable[[DetectorConfig, BoardSpec, CameraModel | None], Detector]
-
-
-def _opencv(config: DetectorConfig, board: BoardSpec, camera: CameraModel | None) -> Detector:
-    from landing_target.vision.detect_opencv import OpenCvDetector
-
-    return OpenCvDetector(config, board, camera)
-
-
-def _native(config: DetectorConfig, board: BoardSpec, camera: CameraModel | None) -> Detector:
-    from landing_target.vision.native import NativeDetector
-
-    return NativeDetector(config, board, camera)
-
-
-# The one place a backend is chosen: its name, as ``[detector] backend`` gives it.
-BACKENDS: dict[str, Backend] = {
-    "opencv": Backend(OpenCvSettings, _opencv),
-    "native": Backend(NativeSettings, _native),
-}
-
-
 def make_detector(config: DetectorConfig, board: BoardSpec, camera: CameraModel | None = None) -> Detector:
-    """Build the configured backend once (dictionaries and parameters are reused per frame)."""
-    backend = BACKENDS.get(config.backend)
-    if backend is None:
-        raise ValueError(f"unknown detector backend {config.backend!r}")
+    """Build the configured backend once (dictionaries and parameters are reused per frame),
+    under the configured OpenCV thread policy (:mod:`.threads`)."""
+    from landing_target.vision.threads import apply_thread_policy
+
     apply_thread_policy(config.threads)
-    return backend.build(config, board, camera)
+    if config.backend == "opencv":
+        from landing_target.vision.detect_opencv import OpenCvDetector
+
+        return OpenCvDetector(config, board, camera)
+    if config.backend == "native":
+        from landing_target.vision.native import NativeDetector  # type: ignore[import-not-found,unused-ignore]
+
+        detector: Detector = NativeDetector(config, board, camera)
+        return detector
+    raise ValueError(f"unknown detector backend {config.backend!r}")
 
 
 class LogoFinder(Protocol):

@@ -15,7 +15,7 @@ Why the settings differ from OpenCV's defaults:
   positions and intersects them (:mod:`landing_target.vision.corners`, shared with the native
   backend).
 * While the board is tracked, the markers found last frame are first fitted and confirmed
-  where they are predicted to be (:mod:`landing_target.vision.tracking`): no threshold,
+  where they are predicted to be (:mod:`landing_target.vision.tracked`): no threshold,
   contours or decoding at all. Any doubt there sends the frame to the search above.
 """
 
@@ -27,19 +27,15 @@ import cv2
 import numpy as np
 
 from landing_target.camera.lens_lut import lookup_maps
+from landing_target.config.model import DetectorConfig
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel
-from landing_target.model.detector import DetectorConfig
 from landing_target.model.dictionaries import load_dictionary
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
-from landing_target.vision.codebook import build_codebook
-from landing_target.vision.corners import TRACK_PASSES, refine_settled
-from landing_target.vision.tracking import (
-    MarkerPatterns,
-    MarkerScan,
-    Region,
+from landing_target.vision.corners import refine_quads
+from landing_target.vision.native.tracking import Region, image_shift
+from landing_target.vision.tracked import (
     confirm_patterns,
-    image_shift,
     marker_patterns,
     markers_within_image,
     predict_quads,
@@ -54,13 +50,6 @@ _REFINE = {
     "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
 }
 MAX_DECIMATION = 4
-# A full-resolution search's edge fit: up to SEARCH_PASSES passes (see corners.refine_settled),
-# the later ones only while the corners stay within SEARCH_WALK_PX of the contour (none if
-# the first pass went further). Measured: let further, the corners of soft markers walk
-# beyond 1.5 px of OpenCV's own (tests/test_corpus.py's limit); within it, more of them
-# settle, so that a tracked fit, which must settle, ends where the search's does.
-SEARCH_PASSES = 3
-SEARCH_WALK_PX = 1.0
 # Tracked corners: profiles reach this far across each predicted edge, so a prediction may be
 # off by up to TRACK_MAX_SHIFT_PX (a few pixels of unexpected motion at 30 fps)...
 TRACK_REACH_PX = 3.0
@@ -85,10 +74,6 @@ TRACK_MIN_SIDE_PX = 20.0
 TRACK_SEARCH_PX = 8
 TRACK_MIN_CORRELATION = 0.5
 TRACK_PATCH_PX = 256
-# A marker the scan read and no path reported is searched for in a square this many times its
-# bounding box's larger side across, plus the largest threshold window and this margin (px).
-PATCH_SIDES = 2.0
-PATCH_MARGIN_PX = 8
 
 
 def tuned_parameters(
@@ -109,11 +94,11 @@ def tuned_parameters(
     min_side = max(4.0, config.min_marker_side_px * scale)
     params.minMarkerPerimeterRate = min(4.0, 4.0 * min_side / max(width_px, height_px))
     params.maxMarkerPerimeterRate = 4.0 * 1.5
-    params.cornerRefinementMethod = _REFINE[config.opencv.corner_refinement]
+    params.cornerRefinementMethod = _REFINE[config.corner_refinement]
     params.cornerRefinementWinSize = 5
     params.cornerRefinementMaxIterations = 50
     params.cornerRefinementMinAccuracy = 0.01
-    for name, value in config.opencv.opencv_params:
+    for name, value in config.opencv_params:
         setattr(params, name, value)
     return params
 
@@ -144,10 +129,6 @@ class OpenCvDetector:
         self._trackable = False  # every marker of the last frame had its edges fitted
         self._confidence: dict[int, float] = {}
         self._since_full = 0
-        # Everything a full search would decode: the whole dictionary, at OpenCV's own
-        # error correction rate unless the config sets another.
-        rate = float(dict(config.opencv.opencv_params).get("errorCorrectionRate", 0.6))
-        self._scan = MarkerScan(build_codebook(self._dictionary, None, rate), max(config.adaptive_window_px))
         self.last_search = (0, 0, 0, 0, 1, 0)  # x0, y0, x1, y1, decimation, threshold window (0: all)
         self.last_path = "full"  # how the last frame was done: "corners", "window" or "full"
 
@@ -156,7 +137,6 @@ class OpenCvDetector:
         self._before = None
         self._prev_ids = ()
         self._last_image = None
-        self._scan.forget()
 
     def _raw(self, image: ImageU8, scale: float, window_px: int | None = None) -> tuple[list[FloatArray], list[int]]:
         key = (image.shape[1], image.shape[0], scale, window_px)
@@ -185,12 +165,6 @@ class OpenCvDetector:
         y0 = max(int(lo[1] - margin[1]), 0)
         x1 = min(int(hi[0] + margin[0]) + 1, w)
         y1 = min(int(hi[1] + margin[1]) + 1, h)
-        if not self._trackable:
-            # Last frame's search kept some markers at their contour corners (their edge fit
-            # moved too far): a downscaled or single-window search would find other contours,
-            # whose fit could be kept, and the corners would not be a full search's. This
-            # region is searched as a full search would search it.
-            return x0, y0, x1, y1, 1, 0
         dec = 1
         if cfg.decimate:
             # Scaled so the median marker stays large enough. Smaller ones may be missed in such
@@ -232,9 +206,8 @@ class OpenCvDetector:
         if (
             prev is None
             or not self._trackable
-            or not (cfg.track_roi and cfg.opencv.track_corners and cfg.opencv.corner_refinement == "lines")
+            or not (cfg.track_roi and cfg.track_corners and cfg.corner_refinement == "lines")
             or self._since_full >= cfg.full_search_interval
-            or not any(i in self._board_ids for i in self._prev_ids)
         ):
             return None
         h, w = image.shape[:2]
@@ -257,7 +230,7 @@ class OpenCvDetector:
             if shift is None or shift[2] < TRACK_MIN_CORRELATION:
                 return None
             start = start + (np.array(shift[:2]) - moved)
-        patterns = self._patterns_for(self._prev_ids).of(self._prev_ids)
+        patterns = self._patterns.of(self._prev_ids)
         if patterns is None or not within_image(start, w, h, TRACK_EDGE_MARGIN_PX):
             return None
         side = np.hypot(*(start - start[:, [1, 2, 3, 0]]).transpose(2, 0, 1)).min(axis=1)
@@ -266,7 +239,7 @@ class OpenCvDetector:
         to_ideal, to_pixels = self._maps
         # Every edge must have crossed most of its profiles: an edge that lay partly beyond
         # their reach (a poor prediction) could have been fitted to what it did reach.
-        quads, ok, settled = refine_settled(
+        quads, ok = refine_quads(
             image,
             start,
             self._bits,
@@ -275,11 +248,21 @@ class OpenCvDetector:
             TRACK_MAX_SHIFT_PX,
             TRACK_REACH_PX,
             min_valid_fraction=TRACK_MIN_VALID,
-            passes=TRACK_PASSES,
         )
-        # Settled: where a search's fit of the same marker ends too (see refine_settled).
-        if not (ok & settled).all():
+        if not ok.all():
             return None
+        # A marker that moved nearly its profiles' whole reach (shorter than TRACK_REACH_PX on a
+        # small marker) is fitted again from where it landed, and must then hardly move.
+        own_reach = np.clip(0.45 * side / self._bits, 1.0, TRACK_REACH_PX)
+        moved = np.abs(quads - start).max(axis=(1, 2))
+        again = np.flatnonzero(moved > 0.8 * own_reach)
+        if len(again):
+            settled, ok2 = refine_quads(
+                image, quads[again], self._bits, to_ideal, to_pixels, TRACK_SETTLED_PX, TRACK_REACH_PX
+            )
+            if not ok2.all():
+                return None
+            quads[again] = settled
         if not within_image(quads, w, h, TRACK_EDGE_MARGIN_PX):
             return None
         good, wrong = confirm_patterns(
@@ -294,33 +277,24 @@ class OpenCvDetector:
         )
         return tuple(sorted(found, key=lambda d: d.marker_id))
 
-    def _patterns_for(self, marker_ids: tuple[int, ...]) -> MarkerPatterns:
-        """The printed patterns, ``marker_ids`` among them (a foreign id's drawn when first
-        needed: every marker a search reports is tracked, the board's and foreign ones)."""
-        new = set(marker_ids) - set(self._patterns.ids)
-        if new:
-            self._patterns = marker_patterns(self._dictionary, tuple(sorted(set(self._patterns.ids) | new)))
-        return self._patterns
-
     def _fewer_than_before(self, ids: list[int], width_px: int, height_px: int) -> bool:
         """Whether a search found fewer board markers than last frame did well inside the image."""
         prev = self._prev
         if prev is None:
             return False
         inside = markers_within_image(prev, width_px, height_px, TRACK_EDGE_MARGIN_PX)
-        found = set(ids)
+        found = {i for i in ids if i in self._board_ids}
         return any(ok and i not in found for i, ok in zip(self._prev_ids, inside.tolist(), strict=True))
 
     def _remember(self, board: list[MarkerDetection], unfitted: set[int] | None = None) -> None:
-        """Keep this frame's markers (the board's and foreign ones: a full search reports
-        both, so the tracked paths must too), ordered so that those also seen last frame come
+        """Keep this frame's board markers, ordered so that those also seen last frame come
         first, paired with their corners then (what :func:`predict_quads` needs).
 
         ``unfitted`` are markers the search kept at their contour corners (the edge fit failed
         or moved them further than it may): the next frame is not tracked then, because a
         tracked fit has no contour to fall back on and would put those corners somewhere else.
         (On blurred real footage OpenCV's contour lies 1.5-3 px inside the marker's edge; see
-        OpenCvSettings.max_refine_shift_px.)"""
+        DetectorConfig.max_refine_shift_px.)"""
         self._trackable = not unfitted
         if not board:
             self._prev, self._before, self._prev_ids = None, None, ()
@@ -348,124 +322,14 @@ class OpenCvDetector:
         self._confidence = {}
         tracked = self._tracked(image)
         if tracked is not None:
-            out: tuple[MarkerDetection, ...] = tracked
-            unfitted: set[int] = set()
-            path = "corners"
-        else:
-            whole = (0, 0, w, h, 1, 0)
-            window = self._search_window(h, w)
-            out, unfitted = self._search(image, window)
-            if window != whole and not any(d.marker_id in self._board_ids for d in out):
-                # Lost the board inside the window: look at the whole frame before giving up.
-                window = whole
-                out, unfitted = self._search(image, window)
-            self.last_search = window
-            if window == whole:
-                self._scan.searched(image, out, scheduled=True)
-                self.last_path = "full"
-                self._since_full = 0
-                self._remember(list(out), unfitted)
-                return out
-            path = "window"
-            if unfitted and (window[4] > 1 or window[5]):
-                # Markers kept at their contour corners: a contour depends on the threshold
-                # window, so take theirs (and anything else) from every configured window at
-                # full resolution in the same region, as a full search would find them.
-                out, unfitted = self._as_full_search(image, out, unfitted, window)
-                path = "window+all"
-        scanned = self._scan.unreported(image, out)
-        lost = self._lost(out, w, h)
-        if scanned or lost:
-            # The scan read markers no path reported, or markers reported last frame are not
-            # reported now though still in view: search where they are, as a full search would
-            # (full resolution, every configured threshold window), and add what that finds.
-            boxes = [
-                (x, y, reach)
-                for (_, x, y, _side), reach in zip(self._scan.last_found, self._scan.last_found_reach, strict=True)
-            ]
-            out, unfitted = self._patches(image, out, unfitted, boxes + lost)
-            self._scan.searched_patches(out)
-            path += "+patch"
-        self.last_path = path
-        self._since_full += 1
-        self._remember(list(out), unfitted)
-        return out
-
-    def _as_full_search(
-        self,
-        image: ImageU8,
-        out: tuple[MarkerDetection, ...],
-        unfitted: set[int],
-        window: tuple[int, int, int, int, int, int],
-    ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
-        """``out`` with the markers kept at contour corners (``unfitted``), and any marker it
-        lacks, taken from a full-resolution search of ``window`` with every threshold window."""
-        x0, y0, x1, y1 = window[:4]
-        again, again_unfitted = self._search(image, (x0, y0, x1, y1, 1, 0))
-        found = {d.marker_id: d for d in out}
-        for d in again:
-            if d.marker_id in unfitted or d.marker_id not in found:
-                found[d.marker_id] = d
-                unfitted = (unfitted - {d.marker_id}) | ({d.marker_id} & again_unfitted)
-        return tuple(found[i] for i in sorted(found)), unfitted
-
-    def _lost(
-        self, out: tuple[MarkerDetection, ...], width_px: int, height_px: int
-    ) -> list[tuple[float, float, float]]:
-        """Where (centre x, y and half the larger side of the bounding box, px) the markers
-        reported last frame are predicted now, for each that no path reports this frame and
-        that is predicted wholly inside the image: a search there must say whether it is gone."""
-        prev = self._prev
-        if prev is None:
-            return []
-        have = {d.marker_id for d in out}
-        now = predict_quads(prev, self._before)
-        inside = markers_within_image(now, width_px, height_px, TRACK_EDGE_MARGIN_PX)
-        lost = []
-        for i, q, ok in zip(self._prev_ids, now, inside.tolist(), strict=True):
-            if ok and i not in have:
-                c = q.mean(axis=0)
-                lost.append((float(c[0]), float(c[1]), float((q.max(axis=0) - q.min(axis=0)).max()) / 2.0))
-        return lost
-
-    def _patches(
-        self,
-        image: ImageU8,
-        out: tuple[MarkerDetection, ...],
-        unfitted: set[int],
-        where: list[tuple[float, float, float]],
-    ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
-        """``out`` with what a full-resolution search with every configured threshold window
-        finds about each place in ``where`` (centre x, y and half the larger side of the
-        marker's bounding box, px: what the scan read and no path reported, a marker lost
-        since last frame): a square of PATCH_SIDES of that about it, plus room for the largest threshold
-        window, so that thresholds and contours there are a full search's."""
-        h, w = image.shape[:2]
-        have = {d.marker_id for d in out}
-        found = dict((d.marker_id, d) for d in out)
-        margin = max(self._config.adaptive_window_px) + PATCH_MARGIN_PX
-        boxes = []
-        for x, y, reach in where:
-            r = PATCH_SIDES * reach + margin
-            boxes.append((max(int(x - r), 0), max(int(y - r), 0), min(int(x + r) + 1, w), min(int(y + r) + 1, h)))
-        for x0, y0, x1, y1 in _merged(boxes):
-            more, more_unfitted = self._search(image, (x0, y0, x1, y1, 1, 0))
-            for d in more:
-                if d.marker_id not in have:
-                    found[d.marker_id] = d
-                    have.add(d.marker_id)
-                    if d.marker_id in more_unfitted:
-                        unfitted = unfitted | {d.marker_id}
-        return tuple(found[i] for i in sorted(found)), unfitted
-
-    def _search(
-        self, image: ImageU8, window: tuple[int, int, int, int, int, int]
-    ) -> tuple[tuple[MarkerDetection, ...], set[int]]:
-        """Search ``window``; the markers found (sorted by id) and the ids kept at their
-        contour corners (the edge fit failed or moved them too far)."""
-        h, w = image.shape[:2]
+            self.last_path = "corners"
+            self._since_full += 1
+            self._remember(list(tracked))
+            return tracked
+        window = self._search_window(h, w)
         quads, ids = self._detect_in(image, window)
-        if window != (0, 0, w, h, 1, 0) and window[5] and self._fewer_than_before(ids, w, h):
+        full = window == (0, 0, w, h, 1, 0)
+        if not full and window[5] and self._fewer_than_before(ids, w, h):
             # The one threshold window chosen for the markers' size missed some found last
             # frame (real footage: a chessboard-like layout, uneven light): every configured
             # window, in the same region at full resolution (from a downscaled image the
@@ -477,7 +341,15 @@ class OpenCvDetector:
             extra = [(q, i) for q, i in zip(more_quads, more_ids, strict=True) if i not in ids]
             quads = quads + [q for q, _ in extra]
             ids = ids + [i for _, i in extra]
-        if quads and self._config.opencv.corner_refinement == "lines":
+        if not full and not any(i in self._board_ids for i in ids):
+            # Lost the board inside the window: look at the whole frame before giving up.
+            window = (0, 0, w, h, 1, 0)
+            quads, ids = self._detect_in(image, window)
+            full = True
+        self.last_search = window
+        self.last_path = "full" if full else "window"
+        self._since_full = 0 if full else self._since_full + 1
+        if quads and self._config.corner_refinement == "lines":
             to_ideal, to_pixels = self._maps
             start = np.stack(quads)
             dec = window[4]
@@ -485,26 +357,15 @@ class OpenCvDetector:
             # a refinement that moves a corner further than max_refine_shift_px has locked onto
             # something else (blur, a neighbour, glare) and the contour corner is kept. From a
             # downscaled search the corners are up to ``dec`` px off: the profiles reach further.
-            limit = self._config.opencv.max_refine_shift_px
-            refined, fitted, _ = refine_settled(
+            refined, fitted = refine_quads(
                 image,
                 start,
                 self._bits,
                 to_ideal,
                 to_pixels,
-                max_shift_px=limit if dec == 1 else 1.0 + 2.0 * dec,
+                max_shift_px=self._config.max_refine_shift_px if dec == 1 else 1.0 + 2.0 * dec,
                 max_reach_px=max(3.0, 1.5 * dec),
-                passes=SEARCH_PASSES,
-                walk_max_px=SEARCH_WALK_PX if dec == 1 else None,
             )
-            if dec > 1:
-                # A downscaled contour's corner is within about the decimation of the
-                # full-resolution one. A fit that moved further than a full search's limit
-                # plus that would have been refused there (its contour corner kept): so it is
-                # here too, and the window is searched again at full resolution for it.
-                far = fitted & (np.abs(refined - start).max(axis=(1, 2)) > limit + dec)
-                refined[far] = start[far]
-                fitted &= ~far
             quads = list(refined)
             unfitted = {i for i, ok in zip(ids, fitted.tolist(), strict=True) if not ok}
         else:
@@ -513,27 +374,8 @@ class OpenCvDetector:
             (MarkerDetection(i, q, self._confidence.get(i, 1.0)) for i, q in zip(ids, quads, strict=True)),
             key=lambda d: d.marker_id,
         )
-        return tuple(out), unfitted
-
-
-def _merged(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
-    """Boxes (x0, y0, x1, y1) with those that overlap replaced by their bounding box, until
-    none overlap: one search per cluster of patches."""
-    out = list(boxes)
-    merged = True
-    while merged:
-        merged = False
-        for i in range(len(out)):
-            for j in range(i + 1, len(out)):
-                a, b = out[i], out[j]
-                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
-                    out[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
-                    del out[j]
-                    merged = True
-                    break
-            if merged:
-                break
-    return out
+        self._remember([d for d in out if d.marker_id in self._board_ids], unfitted)
+        return tuple(out)
 
 
 def baseline_detector(board: BoardSpec) -> Any:

@@ -1,5 +1,5 @@
 """OpenCV's thread policy: the one place it is applied (the default is
-:attr:`landing_target.model.detector.DetectorConfig.threads`, declared there once).
+:attr:`landing_target.config.model.DetectorConfig.threads`, declared there once).
 
 OpenCV runs parts of a detection (``ArucoDetector``'s thresholding windows and candidate
 stages, ``remap``, ``resize``) on a worker pool of its own, process-wide. Building a detector

@@ -21,21 +21,14 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.camera.lens_lut import lookup_maps
+from landing_target.config.model import DetectorConfig
 from landing_target.model.board import BoardSpec
 from landing_target.model.camera import CameraModel
-from landing_target.model.detector import DetectorConfig
 from landing_target.model.dictionaries import load_dictionary
 from landing_target.types import FloatArray, ImageU8, MarkerDetection
-from landing_target.vision.codebook import Codebook, build_codebook, decode
 from landing_target.vision.corners import refine_quads
-from landing_target.vision.native.prediction import (
-    SURE_SIDE_PX,
-    BoardPrediction,
-    board_geometry,
-    choose_decimation,
-    predict_board,
-)
-from landing_target.vision.stages import (
+from landing_target.vision.native.codebook import Codebook, build_codebook, decode
+from landing_target.vision.native.stages import (
     BoolArray,
     QuadFilter,
     adaptive_threshold,
@@ -51,7 +44,15 @@ from landing_target.vision.stages import (
     threshold_window_px,
     warp_cells,
 )
-from landing_target.vision.tracking import MarkerScan, Region, image_shift, settle_quads, settled_where_searches_end
+from landing_target.vision.native.tracking import (
+    SURE_SIDE_PX,
+    BoardPrediction,
+    Region,
+    board_geometry,
+    choose_decimation,
+    image_shift,
+    predict_board,
+)
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +107,6 @@ class NativeDetector:
         self._prediction: BoardPrediction | None = None
         self._last_image: ImageU8 | None = None
         self._since_full = 0
-        self._scan = MarkerScan(self._book)
         self.last_stage_times_ns: dict[str, int] = dict.fromkeys((*STAGES, "total"), 0)
         self.last_search = ""
 
@@ -119,7 +119,6 @@ class NativeDetector:
         self._prediction = None
         self._last_image = None
         self._since_full = 0
-        self._scan.forget()
 
     def detect(self, image: ImageU8) -> tuple[MarkerDetection, ...]:
         t0 = time.perf_counter_ns()
@@ -136,10 +135,7 @@ class NativeDetector:
         tracked = None
         if pred is not None and not full_due and cfg.track_corners and cfg.refine == "lines":
             tracked = self._at_predicted_corners(image, pred, times)
-        forced = False  # a full search the scan for unreported markers asked for
-        if tracked is not None and self._scan.unreported(image, tracked):
-            kind, full_due, forced = "corners+scan", True, True
-        elif tracked is not None:
+        if tracked is not None:
             dets = tracked
             kind = "corners"
         elif pred is not None and not full_due:
@@ -157,12 +153,8 @@ class NativeDetector:
                 # board moved more than the window allowed for. Search everything.
                 kind += "+full"
                 full_due = True
-            elif self._scan.unreported(image, dets):
-                kind += "+scan"
-                full_due, forced = True, True
         if full_due:
             dets = self._full_search(image, times)
-            self._scan.searched(image, dets, scheduled=not forced)
         self.last_search = kind
         self._since_full = 0 if full_due else self._since_full + 1
         t1 = time.perf_counter_ns()
@@ -258,9 +250,6 @@ class NativeDetector:
                 settled = ok2 & (np.abs(q2 - quads[again]).max(axis=(1, 2)) <= TRACK_SETTLED_PX)
                 quads[again] = q2
                 fitted[again] = settled
-            # Where every path's common last fit puts them: they must already be there.
-            quads, fit_ok = settled_where_searches_end(image, quads, book.cells, to_ideal, to_pixels)
-            fitted &= fit_ok
             max_errors = int(BORDER_ERROR_RATE * book.marker_size**2)
             ok, dist = confirm_markers(
                 image,
@@ -351,18 +340,6 @@ class NativeDetector:
         for f in sorted(set(factor[keep].tolist())):
             sel = keep[factor[keep] == f]
             refined, fitted = self._refine(image, quads[sel], int(f))
-            if self._cfg.refine == "lines":
-                # The common last fit: whichever path found a marker, it ends where the
-                # edges are (see tracking.settle_quads).
-                to_ideal, to_pixels = self._maps
-                start = quads[sel]
-                first = refined[fitted].copy()
-                settled, ok, _ = settle_quads(image, refined[fitted], cells, to_ideal, to_pixels)
-                # No further from the contour than the first fit went: the contour is the check.
-                ok &= np.linalg.norm(settled - start[fitted], axis=2).max(axis=1) <= np.minimum(
-                    1.5 + 1.5 * int(f), np.linalg.norm(first - start[fitted], axis=2).max(axis=1) + 1e-9
-                )
-                refined[np.flatnonzero(fitted)[ok]] = settled[ok]
             for n, k in enumerate(sel):
                 if not fitted[n] and _near_edge(quads[k], region[k], cells, int(f)):
                     # A marker cut by the edge of the image (or window) can still decode, but

@@ -16,8 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.model.board import BoardSpec
-from landing_target.types import FloatArray, MarkerDetection
-from landing_target.vision.tracking import Region
+from landing_target.types import FloatArray, ImageU8, MarkerDetection
 
 F32 = npt.NDArray[np.float32]
 
@@ -27,6 +26,20 @@ SURE_SIDE_PX = 20.0
 # How far outside the image a marker's homography-predicted corners may lie for it still to be
 # tried at them: lens distortion moves corners near the image's edges by a few pixels.
 NEAR_EDGE_PX = 8.0
+
+
+@dataclass(frozen=True)
+class Region:
+    """A search window in image pixels: columns x0..x1-1, rows y0..y1-1."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @property
+    def area_px(self) -> int:
+        return max(0, self.x1 - self.x0) * max(0, self.y1 - self.y0)
 
 
 @dataclass(frozen=True)
@@ -54,7 +67,7 @@ class BoardPrediction:
     quads_px: FloatArray = field(default_factory=lambda: np.zeros((0, 4, 2)), compare=False)
     found_ids: tuple[int, ...] = ()
     found_px: FloatArray = field(default_factory=lambda: np.zeros((0, 4, 2)), compare=False)
-    board_box: Region = field(default_factory=lambda: Region(0, 0, 0, 0))
+    board_box: Region = Region(0, 0, 0, 0)
     motion_px: tuple[float, float] = (0.0, 0.0)
 
 
@@ -226,6 +239,59 @@ def predict_shapes(
         ids.extend(geom.id_list[k] for k in extra)
         quads = np.concatenate([quads, projected_px[extra]])
     return tuple(ids), quads
+
+
+def image_shift(
+    before: ImageU8, after: ImageU8, box: Region, guess_px: tuple[int, int], search_px: int
+) -> tuple[float, float, float] | None:
+    """How far (dx, dy, px) the content of ``box`` in ``before`` moved in ``after``, searched
+    within ``search_px`` of ``guess_px``, and the lower of the two peak correlations (-1..1);
+    None when the box is too small or the search leaves the image.
+
+    The box's column and row sums are matched by normalised cross-correlation, one axis at a
+    time, the peak refined by a parabola: a few whole-array operations, where a 2-D phase
+    correlation costs several times more. The board's growth between frames is symmetric about
+    its centre, so it widens the peak without moving it.
+    """
+    h, w = after.shape[:2]
+    gx, gy = guess_px
+    s = search_px
+    # The part of the box whose every searched position lies in the image (the board may be
+    # partly out of view).
+    x0, y0 = max(box.x0, s - gx, 0), max(box.y0, s - gy, 0)
+    x1, y1 = min(box.x1, w - gx - s, before.shape[1]), min(box.y1, h - gy - s, before.shape[0])
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    patch = before[y0:y1, x0:x1]
+    cols_b = _sums(patch, 0)
+    rows_b = _sums(patch, 1)
+    # For the column sums, the rows the board is guessed to cover now (and vice versa).
+    wide = after[y0 + gy : y1 + gy, x0 + gx - s : x1 + gx + s]
+    tall = after[y0 + gy - s : y1 + gy + s, x0 + gx : x1 + gx]
+    cols_a = _sums(wide, 0)
+    rows_a = _sums(tall, 1)
+    dx, cx = _best_shift(cols_b, cols_a)
+    dy, cy = _best_shift(rows_b, rows_a)
+    return gx - s + dx, gy - s + dy, min(cx, cy)
+
+
+def _sums(image: ImageU8, axis: int) -> F32:
+    """Column (axis 0) or row (axis 1) sums of an image, as one row."""
+    return np.asarray(cv2.reduce(image, axis, cv2.REDUCE_SUM, dtype=cv2.CV_32F), dtype=np.float32).reshape(1, -1)
+
+
+def _best_shift(ref: F32, seq: F32) -> tuple[float, float]:
+    """Offset (sub-sample) of the row ``ref`` within the longer row ``seq`` by normalised
+    cross-correlation (means removed: OpenCV's TM_CCOEFF_NORMED), and the peak's correlation."""
+    ncc = np.asarray(cv2.matchTemplate(seq, ref, cv2.TM_CCOEFF_NORMED), dtype=np.float64).ravel()
+    k = int(np.argmax(ncc))
+    if k == 0 or k == len(ncc) - 1:
+        # The best match at the end of the search: the true one may lie beyond it.
+        return float(k), -1.0
+    a, b, c = float(ncc[k - 1]), float(ncc[k]), float(ncc[k + 1])
+    curv = a - 2.0 * b + c
+    frac = min(max(0.5 * (a - c) / curv, -0.5), 0.5) if curv < 0.0 else 0.0
+    return k + frac, b
 
 
 def choose_decimation(min_expected_side_px: float | None, min_side_after_px: float, max_factor: int) -> int:

@@ -14,11 +14,11 @@ import cv2
 import numpy as np
 import pytest
 
-from landing_target.config.model import DetectorConfig, OpenCvSettings
+from landing_target.config.model import DetectorConfig
 from landing_target.corpus import image_gray
 from landing_target.model.board import BoardSpec, MarkerSpec
 from landing_target.vision.detect_opencv import OpenCvDetector
-from landing_target.vision.tracking import (
+from landing_target.vision.tracked import (
     confirm_patterns,
     marker_patterns,
     markers_within_image,
@@ -101,10 +101,7 @@ def test_confirm_patterns_accepts_only_the_right_marker_the_right_way_round() ->
 
 def _tracker(dictionary: str, ids: list[int], **changes: object) -> OpenCvDetector:
     board = BoardSpec(dictionary, None, tuple(MarkerSpec(i, (0.0, 0.0), 0.1) for i in ids), "markers")
-    own = {k: v for k, v in changes.items() if k in OpenCvSettings.__dataclass_fields__}
-    shared = {k: v for k, v in changes.items() if k not in own}
-    config = replace(DetectorConfig(), opencv=OpenCvSettings(**own), **shared)  # type: ignore[arg-type]
-    return OpenCvDetector(config, board)
+    return OpenCvDetector(replace(DetectorConfig(), **changes), board)  # type: ignore[arg-type]
 
 
 def _warp(k: int, w: int, h: int) -> np.ndarray:
@@ -172,16 +169,14 @@ def test_tracking_is_as_consistent_on_a_board_the_search_cannot_always_fit(corpu
     """On this blurred 2011 photo the edge fit moves some corners further than the search
     allows from OpenCV's contour (which lies inside the marker's edge), and the search keeps
     the contour corners there. A frame after such a search is not tracked (it would put those
-    corners on the edges: a jump) but searched at full resolution as a full search is. Either
+    corners on the edges: a jump); frames after a search that fitted every marker are. Either
     way the corners must stay as consistent as searching every frame keeps them."""
     photo = image_gray(corpus, "images/aruco1_board_24markers_original.png")
     ids = {d.marker_id for d in _tracker("DICT_ARUCO_ORIGINAL", [], track_roi=False).detect(photo)}
     tracked, paths, found = _follow(photo, _tracker("DICT_ARUCO_ORIGINAL", sorted(ids)), 18)
     searched, _, _ = _follow(photo, _tracker("DICT_ARUCO_ORIGINAL", sorted(ids), track_roi=False), 18)
     assert all(len(f) >= 20 for f in found)
-    # Tracked corners may not stand here (a marker the scan reads but the window did not
-    # report, corners that the common last fit still moves): what matters is what is reported.
-    assert paths[0] == "full"
+    assert "corners" in paths and paths[0] == "full"
     # Measured: median 0.21 / 0.20 px, p95 1.88 / 1.85 px (tracked / searched every frame).
     assert np.median(tracked) <= np.median(searched) + 0.05
     assert np.percentile(tracked, 95) <= np.percentile(searched, 95) + 0.15
@@ -211,7 +206,7 @@ def test_a_jump_between_frames_falls_back_to_the_search(corpus: Path) -> None:
 
 
 def test_unit_square_homographies_match_opencv() -> None:
-    from landing_target.vision.stages import unit_square_homographies
+    from landing_target.vision.tracked import unit_square_homographies
 
     quads = np.array([[[210.3, 140.8], [372.6, 152.1], [365.2, 301.7], [201.9, 288.4]],
                       [[10.0, 10.0], [50.0, 10.0], [50.0, 50.0], [10.0, 50.0]]])

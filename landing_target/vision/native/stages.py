@@ -17,40 +17,14 @@ import numpy as np
 import numpy.typing as npt
 
 from landing_target.types import FloatArray, ImageU8
-from landing_target.vision.codebook import Codebook, decode
+from landing_target.vision.native.codebook import Codebook, decode
+from landing_target.vision.tracked import unit_square_homographies as square_to_quad  # one implementation, shared
 
 BoolArray = npt.NDArray[np.bool_]
 F32 = npt.NDArray[np.float32]
 
 # OpenCV's aruco default: an edge pixel is "dark" when 7 grey levels below its window's mean.
 THRESHOLD_C = 7.0
-
-
-def unit_square_homographies(quads_px: FloatArray) -> FloatArray:
-    """Mx3x3 homographies taking the unit square's (0,0), (1,0), (1,1), (0,1) to each quad's
-    corners 0..3, in closed form for all quads at once (Heckbert's square-to-quad mapping)."""
-    x = quads_px[:, :, 0]
-    y = quads_px[:, :, 1]
-    dx1, dx2, dx3 = x[:, 1] - x[:, 2], x[:, 3] - x[:, 2], x[:, 0] - x[:, 1] + x[:, 2] - x[:, 3]
-    dy1, dy2, dy3 = y[:, 1] - y[:, 2], y[:, 3] - y[:, 2], y[:, 0] - y[:, 1] + y[:, 2] - y[:, 3]
-    den = dx1 * dy2 - dx2 * dy1
-    den = np.where(np.abs(den) < 1e-12, 1e-12, den)  # a degenerate quad reads as garbage, and fails
-    g = (dx3 * dy2 - dx2 * dy3) / den
-    h = (dx1 * dy3 - dx3 * dy1) / den
-    out = np.empty((len(quads_px), 3, 3))
-    out[:, 0, 0] = x[:, 1] - x[:, 0] + g * x[:, 1]
-    out[:, 0, 1] = x[:, 3] - x[:, 0] + h * x[:, 3]
-    out[:, 0, 2] = x[:, 0]
-    out[:, 1, 0] = y[:, 1] - y[:, 0] + g * y[:, 1]
-    out[:, 1, 1] = y[:, 3] - y[:, 0] + h * y[:, 3]
-    out[:, 1, 2] = y[:, 0]
-    out[:, 2, 0] = g
-    out[:, 2, 1] = h
-    out[:, 2, 2] = 1.0
-    return out
-
-
-square_to_quad = unit_square_homographies  # the name the stages below use
 
 
 def gaussian_blur(image: ImageU8, sigma_px: float) -> ImageU8:
@@ -102,13 +76,11 @@ class QuadFilter:
     min_border_px: float = 2.0
 
 
-def find_quads(binary: ImageU8, f: QuadFilter, blobs: list[tuple[int, int, int, int]] | None = None) -> FloatArray:
+def find_quads(binary: ImageU8, f: QuadFilter) -> FloatArray:
     """Convex quadrilaterals among the contours of ``binary``, Qx4x2, clockwise in the image.
 
     Every contour is kept (``RETR_LIST``): a marker on a white sheet lying on a dark floor is a
-    hole in the floor's blob, and an embedded marker is a hole inside its host marker. Given a
-    list, ``blobs`` receives the bounding boxes (x, y, w, h) of the contours at least twice the
-    shortest quad's perimeter that are not quads (markers touching at their corners).
+    hole in the floor's blob, and an embedded marker is a hole inside its host marker.
     """
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
     h, w = binary.shape[:2]
@@ -122,9 +94,6 @@ def find_quads(binary: ImageU8, f: QuadFilter, blobs: list[tuple[int, int, int, 
         approx = cv2.approxPolyDP(c, f.approx_rate * n, True)
         if len(approx) == 4 and cv2.isContourConvex(approx):
             found.append(approx)
-        elif blobs is not None and n >= 2.0 * min_len:
-            x, y, bw, bh = cv2.boundingRect(c)
-            blobs.append((int(x), int(y), int(bw), int(bh)))
     if not found:
         return np.zeros((0, 4, 2))
     # The geometric tests, on all quads at once.
