@@ -143,6 +143,36 @@ def table(kind: str, flights: list[dict[str, Any]]) -> None:
     gaps = [r for r in landed if r.get("landed_with_target_gap")]
     if gaps:
         print(f"landed with a target gap over 1 s: {len(gaps)} (seeds {', '.join(str(r['seed']) for r in gaps)})")
+    breakdown_table([r["touchdown_breakdown"] for r in landed if r.get("touchdown_breakdown")])
+
+
+# The parts of a PX4 touchdown error (landing_target/sim/sitl_breakdown.py): they add up, as
+# vectors, to the error at contact; the slide on the ground takes it to the land detection.
+PARTS = (("contact_error", "error at contact"), ("control", "vehicle off its own setpoint (PX4's position loop)"),
+         ("setpoint_vs_last_target", "PX4's setpoint off our last target (its trajectory smoothing)"),
+         ("last_target", "our last target off the pad, in PX4's frame"),
+         ("estimate_drift", "PX4's EKF error moving after our last target"),
+         ("slide_after_contact", "slide on the ground, contact to land detection"))  # fmt: skip
+
+
+def breakdown_table(parts: list[dict[str, Any]]) -> None:
+    if not parts:
+        return
+    print(f"touchdown error, part by part ({len(parts)} landed flights; cm, median / p95 / worst of each part's size):")
+    for key, what in PARTS:
+        v = [float(p[key]["m"]) for p in parts if isinstance(p.get(key), dict)]
+        if v:
+            print(f"  {what}: {statistics.median(v) * 100:.1f} / {pct(v, 0.95) * 100:.1f} / {max(v) * 100:.1f}")
+    for key, what in (("target_error_median_below_3m_m", "our target's error below 3 m (per flight median), cm"),
+                      ("target_error_median_below_1m_m", "... below 1 m, cm")):  # fmt: skip
+        v = [float(p[key]) for p in parts if isinstance(p.get(key), float)]
+        if v:
+            print(f"  {what}: median {statistics.median(v) * 100:.1f}, worst {max(v) * 100:.1f}")
+    for key, what in (("last_target_before_contact_s", "last target before contact, s"),
+                      ("land_detected_after_contact_s", "land detected after contact, s")):  # fmt: skip
+        v = [float(p[key]) for p in parts if isinstance(p.get(key), float)]
+        if v:
+            print(f"  {what}: median {statistics.median(v):.2f}, worst {max(v):.2f}")
 
 
 def main() -> int:
@@ -158,7 +188,10 @@ def main() -> int:
     ap.add_argument("--lock", type=Path, help="hold flock FILE through each flight (e.g. /work/sitl.lock)")
     ap.add_argument("--nice", type=int, default=0, help="run each flight under nice -n N (default: normal priority)")
     ap.add_argument("--sitl-param", action="append", default=[], metavar="NAME=VALUE", help="passed to every flight")
+    ap.add_argument("--from-json", type=Path, metavar="FILE", help="print the tables of a --json-out FILE; fly nothing")
     args = ap.parse_args()
+    if args.from_json is not None:
+        return print_saved(args.from_json)
     if not 1 <= args.flights <= 200:
         ap.error(f"--flights {args.flights}: expected 1 to 200")
     sitls = [(k, b) for k, b in (("ardupilot", args.ardupilot_sitl), ("px4", args.px4_sitl)) if b]
@@ -185,6 +218,19 @@ def main() -> int:
                 with args.json_out.open("a", encoding="utf-8") as f:
                     f.write(json.dumps({"kind": kind, **r}) + "\n")
         table(kind, flights)
+    return 0
+
+
+def print_saved(path: Path) -> int:
+    try:
+        rows = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    except (OSError, json.JSONDecodeError) as exc:
+        print(f"{path}: not a campaign's JSON lines ({exc})", file=sys.stderr)
+        return 2
+    for kind in ("ardupilot", "px4"):
+        flights = [r for r in rows if r.get("kind") == kind]
+        if flights:
+            table(kind, flights)
     return 0
 
 

@@ -31,6 +31,10 @@ def add_parser(subparsers: Any) -> None:
     sitl.add_argument("--ardupilot-sitl", type=Path, metavar="PATH", help="fly a real ArduCopter SITL binary")
     sitl.add_argument("--px4-sitl", type=Path, metavar="PATH", help="fly a real PX4 SITL (SIH) binary")
     p.add_argument(
+        "--sitl-trace", type=Path, metavar="FILE",
+        help="with --px4-sitl: write the landing's truth, estimate, setpoint and targets sent to FILE (JSON)",
+    )  # fmt: skip
+    p.add_argument(
         "--sitl-hold", type=float, default=0.0, metavar="S",
         help="with a SITL: hold S seconds before the landing and report how well the autopilot holds its own "
         "setpoint (the floor under any precision landing on it)",
@@ -82,6 +86,7 @@ def _run_sitl(args: argparse.Namespace, scenario: Any) -> int:
         kind, binary, scenario, pad_ne_m=pad, altitude_m=alt, hold_s=args.sitl_hold, seed=args.seed,
         blank_below_m=args.sitl_blank_below, extra_params=_sitl_params(args.sitl_param),
         signing_key=args.sitl_signing_key, sign_targets=not args.sitl_unsigned_targets,
+        trace_path=args.sitl_trace,
     ).fly()  # fmt: skip
     s = result.summary()
     err = result.touchdown_error_m

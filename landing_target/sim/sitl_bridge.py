@@ -52,6 +52,7 @@ from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
 from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
+from landing_target.sim.sitl_breakdown import SentTarget, TraceRow, breakdown, write_trace
 from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
 from landing_target.sim.sitl_truth import DataflashTruth
@@ -144,6 +145,8 @@ class BridgeResult:
     # how many of their markers the pipeline saw and ignored.
     other_pads_m: dict[str, float] = field(default_factory=dict)
     other_pad_ids_seen: int = 0
+    # PX4: the touchdown error split into its parts (:mod:`.sitl_breakdown`).
+    touchdown_breakdown: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -197,6 +200,7 @@ class BridgeResult:
             "autopilot_rangefinder": _range_errors(self.autopilot_range_errors_m),
             "other_pads_m": dict(self.other_pads_m),
             "other_pad_ids_seen": self.other_pad_ids_seen,
+            "touchdown_breakdown": self.touchdown_breakdown,
         }
 
 
@@ -307,6 +311,7 @@ class SitlBridge:
         extra_params: dict[str, float] | None = None,
         signing_key: Path | None = None,
         sign_targets: bool = True,
+        trace_path: Path | None = None,
     ) -> None:
         self.kind = kind
         self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, extra_params)
@@ -323,6 +328,7 @@ class SitlBridge:
         # that the SITL then ignores it).
         self.signing_key = signing_key
         self.sign_targets = sign_targets
+        self.trace_path = trace_path  # PX4: the landing's truth/estimate/setpoint/target rows, as JSON
         self.attempts = 3
         self._reset()
 
@@ -342,6 +348,9 @@ class SitlBridge:
         self._truth: DataflashTruth | None = None
         self._signed_heartbeat_s = -1.0  # when the autopilot's last HEARTBEAT verified with our key
         self._est_ne: FloatArray | None = None
+        self._sp_ne: tuple[float, float] | None = None
+        self._trace: list[TraceRow] = []
+        self._sent: list[SentTarget] = []
         self._pose_t_ns = 0
         self._landed_state = 0
         self._armed = False
@@ -448,6 +457,10 @@ class SitlBridge:
             self._pos_ned = stepped
             self._att = np.array(att)
             self._pose_t_ns = time.monotonic_ns()
+            if self._landing and self.kind == "px4":
+                est = (float(self._est_ne[0]), float(self._est_ne[1])) if self._est_ne is not None else None
+                self._trace.append(TraceRow(self.now_s(), (float(stepped[0]), float(stepped[1])), self.height_m,
+                                            est, self._sp_ne))  # fmt: skip
         elif t == "GLOBAL_POSITION_INT" and self.kind == "ardupilot":
             self._est_ne = ne_from_latlon(m.lat / 1e7, m.lon / 1e7, self.home)
             if self._holding:
@@ -456,8 +469,10 @@ class SitlBridge:
             self._est_ne = np.array([m.x, m.y])
             if self._holding:
                 self._hold_est.append((self.now_s(), m.x, m.y))
-        elif t == "POSITION_TARGET_LOCAL_NED" and self._holding:
-            self._hold_sp.append((self.now_s(), m.x, m.y))
+        elif t == "POSITION_TARGET_LOCAL_NED":
+            self._sp_ne = (float(m.x), float(m.y))
+            if self._holding:
+                self._hold_sp.append((self.now_s(), m.x, m.y))
         elif t == "RANGEFINDER" and self._landing and self._pose_t_ns and m.distance > 0:
             truth = _true_range_m(self._pos_ned, self._att)
             self.result.autopilot_range_errors_m.append((truth, float(m.distance) - truth))
@@ -756,6 +771,11 @@ class SitlBridge:
                 self.result.messages_sent += 1
                 if self._landing:
                     stats.add_sent(self.now_s(), h)
+                    f = sender.last_fields
+                    if self.kind == "px4" and f is not None and self._est_ne is not None:
+                        self._sent.append(SentTarget(self.now_s(), (f.x_m, f.y_m), (float(state.position_ned_m[0]),
+                                          float(state.position_ned_m[1])), (float(self._est_ne[0]),
+                                          float(self._est_ne[1])), h))  # fmt: skip
 
         def send(cmd: int, params: Sequence[float]) -> None:
             p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
@@ -767,6 +787,11 @@ class SitlBridge:
             self._phase = "requesting the simulator's truth and the autopilot's state"
             for msg_id, hz in (*ap.truth_messages, (MSG_GLOBAL_POSITION_INT, 20.0), (MSG_EXTENDED_SYS_STATE, 5.0)):
                 self._request_stream(msg_id, hz)
+            if self.kind == "px4":
+                # Its estimate and setpoint, for the touchdown's breakdown (:mod:`.sitl_breakdown`) only:
+                # not a confirmed handshake (without them the breakdown is null, the flight the same).
+                for msg_id in (MSG_LOCAL_POSITION_NED, MSG_POSITION_TARGET_LOCAL_NED):
+                    send(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / 20.0))
             self._verify_params(gcs, tick)
             if secret is not None:
                 self._setup_signing(gcs, secret, tick)
@@ -856,6 +881,11 @@ class SitlBridge:
             r.other_pad_ids_seen = pipeline.other_pad_ids_seen
             r.touchdown_yaw_deg = math.degrees(float(self._att[2]))
             r.pad_yaw_deg = math.degrees(self.sc.pad_yaw_rad)
+            if self._trace:
+                pad_ne = (float(self.pad_ne[0]), float(self.pad_ne[1]))
+                r.touchdown_breakdown = breakdown(self._trace, self._sent, pad_ne)
+                if self.trace_path is not None:
+                    write_trace(self.trace_path, self._trace, self._sent, pad_ne)
             if self._est_ne is not None:
                 r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
             # ArduPilot says "PrecLand: Target Found"; PX4's console "switching to horizontal approach".
