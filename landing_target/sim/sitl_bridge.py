@@ -742,10 +742,15 @@ class SitlBridge:
                 t = time.monotonic()
                 stats.add_time(h, t - last_tick[0])
                 last_tick[0] = t
-            # No frames before arming: a SITL booting beside a renderer that takes a whole core
-            # loses CPU where it can least afford it (SIH runs free of lockstep until the first
-            # actuator output, and its sensor modules then fall behind its clock).
-            if self._pose_t_ns == 0 or not (self._armed or self._landing) or not camera.due(now):
+            # No frames before they are looked at: a SITL beside a renderer that takes a whole core
+            # loses CPU where it can least afford it. ArduCopter's AC_PrecLand looks from arming on;
+            # PX4's precland only in its mode, so on PX4 the camera is off through the takeoff and
+            # runs for a --sitl-hold (measured as in flight) and the landing. The takeoff is where SIH
+            # lost its simulated baro; the likely cause (read in PX4's source, not proven): the baro's
+            # work item is fired by PX4's timer thread, which its lockstep does not wait for, so CPU
+            # taken from the process lets SIH's clock run past the 1 s the baro check allows.
+            looking = (self._armed if self.kind == "ardupilot" else self._holding) or self._landing
+            if self._pose_t_ns == 0 or not looking or not camera.due(now):
                 return
             state = VehicleState(self._pose_t_ns, self._pos_ned.copy(), np.zeros(3), self._att.copy(),
                                  np.zeros(3), np.zeros(3))  # fmt: skip
@@ -754,8 +759,8 @@ class SitlBridge:
             frame = cf.frame
             if self._landing and h < self.blank_below_m:
                 frame = replace(frame, image=blank_frame(frame.image.shape))
-            looking = self._armed if self.kind == "ardupilot" else self._landing
-            if cf.pad_in_view and self.result.pad_in_view_s is None and looking:
+            searching = self._armed if self.kind == "ardupilot" else self._landing
+            if cf.pad_in_view and self.result.pad_in_view_s is None and searching:
                 self.result.pad_in_view_s = self.now_s()
             result = pipeline.process(frame)
             self.result.frames += 1
