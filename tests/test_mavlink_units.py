@@ -302,3 +302,14 @@ def test_target_loss_advice_px4_final_approach_reaches_above_the_blind_height() 
     assert [(a.param, a.current, a.wanted) for a in advice] == [("PLD_FAPPR_ALT", 0.1, 3.3)]
     assert "Lost landing target while landing" in advice[0].reason
     assert check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 3.5}, Expectations(target_lost_below_m=3.0)) == []
+
+
+def test_target_loss_advice_px4_final_approach_not_far_above_where_targets_still_come() -> None:
+    from landing_target.mavlink.params import Expectations, check_px4
+
+    # From PLD_FAPPR_ALT down precland keeps the target it took there: 3 m above a loss at 1 m
+    # throws away the targets of the last 2 m.
+    advice = check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 3.0}, Expectations(target_lost_below_m=1.0))
+    assert [(a.param, a.current, a.wanted) for a in advice] == [("PLD_FAPPR_ALT", 3.0, 1.3)]
+    assert "ignores the ones still coming" in advice[0].reason
+    assert check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 1.8}, Expectations(target_lost_below_m=1.0)) == []

@@ -68,6 +68,15 @@ def test_missing_binary_is_one_clear_error(tmp_path: Path, monkeypatch: pytest.M
         resolve_binary(tmp_path / "arducopter", ENV_ARDUPILOT)
 
 
+def test_a_blanked_px4_flight_gets_the_final_approach_check_autopilot_advises_unless_given() -> None:
+    from landing_target.sim.sitl_bridge import _advised
+
+    assert _advised("px4", 3.0, None) == {"PLD_FAPPR_ALT": 3.3}
+    assert _advised("px4", 3.0, {"PLD_FAPPR_ALT": 0.1}) == {"PLD_FAPPR_ALT": 0.1}  # the caller's wins
+    assert _advised("px4", 0.0, {"MPC_XY_P": 1.0}) == {"MPC_XY_P": 1.0}
+    assert _advised("ardupilot", 3.0, None) == {}
+
+
 def test_ne_from_latlon_is_metres() -> None:
     home = (-35.363261, 149.165230, 584.0)
     ne = ne_from_latlon(home[0] + 1e-5, home[1] + 1e-5, home)

@@ -164,13 +164,22 @@ def target_loss_ardupilot(params: Mapping[str, float], below_m: float) -> list[P
     return out
 
 
+# How far above the advised PLD_FAPPR_ALT it may be before the frozen final approach costs accuracy.
+_FAPPR_SLACK_M = 0.5
+
+
 def target_loss_px4(params: Mapping[str, float], below_m: float) -> list[ParamAdvice]:
     """PX4 precland (navigator/precland.cpp) when targets stop while descending above the target:
     within PLD_FAPPR_ALT of the target it switches to final approach (lands vertically);
     higher it says "Lost landing target while landing", goes back to its start state and climbs
     to search (PLD_SRCH_ALT), up to PLD_MAX_SRCH times. So PLD_FAPPR_ALT must reach above the
     height the target may be lost at. (Within PLD_FAPPR_ALT a target older than 0.5 s already
-    counts as lost: the approach is then vertical from there, a few centimetres at most.)"""
+    counts as lost: the approach is then vertical from there, a few centimetres at most.)
+
+    It must not reach far above it either: ``run_state_final_approach`` does nothing, so from
+    PLD_FAPPR_ALT down the setpoint is the last target taken, and targets still coming are
+    ignored while PX4's own position estimate drifts from the truth (in SIH, by centimetres per
+    second: the ``estimate_drift`` part of the bridge's touchdown breakdown)."""
     want = round(below_m + _LOSS_MARGIN_M, 2)
     cur = params.get("PLD_FAPPR_ALT")
     if cur is None or not math.isfinite(cur) or cur < want:
@@ -179,6 +188,14 @@ def target_loss_px4(params: Mapping[str, float], below_m: float) -> list[ParamAd
                 "PLD_FAPPR_ALT", cur, want,
                 f"the target may be lost below {below_m:g} m; lost lower than PLD_FAPPR_ALT it ends in a "
                 "vertical final approach, higher in 'Lost landing target while landing' and a climb to search",
+            )
+        ]
+    if cur > want + _FAPPR_SLACK_M:
+        return [
+            ParamAdvice(
+                "PLD_FAPPR_ALT", cur, want,
+                f"the final approach from {cur:g} m keeps the target taken there and ignores the ones still coming "
+                f"down to {below_m:g} m, while PX4's position estimate drifts under it",
             )
         ]
     return []

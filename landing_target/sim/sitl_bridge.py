@@ -46,6 +46,7 @@ import numpy as np
 from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.mavlink.distance_sensor import distance_range_for
+from landing_target.mavlink.params import target_loss_px4
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
@@ -284,6 +285,17 @@ def param_value(value: float, param_type: int, bytewise: bool) -> float:
     return float(value)
 
 
+def _advised(kind: Kind, blank_below_m: float, extra: dict[str, float] | None) -> dict[str, float]:
+    """The parameters set on top of the autopilot's own: the caller's, and for a PX4 flight with
+    the camera blanked below M what ``check-autopilot --target-lost-below M`` advises (the same
+    rule, :func:`~landing_target.mavlink.params.target_loss_px4`) unless the caller set it."""
+    out = dict(extra or {})
+    if kind == "px4" and blank_below_m > 0 and "PLD_FAPPR_ALT" not in out:
+        for advice in target_loss_px4({}, blank_below_m):
+            out[advice.param] = advice.wanted
+    return out
+
+
 class SitlStartFault(LandingTargetError):
     """The *simulator* failed before the landing began (its simulated sensors stopped, it exited,
     it never spoke): the SITL is started afresh, the reason kept. Nothing the product or the
@@ -314,7 +326,8 @@ class SitlBridge:
         trace_path: Path | None = None,
     ) -> None:
         self.kind = kind
-        self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, extra_params)
+        params = _advised(kind, blank_below_m, extra_params)
+        self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, params)
         self.hold_s = hold_s
         self.binary = binary
         self.sc = scenario
