@@ -758,10 +758,9 @@ class SitlBridge:
             # No frames before they are looked at: a SITL beside a renderer that takes a whole core
             # loses CPU where it can least afford it. ArduCopter's AC_PrecLand looks from arming on;
             # PX4's precland only in its mode, so on PX4 the camera is off through the takeoff and
-            # runs for a --sitl-hold (measured as in flight) and the landing. The takeoff is where SIH
-            # lost its simulated baro; the likely cause (read in PX4's source, not proven): the baro's
-            # work item is fired by PX4's timer thread, which its lockstep does not wait for, so CPU
-            # taken from the process lets SIH's clock run past the 1 s the baro check allows.
+            # runs for a --sitl-hold (measured as in flight) and the landing. (SIH loses its simulated
+            # baro while taking off at a rate that follows the machine's load; with the camera off
+            # there it still did, 3 of the first 12 starts at load 13-17: the renderer is not why.)
             looking = (self._armed if self.kind == "ardupilot" else self._holding) or self._landing
             if self._pose_t_ns == 0 or not looking or not camera.due(now):
                 return
