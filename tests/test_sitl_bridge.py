@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -296,6 +297,7 @@ def test_a_start_that_loses_its_sensors_is_restarted_with_its_reason(tmp_path: P
     assert r["landed"] is True and r["sitl_restarts"] == 1
     reasons = r["sitl_restart_reasons"]
     assert isinstance(reasons, list) and "No valid data from Baro 0" in reasons[0]
+    assert re.search(r"s after its start.*load average \d", reasons[0]), reasons[0]
 
 
 def test_an_ardupilot_failsafe_in_a_statustext_ends_the_flight_and_a_prearm_one_does_not() -> None:

@@ -367,6 +367,7 @@ class SitlBridge:
         self._pose_t_ns = 0
         self._landed_state = 0
         self._armed = False
+        self._armed_s: float | None = None  # when the autopilot first said it was armed
         self._custom_mode: int | None = None
         self._seen: dict[str, float] = {}
         self._params: dict[str, tuple[float, int]] = {}
@@ -493,6 +494,8 @@ class SitlBridge:
             self._landed_state = m.landed_state
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
             self._armed = bool(m.base_mode & 128)
+            if self._armed and self._armed_s is None:
+                self._armed_s = self.now_s()
             self._custom_mode = int(m.custom_mode)
             if m.get_signed():
                 self._signed_heartbeat_s = self.now_s()
@@ -544,7 +547,10 @@ class SitlBridge:
             raise FlightFailed(exited) if self._landing else SitlStartFault(exited)
         self._read_console()
         if self._sensor_fault is not None:
-            lost = f"the simulator lost its sensors while {what} ({self._sensor_fault!r})"
+            # When and at what load: SIH's baro losses follow the machine's load (README).
+            armed = f", {self.now_s() - self._armed_s:.1f} s after arming" if self._armed_s is not None else ""
+            lost = (f"the simulator lost its sensors while {what} ({self._sensor_fault!r}; {self.now_s():.1f} s "
+                    f"after its start{armed}, load average {os.getloadavg()[0]:.1f})")  # fmt: skip
             if not self._landing:
                 raise SitlStartFault(lost)
             raise FlightFailed(lost)
