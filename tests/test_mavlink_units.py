@@ -299,9 +299,11 @@ def test_target_loss_advice_px4_final_approach_reaches_above_the_blind_height() 
     defaults = {"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 0.1}
     assert check_px4(defaults, Expectations()) == []  # the daemon's own check: unchanged
     advice = check_px4(defaults, Expectations(target_lost_below_m=3.0))
-    assert [(a.param, a.current, a.wanted) for a in advice] == [("PLD_FAPPR_ALT", 0.1, 3.3)]
+    got = [(a.param, a.current, a.wanted) for a in advice]
+    assert got == [("PLD_FAPPR_ALT", 0.1, 3.3), ("MPC_LAND_CRWL", None, 0.7)]
     assert "Lost landing target while landing" in advice[0].reason
-    assert check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 3.5}, Expectations(target_lost_below_m=3.0)) == []
+    fine = {"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 3.5, "MPC_LAND_SPEED": 0.7, "MPC_LAND_CRWL": 0.7}
+    assert check_px4(fine, Expectations(target_lost_below_m=3.0)) == []
 
 
 def test_target_loss_advice_px4_final_approach_not_far_above_where_targets_still_come() -> None:
@@ -309,7 +311,19 @@ def test_target_loss_advice_px4_final_approach_not_far_above_where_targets_still
 
     # From PLD_FAPPR_ALT down precland keeps the target it took there: 3 m above a loss at 1 m
     # throws away the targets of the last 2 m.
-    advice = check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 3.0}, Expectations(target_lost_below_m=1.0))
+    crawl = {"MPC_LAND_SPEED": 0.7, "MPC_LAND_CRWL": 0.7}
+    advice = check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 3.0, **crawl}, Expectations(target_lost_below_m=1.0))
     assert [(a.param, a.current, a.wanted) for a in advice] == [("PLD_FAPPR_ALT", 3.0, 1.3)]
     assert "ignores the ones still coming" in advice[0].reason
-    assert check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 1.8}, Expectations(target_lost_below_m=1.0)) == []
+    assert check_px4({"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 1.8, **crawl}, Expectations(target_lost_below_m=1.0)) == []
+
+
+def test_px4_crawl_advice_the_last_metre_no_slower_than_the_landing_speed() -> None:
+    from landing_target.mavlink.params import Expectations, check_px4
+
+    base = {"PLD_BTOUT": 5.0, "PLD_FAPPR_ALT": 1.3, "MPC_LAND_SPEED": 0.8}
+    advice = check_px4({**base, "MPC_LAND_CRWL": 0.3}, Expectations(target_lost_below_m=1.0))
+    assert [(a.param, a.current, a.wanted) for a in advice] == [("MPC_LAND_CRWL", 0.3, 0.8)]
+    assert "blind" in advice[0].reason
+    assert check_px4({**base, "MPC_LAND_CRWL": 0.8}, Expectations(target_lost_below_m=1.0)) == []
+    assert check_px4({**base, "MPC_LAND_CRWL": 0.3}, Expectations()) == []  # no loss expected: no advice

@@ -69,12 +69,13 @@ def test_missing_binary_is_one_clear_error(tmp_path: Path, monkeypatch: pytest.M
         resolve_binary(tmp_path / "arducopter", ENV_ARDUPILOT)
 
 
-def test_a_blanked_px4_flight_gets_the_final_approach_check_autopilot_advises_unless_given() -> None:
+def test_px4_flights_get_the_crawl_and_blanked_ones_the_final_approach_check_autopilot_advises() -> None:
     from landing_target.sim.sitl_bridge import _advised
 
-    assert _advised("px4", 3.0, None) == {"PLD_FAPPR_ALT": 3.3}
-    assert _advised("px4", 3.0, {"PLD_FAPPR_ALT": 0.1}) == {"PLD_FAPPR_ALT": 0.1}  # the caller's wins
-    assert _advised("px4", 0.0, {"MPC_XY_P": 1.0}) == {"MPC_XY_P": 1.0}
+    assert _advised("px4", 3.0, None) == {"PLD_FAPPR_ALT": 3.3, "MPC_LAND_CRWL": 0.7}
+    assert _advised("px4", 3.0, {"PLD_FAPPR_ALT": 0.1})["PLD_FAPPR_ALT"] == 0.1  # the caller's wins
+    assert _advised("px4", 0.0, {"MPC_XY_P": 1.0}) == {"MPC_XY_P": 1.0, "MPC_LAND_CRWL": 0.7}
+    assert _advised("px4", 0.0, {"MPC_LAND_CRWL": 0.3}) == {"MPC_LAND_CRWL": 0.3}
     assert _advised("ardupilot", 3.0, None) == {}
 
 

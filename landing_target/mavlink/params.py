@@ -10,7 +10,7 @@ must equal ``camera.mount.offset_frd_m`` because the ArduPilot encoder leaves it
 PX4 (src/modules/navigator/precland_params.c; the landing_target_estimator's LTEST_* are not on
 the position-form path, see :mod:`.encode_px4`): PLD_BTOUT (s, the target counts as lost after
 this long without a message), PLD_HACC_RAD, PLD_FAPPR_ALT, PLD_SRCH_ALT, PLD_SRCH_TOUT,
-PLD_MAX_SRCH (read and reported).
+PLD_MAX_SRCH (read and reported); MPC_LAND_SPEED and MPC_LAND_CRWL (the last metre's speed).
 
 Values arrive in PARAM_VALUE's float field: ArduPilot casts integers to float, PX4 copies their
 bytes (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); :func:`decode_param_value` undoes both.
@@ -35,7 +35,8 @@ ARDUPILOT_PARAMS = (
     "PLND_STRICT",
     "PLND_ALT_MIN",
 )
-PX4_PARAMS = ("PLD_BTOUT", "PLD_HACC_RAD", "PLD_FAPPR_ALT", "PLD_SRCH_ALT", "PLD_SRCH_TOUT", "PLD_MAX_SRCH")
+PX4_PARAMS = ("PLD_BTOUT", "PLD_HACC_RAD", "PLD_FAPPR_ALT", "PLD_SRCH_ALT", "PLD_SRCH_TOUT", "PLD_MAX_SRCH",
+              "MPC_LAND_SPEED", "MPC_LAND_CRWL")  # fmt: skip
 
 _PLND_LAG_RANGE_S = (0.02, 0.25)
 
@@ -201,10 +202,38 @@ def target_loss_px4(params: Mapping[str, float], below_m: float) -> list[ParamAd
     return []
 
 
+# PX4's MPC_LAND_SPEED default (multicopter_takeoff_land_params.c), when the autopilot did not report it.
+_PX4_LAND_SPEED_M_S = 0.7
+
+
+def blind_crawl_px4(params: Mapping[str, float], below_m: float) -> list[ParamAdvice]:
+    """PX4's landing speed in its last metre (FlightTaskAuto::_prepareLandSetpoints): below
+    MPC_LAND_ALT3 (1 m) it descends at MPC_LAND_CRWL (0.3 m/s) instead of MPC_LAND_SPEED (0.7)
+    whenever a distance sensor gives the height (SIH has one). Where the camera loses the pad in
+    that metre, the crawl is flown blind on the last target while PX4's position estimate drifts
+    from the truth, and the drift grows with the time it takes (SITL: the breakdown's
+    ``estimate_drift``, README). So with a loss expected there, the crawl should be no slower
+    than the landing speed."""
+    speed = params.get("MPC_LAND_SPEED", _PX4_LAND_SPEED_M_S)
+    if not math.isfinite(speed):
+        speed = _PX4_LAND_SPEED_M_S
+    crawl = params.get("MPC_LAND_CRWL")
+    if crawl is not None and math.isfinite(crawl) and crawl >= speed - 1e-3:
+        return []
+    return [
+        ParamAdvice(
+            "MPC_LAND_CRWL", crawl, round(speed, 2),
+            f"the target may be lost below {below_m:g} m, and with a distance sensor the last MPC_LAND_ALT3 m are "
+            "crawled at MPC_LAND_CRWL: blind, on the last target, while PX4's position estimate drifts",
+        )
+    ]
+
+
 def check_px4(params: Mapping[str, float], expect: Expectations) -> list[ParamAdvice]:
     out: list[ParamAdvice] = []
     if expect.target_lost_below_m is not None:
         out += target_loss_px4(params, expect.target_lost_below_m)
+        out += blind_crawl_px4(params, expect.target_lost_below_m)
     btout = params.get("PLD_BTOUT")
     # The target must outlive a few dropped frames plus our staleness limit, or PX4's
     # precision land flips between "target visible" and "lost" on every hiccup.

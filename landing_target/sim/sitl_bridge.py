@@ -46,7 +46,7 @@ import numpy as np
 from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.mavlink.distance_sensor import distance_range_for
-from landing_target.mavlink.params import target_loss_px4
+from landing_target.mavlink.params import blind_crawl_px4, target_loss_px4
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
@@ -285,14 +285,28 @@ def param_value(value: float, param_type: int, bytewise: bool) -> float:
     return float(value)
 
 
+# Where the bridge scenarios' camera loses the pad on PX4 (the last target's height, campaign
+# worst 0.55 m: the vehicle a few centimetres off the small centre marker at 1280x720).
+PX4_PAD_LOST_BELOW_M = 0.6
+
+
 def _advised(kind: Kind, blank_below_m: float, extra: dict[str, float] | None) -> dict[str, float]:
-    """The parameters set on top of the autopilot's own: the caller's, and for a PX4 flight with
-    the camera blanked below M what ``check-autopilot --target-lost-below M`` advises (the same
-    rule, :func:`~landing_target.mavlink.params.target_loss_px4`) unless the caller set it."""
+    """The parameters set on top of the autopilot's own: the caller's, and on PX4 what
+    ``check-autopilot --target-lost-below M`` advises, by the same rules
+    (:mod:`landing_target.mavlink.params`), for what the caller did not set: the crawl
+    (:func:`~landing_target.mavlink.params.blind_crawl_px4`) for the pad lost below
+    ``PX4_PAD_LOST_BELOW_M`` (or the blanked height), and PLD_FAPPR_ALT
+    (:func:`~landing_target.mavlink.params.target_loss_px4`) with the camera blanked below M. The
+    natural loss needs no PLD_FAPPR_ALT: it comes low enough that the descent reaches the ground
+    well within PLD_BTOUT (5 s) on the last target."""
     out = dict(extra or {})
-    if kind == "px4" and blank_below_m > 0 and "PLD_FAPPR_ALT" not in out:
-        for advice in target_loss_px4({}, blank_below_m):
-            out[advice.param] = advice.wanted
+    if kind != "px4":
+        return out
+    advice = blind_crawl_px4({}, max(blank_below_m, PX4_PAD_LOST_BELOW_M))
+    if blank_below_m > 0:
+        advice += target_loss_px4({}, blank_below_m)
+    for a in advice:
+        out.setdefault(a.param, a.wanted)
     return out
 
 

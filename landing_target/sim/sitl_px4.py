@@ -47,6 +47,10 @@ def px4_mode(main: int, sub: int = 0) -> int:
 # and 7.2-9.7 cm in eight `--sitl-hold 40` landings. East is worse than north: SIH's roll gyro
 # noise is twice its pitch noise.
 #
+# On top of these the bridge sets what check-autopilot advises (sitl_bridge._advised): the last
+# metre's crawl no slower than the landing speed (MPC_LAND_CRWL; SIH's distance sensor turns the
+# crawl on, and the camera loses the pad in it), and PLD_FAPPR_ALT for a blanked camera.
+#
 # Left at their defaults on purpose, as measured (the README's "PX4 SITL figures"):
 # - LTEST_*: our LANDING_TARGET (MAV_FRAME_LOCAL_NED, position_valid) is published by
 #   mavlink_receiver straight as landing_target_pose (x_abs/y_abs); the landing_target_estimator
