@@ -121,6 +121,11 @@ def table(kind: str, flights: list[dict[str, Any]]) -> None:
             f"p95 {pct(errs, 0.95) * 100:.1f} cm, worst {max(errs) * 100:.1f} cm; "
             f"within {within * 100:.0f} cm: {sum(e <= within for e in errs)} of {len(flights)}"
         )
+        rest = [float(v) for r in landed if isinstance(v := r.get("touchdown_rest_error_m"), float)]
+        if rest:
+            print(f"where SIH let it rest (below the pad's plane): median {statistics.median(rest) * 100:.1f} cm, "
+                  f"p95 {pct(rest, 0.95) * 100:.1f} cm, worst {max(rest) * 100:.1f} cm; "
+                  f"within {within * 100:.0f} cm: {sum(e <= within for e in rest)} of {len(flights)}")
         times = [float(r["time_to_land_s"]) for r in landed if isinstance(r.get("time_to_land_s"), float)]
         found = [float(r["target_found_after_in_view_s"]) for r in landed
                  if isinstance(r.get("target_found_after_in_view_s"), float)]  # fmt: skip
@@ -168,7 +173,8 @@ def breakdown_table(parts: list[dict[str, Any]]) -> None:
         v = [float(p[key]) for p in parts if isinstance(p.get(key), float)]
         if v:
             print(f"  {what}: median {statistics.median(v) * 100:.1f}, worst {max(v) * 100:.1f}")
-    for key, what in (("last_target_before_contact_s", "last target before contact, s"),
+    for key, what in (("sank_below_pad_m", "sank below the pad's plane after contact (SIH's soft ground), m"),
+                      ("last_target_before_contact_s", "last target before contact, s"),
                       ("land_detected_after_contact_s", "land detected after contact, s")):  # fmt: skip
         v = [float(p[key]) for p in parts if isinstance(p.get(key), float)]
         if v:

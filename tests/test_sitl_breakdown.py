@@ -1,5 +1,6 @@
 """The PX4 touchdown breakdown: its parts add up to the contact error, and the contact is where
-the vehicle came to rest (SIH's ground is soft), not where its height first reached zero."""
+the vehicle met the pad's plane (SIH's soft ground lets it sink on through it), or where it came
+to rest when that is above the plane."""
 
 from __future__ import annotations
 
@@ -32,20 +33,27 @@ def _flight() -> tuple[list[TraceRow], list[SentTarget]]:
     return rows, sent
 
 
-def test_the_parts_add_up_to_the_contact_error_and_the_contact_is_the_rest_height() -> None:
+def test_the_parts_add_up_to_the_contact_error_and_the_contact_is_at_the_pads_plane() -> None:
     rows, sent = _flight()
     b = breakdown(rows, sent, PAD)
     assert b is not None
-    assert b["contact_height_m"] == -0.12
-    assert abs(b["land_detected_after_contact_s"] - 0.2) < 1e-6
+    assert b["contact_height_m"] == 0.0 and b["sank_below_pad_m"] == 0.12
+    assert abs(b["land_detected_after_contact_s"] - 0.5) < 1e-6
     total = sum(np.array(b[k]["ne_m"]) for k in ("control", "setpoint_vs_last_target", "last_target", "estimate_drift"))
     assert np.allclose(total, b["contact_error"]["ne_m"], atol=2e-4)
-    assert np.allclose(b["contact_error"]["ne_m"], [0.03, 0.06], atol=1e-4)
+    assert np.allclose(b["contact_error"]["ne_m"], [0.04, 0.05], atol=1e-4)
     assert np.allclose(b["last_target"]["ne_m"], [0.01, -0.02], atol=1e-4)
     assert np.allclose(b["setpoint_vs_last_target"]["ne_m"], [0.03, 0.0], atol=1e-4)
     assert np.allclose(b["estimate_drift"]["ne_m"], [-0.06, -0.03], atol=1e-4)
-    assert b["slide_after_contact"]["m"] == 0.0
+    assert np.allclose(b["slide_after_contact"]["ne_m"], [-0.01, 0.01], atol=1e-4)  # sinking, sideways
     assert b["last_target_height_m"] == 0.4
+
+
+def test_a_vehicle_resting_above_the_plane_touched_down_where_it_rests() -> None:
+    rows, sent = _flight()
+    lifted = [TraceRow(r.t_s, r.truth_ne_m, r.height_m + 0.2, r.est_ne_m, r.setpoint_ne_m) for r in rows]
+    b = breakdown(lifted, sent, PAD)
+    assert b is not None and abs(b["contact_height_m"] - 0.08) < 1e-9 and b["sank_below_pad_m"] == 0.0
 
 
 def test_no_breakdown_without_a_target_before_contact_or_without_rows(tmp_path: Path) -> None:

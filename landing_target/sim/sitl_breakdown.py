@@ -14,9 +14,11 @@ last target T sent at time s before it::
 
 and the position at land detection adds the slide on the ground after contact.
 
-The contact instant is the first sample within ``CONTACT_BAND_M`` of the height the vehicle is
-at when PX4 detects the landing: SIH's ground is soft (a vehicle that meets it with its net force
-upward sinks on through it, 0.15 m in one flight), so "height 0" is not the contact.
+The contact instant is the first sample within ``CONTACT_BAND_M`` of the pad's plane (height 0)
+or of the height the vehicle rests at when PX4 detects the landing, whichever is higher. SIH's
+ground is soft: a quadcopter that meets it while its net force is upward is not stopped and
+sinks on through it (0.1-0.6 m with PX4's 0.7 m/s landing speed) while it still moves
+sideways; a real pad stops it at its plane, so that is where it touched down.
 """
 
 from __future__ import annotations
@@ -68,16 +70,21 @@ def target_error_ne_m(s: SentTarget, pad_ne_m: tuple[float, float]) -> np.ndarra
     return _v(s.target_ne_m) - _v(pad_ne_m) - e
 
 
+def contact_row(rows: Sequence[TraceRow]) -> TraceRow | None:
+    """The touchdown: the first sample at the pad's plane, or at rest above it (module docstring)."""
+    if not rows:
+        return None
+    rest_m = rows[-1].height_m
+    return next((r for r in rows if r.height_m <= max(rest_m, 0.0) + CONTACT_BAND_M), rows[-1])
+
+
 def breakdown(
     rows: Sequence[TraceRow], sent: Sequence[SentTarget], pad_ne_m: tuple[float, float]
 ) -> dict[str, Any] | None:
     """The touchdown error's parts (module docstring); None without a contact, an estimate, a
     setpoint and a target sent before it. The last row is the land detection."""
-    if not rows:
-        return None
-    rest_m = rows[-1].height_m
-    contact = next((r for r in rows if r.height_m <= rest_m + CONTACT_BAND_M), rows[-1])
-    if contact.est_ne_m is None or contact.setpoint_ne_m is None:
+    contact = contact_row(rows)
+    if contact is None or contact.est_ne_m is None or contact.setpoint_ne_m is None:
         return None
     before = [s for s in sent if s.t_s <= contact.t_s]
     if not before:
@@ -107,6 +114,7 @@ def breakdown(
         "land_detected_after_contact_s": round(detected.t_s - contact.t_s, 3),
         "slide_after_contact": _part(_v(detected.truth_ne_m) - _v(contact.truth_ne_m)),
         "land_detected_error_m": round(float(np.linalg.norm(_v(detected.truth_ne_m) - pad)), 4),
+        "sank_below_pad_m": round(max(0.0, -detected.height_m), 3),
     }
 
 

@@ -53,7 +53,7 @@ from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
 from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
-from landing_target.sim.sitl_breakdown import SentTarget, TraceRow, breakdown, write_trace
+from landing_target.sim.sitl_breakdown import SentTarget, TraceRow, breakdown, contact_row, write_trace
 from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
 from landing_target.sim.sitl_truth import DataflashTruth
@@ -102,6 +102,7 @@ class BridgeResult:
     landed: bool = False
     failure: str | None = None  # None when landed: else the phase and the autopilot's last words
     touchdown_error_m: float | None = None
+    touchdown_rest_error_m: float | None = None  # PX4: where SIH let it come to rest (sitl_breakdown)
     touchdown_estimate_error_m: float | None = None  # from the autopilot's own position estimate
     time_to_land_s: float | None = None
     frames: int = 0
@@ -162,6 +163,7 @@ class BridgeResult:
             "landed": self.landed,
             "failure": self.failure,
             "touchdown_error_m": self.touchdown_error_m,
+            "touchdown_rest_error_m": self.touchdown_rest_error_m,
             "touchdown_estimate_error_m": self.touchdown_estimate_error_m,
             "time_to_land_s": self.time_to_land_s,
             "frames": self.frames,
@@ -910,6 +912,12 @@ class SitlBridge:
                     self._pos_ned[:2] = np.array(self._truth.latest_ne_m)
             else:
                 r.truth_source = "HIL_STATE_QUATERNION (SIH ground truth, 1e-7 degree steps)"
+            contact = contact_row(self._trace) if self.kind == "px4" else None
+            if contact is not None:
+                # SIH's soft ground lets a vehicle sink through the pad's plane while it still moves:
+                # the touchdown is where it met that plane (sitl_breakdown); where it rested is kept too.
+                r.touchdown_rest_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
+                self._pos_ned[:2] = np.array(contact.truth_ne_m)
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
             r.other_pads_m = {
                 name: round(float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne - np.array(ne))), 4)
