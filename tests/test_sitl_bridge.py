@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -66,6 +67,16 @@ def test_missing_binary_is_one_clear_error(tmp_path: Path, monkeypatch: pytest.M
         resolve_binary(None, ENV_ARDUPILOT)
     with pytest.raises(InputError, match="not an executable"):
         resolve_binary(tmp_path / "arducopter", ENV_ARDUPILOT)
+
+
+def test_px4_flights_get_the_crawl_and_blanked_ones_the_final_approach_check_autopilot_advises() -> None:
+    from landing_target.sim.sitl_bridge import _advised
+
+    assert _advised("px4", 3.0, None) == {"PLD_FAPPR_ALT": 3.3, "MPC_LAND_CRWL": 0.7}
+    assert _advised("px4", 3.0, {"PLD_FAPPR_ALT": 0.1})["PLD_FAPPR_ALT"] == 0.1  # the caller's wins
+    assert _advised("px4", 0.0, {"MPC_XY_P": 1.0}) == {"MPC_XY_P": 1.0, "MPC_LAND_CRWL": 0.7}
+    assert _advised("px4", 0.0, {"MPC_LAND_CRWL": 0.3}) == {"MPC_LAND_CRWL": 0.3}
+    assert _advised("ardupilot", 3.0, None) == {}
 
 
 def test_ne_from_latlon_is_metres() -> None:
@@ -287,6 +298,7 @@ def test_a_start_that_loses_its_sensors_is_restarted_with_its_reason(tmp_path: P
     assert r["landed"] is True and r["sitl_restarts"] == 1
     reasons = r["sitl_restart_reasons"]
     assert isinstance(reasons, list) and "No valid data from Baro 0" in reasons[0]
+    assert re.search(r"s after its start.*load average \d", reasons[0]), reasons[0]
 
 
 def test_an_ardupilot_failsafe_in_a_statustext_ends_the_flight_and_a_prearm_one_does_not() -> None:

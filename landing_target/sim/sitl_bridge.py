@@ -47,12 +47,14 @@ from landing_target.clock import SystemClock
 from landing_target.errors import InputError, LandingTargetError
 from landing_target.mavlink.distance_sensor import distance_range_for
 from landing_target.mavlink.fields import MAV_FRAME_LOCAL_FRD
+from landing_target.mavlink.params import blind_crawl_px4, target_loss_px4
 from landing_target.pipeline import Pipeline
 from landing_target.sim.camera_sim import CameraSim
 from landing_target.sim.netns import check_loopback_only
 from landing_target.sim.scenario import Scenario
 from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
+from landing_target.sim.sitl_breakdown import SentTarget, TraceRow, breakdown, contact_row, write_trace
 from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
 from landing_target.sim.sitl_truth import DataflashTruth
@@ -106,6 +108,7 @@ class BridgeResult:
     landed: bool = False
     failure: str | None = None  # None when landed: else the phase and the autopilot's last words
     touchdown_error_m: float | None = None
+    touchdown_rest_error_m: float | None = None  # PX4: where SIH let it come to rest (sitl_breakdown)
     touchdown_estimate_error_m: float | None = None  # from the autopilot's own position estimate
     time_to_land_s: float | None = None
     frames: int = 0
@@ -163,6 +166,8 @@ class BridgeResult:
     # puts the pad on the ground (the line of sight from the simulator's true position and
     # heading), against the pad: (true height, horizontal distance).
     level_target_errors_m: list[tuple[float, float]] = field(default_factory=list)
+    # PX4: the touchdown error split into its parts (:mod:`.sitl_breakdown`).
+    touchdown_breakdown: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         found = (
@@ -177,6 +182,7 @@ class BridgeResult:
             "landed": self.landed,
             "failure": self.failure,
             "touchdown_error_m": self.touchdown_error_m,
+            "touchdown_rest_error_m": self.touchdown_rest_error_m,
             "touchdown_estimate_error_m": self.touchdown_estimate_error_m,
             "time_to_land_s": self.time_to_land_s,
             "frames": self.frames,
@@ -220,6 +226,7 @@ class BridgeResult:
             "other_pad_ids_seen": self.other_pad_ids_seen,
             "gimbal": dict(self.gimbal) if self.gimbal is not None else None,
             "level_target_error": _range_errors(self.level_target_errors_m),
+            "touchdown_breakdown": self.touchdown_breakdown,
         }
 
 
@@ -331,6 +338,31 @@ def param_value(value: float, param_type: int, bytewise: bool) -> float:
     return float(value)
 
 
+# Where the bridge scenarios' camera loses the pad on PX4 (the last target's height, campaign
+# worst 0.55 m: the vehicle a few centimetres off the small centre marker at 1280x720).
+PX4_PAD_LOST_BELOW_M = 0.6
+
+
+def _advised(kind: Kind, blank_below_m: float, extra: dict[str, float] | None) -> dict[str, float]:
+    """The parameters set on top of the autopilot's own: the caller's, and on PX4 what
+    ``check-autopilot --target-lost-below M`` advises, by the same rules
+    (:mod:`landing_target.mavlink.params`), for what the caller did not set: the crawl
+    (:func:`~landing_target.mavlink.params.blind_crawl_px4`) for the pad lost below
+    ``PX4_PAD_LOST_BELOW_M`` (or the blanked height), and PLD_FAPPR_ALT
+    (:func:`~landing_target.mavlink.params.target_loss_px4`) with the camera blanked below M. The
+    natural loss needs no PLD_FAPPR_ALT: it comes low enough that the descent reaches the ground
+    well within PLD_BTOUT (5 s) on the last target."""
+    out = dict(extra or {})
+    if kind != "px4":
+        return out
+    advice = blind_crawl_px4({}, max(blank_below_m, PX4_PAD_LOST_BELOW_M))
+    if blank_below_m > 0:
+        advice += target_loss_px4({}, blank_below_m)
+    for a in advice:
+        out.setdefault(a.param, a.wanted)
+    return out
+
+
 class SitlStartFault(LandingTargetError):
     """The *simulator* failed before the landing began (its simulated sensors stopped, it exited,
     it never spoke): the SITL is started afresh, the reason kept. Nothing the product or the
@@ -358,6 +390,7 @@ class SitlBridge:
         extra_params: dict[str, float] | None = None,
         signing_key: Path | None = None,
         sign_targets: bool = True,
+        trace_path: Path | None = None,
     ) -> None:
         self.kind = kind
         # [gimbal] sitl_mount: the SITL's own mount commands the gimbal and reports it.
@@ -369,7 +402,8 @@ class SitlBridge:
 
             assert scenario.gimbal is not None
             extra_params = {**mount_params(scenario.gimbal.pitch_deg), **(extra_params or {})}
-        self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, extra_params)
+        params = _advised(kind, blank_below_m, extra_params)
+        self.ap: SitlAutopilot = autopilot_for(kind, scenario.autopilot.lag_s, params)
         if scenario.start_yaw_rad and self.ap.heading_command(scenario.start_yaw_rad) is None:
             raise InputError(f"[start] yaw_deg: the {kind} SITL bridge has no heading command "
                              "(turn the pad instead: [pad] yaw_deg)")
@@ -386,6 +420,7 @@ class SitlBridge:
         # that the SITL then ignores it).
         self.signing_key = signing_key
         self.sign_targets = sign_targets
+        self.trace_path = trace_path  # PX4: the landing's truth/estimate/setpoint/target rows, as JSON
         self.attempts = 3
         self._reset()
 
@@ -405,9 +440,13 @@ class SitlBridge:
         self._truth: DataflashTruth | None = None
         self._signed_heartbeat_s = -1.0  # when the autopilot's last HEARTBEAT verified with our key
         self._est_ne: FloatArray | None = None
+        self._sp_ne: tuple[float, float] | None = None
+        self._trace: list[TraceRow] = []
+        self._sent: list[SentTarget] = []
         self._pose_t_ns = 0
         self._landed_state = 0
         self._armed = False
+        self._armed_s: float | None = None  # when the autopilot first said it was armed
         self._custom_mode: int | None = None
         self._seen: dict[str, float] = {}
         self._params: dict[str, tuple[float, int]] = {}
@@ -518,6 +557,10 @@ class SitlBridge:
                 for mark in HEADING_MARKS_M:
                     if self.height_m <= mark and f"{mark:g}" not in marks:
                         marks[f"{mark:g}"] = round(math.degrees(float(att[2])), 2)
+            if self._landing and self.kind == "px4":
+                est = (float(self._est_ne[0]), float(self._est_ne[1])) if self._est_ne is not None else None
+                self._trace.append(TraceRow(self.now_s(), (float(stepped[0]), float(stepped[1])), self.height_m,
+                                            est, self._sp_ne))  # fmt: skip
         elif t == "GLOBAL_POSITION_INT" and self.kind == "ardupilot":
             self._est_ne = ne_from_latlon(m.lat / 1e7, m.lon / 1e7, self.home)
             if self._holding:
@@ -526,8 +569,10 @@ class SitlBridge:
             self._est_ne = np.array([m.x, m.y])
             if self._holding:
                 self._hold_est.append((self.now_s(), m.x, m.y))
-        elif t == "POSITION_TARGET_LOCAL_NED" and self._holding:
-            self._hold_sp.append((self.now_s(), m.x, m.y))
+        elif t == "POSITION_TARGET_LOCAL_NED":
+            self._sp_ne = (float(m.x), float(m.y))
+            if self._holding:
+                self._hold_sp.append((self.now_s(), m.x, m.y))
         elif t == "RANGEFINDER" and self._landing and self._pose_t_ns and m.distance > 0:
             truth = _true_range_m(self._pos_ned, self._att)
             self.result.autopilot_range_errors_m.append((truth, float(m.distance) - truth))
@@ -555,6 +600,8 @@ class SitlBridge:
             self._landed_state = m.landed_state
         elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
             self._armed = bool(m.base_mode & 128)
+            if self._armed and self._armed_s is None:
+                self._armed_s = self.now_s()
             self._custom_mode = int(m.custom_mode)
             if m.get_signed():
                 self._signed_heartbeat_s = self.now_s()
@@ -606,7 +653,10 @@ class SitlBridge:
             raise FlightFailed(exited) if self._landing else SitlStartFault(exited)
         self._read_console()
         if self._sensor_fault is not None:
-            lost = f"the simulator lost its sensors while {what} ({self._sensor_fault!r})"
+            # When and at what load: SIH's baro losses follow the machine's load (README).
+            armed = f", {self.now_s() - self._armed_s:.1f} s after arming" if self._armed_s is not None else ""
+            lost = (f"the simulator lost its sensors while {what} ({self._sensor_fault!r}; {self.now_s():.1f} s "
+                    f"after its start{armed}, load average {os.getloadavg()[0]:.1f})")  # fmt: skip
             if not self._landing:
                 raise SitlStartFault(lost)
             raise FlightFailed(lost)
@@ -835,10 +885,14 @@ class SitlBridge:
                 t = time.monotonic()
                 stats.add_time(h, t - last_tick[0])
                 last_tick[0] = t
-            # No frames before arming: a SITL booting beside a renderer that takes a whole core
-            # loses CPU where it can least afford it (SIH runs free of lockstep until the first
-            # actuator output, and its sensor modules then fall behind its clock).
-            if self._pose_t_ns == 0 or not (self._armed or self._landing) or not camera.due(now):
+            # No frames before they are looked at: a SITL beside a renderer that takes a whole core
+            # loses CPU where it can least afford it. ArduCopter's AC_PrecLand looks from arming on;
+            # PX4's precland only in its mode, so on PX4 the camera is off through the takeoff and
+            # runs for a --sitl-hold (measured as in flight) and the landing. (SIH loses its simulated
+            # baro while taking off at a rate that follows the machine's load; with the camera off
+            # there it still did, 3 of the first 12 starts at load 13-17: the renderer is not why.)
+            looking = (self._armed if self.kind == "ardupilot" else self._holding) or self._landing
+            if self._pose_t_ns == 0 or not looking or not camera.due(now):
                 return
             state = VehicleState(self._pose_t_ns, self._pos_ned.copy(), np.zeros(3), self._att.copy(),
                                  np.zeros(3), np.zeros(3))  # fmt: skip
@@ -849,8 +903,8 @@ class SitlBridge:
             frame = cf.frame
             if self._landing and h < self.blank_below_m:
                 frame = replace(frame, image=blank_frame(frame.image.shape))
-            looking = self._armed if self.kind == "ardupilot" else self._landing
-            if cf.pad_in_view and self.result.pad_in_view_s is None and looking:
+            searching = self._armed if self.kind == "ardupilot" else self._landing
+            if cf.pad_in_view and self.result.pad_in_view_s is None and searching:
                 self.result.pad_in_view_s = self.now_s()
             result = pipeline.process(frame)
             self.result.frames += 1
@@ -869,6 +923,10 @@ class SitlBridge:
                     f = sender.last_fields
                     if f is not None and f.frame == MAV_FRAME_LOCAL_FRD and h > 0.3:
                         self.result.level_target_errors_m.append((h, _level_target_error_m(f, state, pad)))
+                    if self.kind == "px4" and f is not None and self._est_ne is not None:
+                        self._sent.append(SentTarget(self.now_s(), (f.x_m, f.y_m), (float(state.position_ned_m[0]),
+                                          float(state.position_ned_m[1])), (float(self._est_ne[0]),
+                                          float(self._est_ne[1])), h))  # fmt: skip
 
         def send(cmd: int, params: Sequence[float]) -> None:
             p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
@@ -882,6 +940,11 @@ class SitlBridge:
                 self._request_stream(msg_id, hz)
             if self.sitl_mount:
                 self._request_stream(MSG_SERVO_OUTPUT_RAW, 50.0)
+            if self.kind == "px4":
+                # Its estimate and setpoint, for the touchdown's breakdown (:mod:`.sitl_breakdown`) only:
+                # not a confirmed handshake (without them the breakdown is null, the flight the same).
+                for msg_id in (MSG_LOCAL_POSITION_NED, MSG_POSITION_TARGET_LOCAL_NED):
+                    send(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / 20.0))
             self._verify_params(gcs, tick)
             if secret is not None:
                 self._setup_signing(gcs, secret, tick)
@@ -968,6 +1031,12 @@ class SitlBridge:
                     self._pos_ned[:2] = np.array(self._truth.latest_ne_m)
             else:
                 r.truth_source = "HIL_STATE_QUATERNION (SIH ground truth, 1e-7 degree steps)"
+            contact = contact_row(self._trace) if self.kind == "px4" else None
+            if contact is not None:
+                # SIH's soft ground lets a vehicle sink through the pad's plane while it still moves:
+                # the touchdown is where it met that plane (sitl_breakdown); where it rested is kept too.
+                r.touchdown_rest_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
+                self._pos_ned[:2] = np.array(contact.truth_ne_m)
             r.touchdown_error_m = float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne))
             r.other_pads_m = {
                 name: round(float(np.linalg.norm(self._pos_ned[:2] - self.pad_ne - np.array(ne))), 4)
@@ -976,6 +1045,11 @@ class SitlBridge:
             r.other_pad_ids_seen = pipeline.other_pad_ids_seen
             r.touchdown_yaw_deg = math.degrees(float(self._att[2]))
             r.pad_yaw_deg = math.degrees(self.sc.pad_yaw_rad)
+            if self._trace:
+                pad_ne = (float(self.pad_ne[0]), float(self.pad_ne[1]))
+                r.touchdown_breakdown = breakdown(self._trace, self._sent, pad_ne)
+                if self.trace_path is not None:
+                    write_trace(self.trace_path, self._trace, self._sent, pad_ne)
             if self._est_ne is not None:
                 r.touchdown_estimate_error_m = float(np.linalg.norm(self._est_ne - self.pad_ne))
             # ArduPilot says "PrecLand: Target Found"; PX4's console "switching to horizontal approach".
