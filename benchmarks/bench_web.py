@@ -8,11 +8,13 @@ simulated ArduPilot on a pty, recording on (the per-frame latencies come from it
    (the frame publisher's reference store, the status board's, and its snapshot twice a second).
 2. **Latency with and without clients**: phases of ``--phase-s`` alternate, no client / ``--clients``
    page-like clients (in a process of their own at nice 19: they stand in for phones, which do not
-   share the Pi's cores; each polls ``/frame.jpg`` after every frame it got plus 150 ms, ``/api/status``
+   share the Pi's cores; each reads the live view's MJPEG stream, or with ``--view stills`` polls
+   ``/frame.jpg`` 150 ms after every frame it got as the page did before, and polls ``/api/status``
    every second, ``/api/params`` every 5 s, ``/api/log`` every 3 s, ``/api/recordings`` every 10 s,
    as the page's script does); capture -> bytes written and detect+pose, per phase, from the
-   recording. Alternating phases spread the load of a shared machine over both.
-3. **Memory** with ``--clients`` clients for ``--memory-s`` (one of them an MJPEG stream reader) and a
+   recording; the daemon's CPU and its processing thread's CPU per frame. Alternating phases
+   spread the load of a shared machine over both.
+3. **Memory** with ``--clients`` clients for ``--memory-s`` (one of them a bare MJPEG stream reader) and a
    client that stops reading (a stream opened with a 4 kB receive buffer and not read for 30 s,
    then checked for the server having dropped it, and opened again): the daemon's RSS and
    threads sampled from /proc.
@@ -43,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.soak_daemon import proc_sample  # noqa: E402
+from landing_target.service.debug_stream import BOUNDARY  # noqa: E402
 from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot  # noqa: E402
 from tests.service_util import make_flight, start_daemon, write_config  # noqa: E402
 
@@ -59,13 +62,18 @@ def _fetch(url: str) -> bytes:
 
 
 class PageClient(threading.Thread):
-    """What one open page asks for (static/app.js's timers)."""
+    """What one open page asks for (static/app.js's timers): the JSON polls here, the live view
+    as an MJPEG stream reader beside it (``view="stream"``, what the page does), or as the page
+    did before, a still frame 150 ms after the last one arrived (``view="stills"``)."""
 
-    def __init__(self, base: str, stop: threading.Event) -> None:
+    def __init__(self, base: str, stop: threading.Event, view: str = "stream") -> None:
         super().__init__(daemon=True)
-        self.base, self.stop, self.frames, self.requests, self.errors = base, stop, 0, 0, 0
+        self.base, self.stop, self.view, self.frames, self.requests, self.errors = base, stop, view, 0, 0, 0
+        self.stream = StreamClient(base, stop) if view == "stream" else None
 
     def run(self) -> None:
+        if self.stream is not None:
+            self.stream.start()
         due = {"/api/status": 0.0, "/api/params": 0.0, "/api/log?n=40": 0.0, "/api/recordings": 0.0}
         period = {"/api/status": 1.0, "/api/params": 5.0, "/api/log?n=40": 3.0, "/api/recordings": 10.0}
         while not self.stop.is_set():
@@ -74,9 +82,16 @@ class PageClient(threading.Thread):
                 if now >= t:
                     due[path] = now + period[path]
                     self._get(path)
-            if self._get("/frame.jpg"):
-                self.frames += 1
-            self.stop.wait(0.15)
+            if self.stream is None:
+                if self._get("/frame.jpg"):
+                    self.frames += 1
+                self.stop.wait(0.15)
+            else:
+                self.stop.wait(max(0.0, min(due.values()) - time.monotonic()))
+        if self.stream is not None:
+            self.stream.join(5)
+            self.frames = self.stream.frames
+            self.requests += self.stream.connections
 
     def _get(self, path: str) -> bool:
         self.requests += 1
@@ -89,18 +104,26 @@ class PageClient(threading.Thread):
 
 
 class StreamClient(threading.Thread):
-    """An MJPEG reader (the debug stream's route on the page's server)."""
+    """An MJPEG reader (the page's live view; the debug stream's route on the page's server)."""
 
     def __init__(self, base: str, stop: threading.Event) -> None:
         super().__init__(daemon=True)
-        self.base, self.stop, self.bytes = base, stop, 0
+        self.base, self.stop, self.bytes, self.frames, self.connections = base, stop, 0, 0, 0
 
     def run(self) -> None:
+        mark = b"--" + BOUNDARY.encode()
         while not self.stop.is_set():
             try:
+                self.connections += 1
                 with urllib.request.urlopen(self.base + "/stream.mjpg", timeout=10) as resp:
+                    tail = b""
                     while not self.stop.is_set():
-                        self.bytes += len(resp.read1(65536))
+                        chunk = resp.read1(65536)
+                        if not chunk:
+                            break
+                        self.bytes += len(chunk)
+                        self.frames += (tail + chunk).count(mark)  # a boundary split across reads, once
+                        tail = chunk[-len(mark) + 1 :]
             except OSError:
                 self.stop.wait(0.5)
 
@@ -169,7 +192,7 @@ def client_process() -> int:
             stop, clients = None, []
         if words[:1] == ["start"]:
             stop = threading.Event()
-            clients = [PageClient(words[1], stop) for _ in range(int(words[2]))]
+            clients = [PageClient(words[1], stop, words[3]) for _ in range(int(words[2]))]
             for c in clients:
                 c.start()
         print(*done, flush=True)  # what the clients just stopped had done: frames, requests, errors
@@ -192,8 +215,8 @@ class ClientProcess:
         frames, requests, errors = (int(v) for v in self.proc.stdout.readline().split())
         self.frames, self.requests, self.errors = self.frames + frames, self.requests + requests, self.errors + errors
 
-    def start(self, base: str, n: int) -> None:
-        self._say(f"start {base} {n}")
+    def start(self, base: str, n: int, view: str) -> None:
+        self._say(f"start {base} {n} {view}")
 
     def stop(self) -> None:
         self._say("stop")
@@ -297,6 +320,8 @@ def main() -> int:
                     help="the flight's frame rate (lower: the daemon further from needing all the CPU it gets)")
     ap.add_argument("--real", action="store_true",
                     help="play the corpus's real chessboard video (../shared/corpus/real) instead")  # fmt: skip
+    ap.add_argument("--view", choices=("stream", "stills"), default="stream",
+                    help="the page clients' live view: the MJPEG stream (the page) or polled stills (the page before)")
     ap.add_argument("--client-process", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.client_process:
@@ -344,7 +369,7 @@ def main() -> int:
                 # ABBA: neither condition always comes first (the load of a shared machine drifts)
                 for name in order if i % 2 == 0 else order[::-1]:
                     if name == "clients":
-                        pages_proc.start(base, args.clients)
+                        pages_proc.start(base, args.clients, args.view)
                     t0 = time.monotonic()
                     time.sleep(args.settle_s)
                     c0, p0 = _cpu_s(proc.pid), _thread_cpu_s(proc.pid).get(processing_tid, 0.0)
@@ -398,7 +423,7 @@ def main() -> int:
 
             if args.memory_s > 0:
                 stop = threading.Event()
-                pages = [PageClient(base, stop) for _ in range(max(0, args.clients - 1))]
+                pages = [PageClient(base, stop, args.view) for _ in range(max(0, args.clients - 1))]
                 stream = StreamClient(base, stop)
                 stalled = StalledClient(port, stop)
                 for c in (*pages, stream, stalled):

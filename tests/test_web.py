@@ -6,14 +6,12 @@ bounded and slow clients, path traversal) against a real server on a real socket
 from __future__ import annotations
 
 import contextlib
-import html.parser
 import io
 import json
 import os
 import shutil
 import signal
 import socket
-import subprocess
 import tarfile
 import threading
 import time
@@ -38,14 +36,11 @@ from landing_target.service.web.status import StatusBoard
 from landing_target.service.web.token import load_token
 from landing_target.sim.mavlink_autopilot import MavlinkSimAutopilot
 from landing_target.types import Frame
+from tests.chromium_cdp import Chromium
 from tests.service_util import CONFIGS, ROOT, start_daemon, wait_for, write_config
 
 # Where the browser test keeps its screenshot (README, docs/field-page.md).
 ARTEFACTS = Path(os.environ.get("LANDING_TARGET_ARTEFACTS", ROOT / "out" / "test-artefacts"))
-CHROMIUM_FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--hide-scrollbars",
-)  # fmt: skip
 
 
 def _free_port() -> int:
@@ -248,35 +243,6 @@ def test_using_every_route_changes_nothing(field: Field) -> None:
 
 
 # -- in a real browser -----------------------------------------------------------------------------
-class _Dom(html.parser.HTMLParser):
-    """Element text and attributes by id, from Chromium's --dump-dom."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.attrs_by_id: dict[str, dict[str, str]] = {}
-        self.text_by_id: dict[str, str] = {}
-        self._open: list[str | None] = []
-
-    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
-        d = {k: v or "" for k, v in attrs}
-        if tag == "body":
-            self.attrs_by_id["body"] = d
-        if "id" in d:
-            self.attrs_by_id[d["id"]] = d
-            self.text_by_id.setdefault(d["id"], "")
-        if tag not in ("img", "link", "meta", "br", "input"):
-            self._open.append(d.get("id"))
-
-    def handle_endtag(self, tag: str) -> None:
-        if tag not in ("img", "link", "meta", "br", "input") and self._open:
-            self._open.pop()
-
-    def handle_data(self, data: str) -> None:
-        for ident in self._open:
-            if ident is not None:
-                self.text_by_id[ident] += data
-
-
 def _chromium() -> str:
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:
@@ -284,80 +250,119 @@ def _chromium() -> str:
     return exe
 
 
-def _browse(
-    exe: str, url: str, profile: Path, *args: str, window: str = "1200,1600"
-) -> subprocess.CompletedProcess[str]:
-    profile.mkdir()
-    return subprocess.run(
-        [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--window-size={window}",
-         "--virtual-time-budget=3000", *args, url],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+# The page's script filled everything in: status, ArduPilot's 11 PLND_* parameters, the doctor
+# (opened with #doctor), the log, the recordings, and the live view showed a stream's frame.
+_FILLED = (
+    "(() => { if (!document.body) return false;"
+    " const d = document.body.dataset, live = document.getElementById('live');"
+    " return d.statusLoaded === '1' && Number(d.paramsLoaded) === 11 && Number(d.doctorLoaded) >= 8"
+    " && Number(live.dataset.loaded || 0) >= 1 && live.complete && live.naturalWidth > 0"
+    " && document.getElementById('log').textContent.length > 0"
+    " && document.getElementById('recordings').tBodies[0].rows.length > 0; })()"
+)
+_TEXTS = "Object.fromEntries([...document.querySelectorAll('[id]')].map((e) => [e.id, e.textContent]))"
+# A hash of what the live view shows now (drawn into a canvas: same origin, so readable).
+_VIEW_HASH = (
+    "(() => { const img = document.getElementById('live'), c = document.createElement('canvas');"
+    " c.width = img.naturalWidth; c.height = img.naturalHeight; const g = c.getContext('2d');"
+    " g.drawImage(img, 0, 0); const d = g.getImageData(0, 0, c.width, c.height).data; let h = 0;"
+    " for (let i = 0; i < d.length; i += 7) h = (h * 31 + d[i]) | 0; return h; })()"
+)
 
 
 def test_page_in_headless_chromium(field: Field, tmp_path: Path) -> None:
-    exe = _chromium()
-    proc = _browse(exe, field.base + "/#doctor", tmp_path / "profile-dom", "--dump-dom")
-    assert proc.returncode == 0 and "<html" in proc.stdout, proc.stderr[-2000:]
-    dom = _Dom()
-    dom.feed(proc.stdout)
-    body = dom.attrs_by_id["body"]
-    # the page's own script ran: status, parameters and doctor filled, frames decoded in the page
-    assert body.get("data-status-loaded") == "1"
-    assert int(body.get("data-params-loaded", "0")) == 11  # ArduPilot's PLND_* parameters read
-    assert int(body.get("data-doctor-loaded", "0")) >= 8
-    live = dom.attrs_by_id["live"]
-    assert int(live.get("data-loaded", "0")) >= 1, "the live view showed a frame"
-    assert (live.get("data-width"), live.get("data-height")) == ("640", "360")
-    text = dom.text_by_id
-    assert text["s-target"].strip() == "found"
-    distance = float(text["s-distance"].split(" m")[0])
-    assert 1.0 < distance < 7.0
-    assert text["s-link"].startswith("up")
-    assert "ardupilot" in text["s-autopilot"] and "(verified)" in text["s-autopilot"]
-    assert text["s-mode"].startswith("STABILIZE")
-    assert text["s-latency"].count("/") == 2 and "ms" in text["s-latency"]
-    assert "Hz" in text["s-rate"]
-    assert "PLND_LAG" in text["lag-advice"]
-    assert "PLND_LAG" in text["params"] and "PLND_ORIENT" in text["params"]
-    assert "board in view" in text["doctor"] and "PASS" in text["doctor"]
-    assert "target found" in text["log"]
-    assert ".tar" not in text["recordings"] and "20" in text["recordings"]  # folder names, UTC times
-
-    ARTEFACTS.mkdir(parents=True, exist_ok=True)
-    shot = ARTEFACTS / "field-page.png"
-    shot.unlink(missing_ok=True)
-    proc = _browse(exe, field.base + "/#doctor", tmp_path / "profile-shot", f"--screenshot={shot}")
-    assert proc.returncode == 0 and shot.exists(), proc.stderr[-2000:]
+    with Chromium(_chromium(), tmp_path / "profile") as browser:
+        browser.call("Emulation.setDeviceMetricsOverride",
+                     {"width": 1200, "height": 1600, "deviceScaleFactor": 1, "mobile": False})  # fmt: skip
+        browser.navigate(field.base + "/#doctor")
+        assert browser.wait_for(_FILLED, 20.0), browser.evaluate("JSON.stringify(document.body.dataset)")
+        live = browser.evaluate("((i) => [i.naturalWidth, i.naturalHeight])(document.getElementById('live'))")
+        assert live == [640, 360]
+        # the view is a stream: what it shows moves on without the page asking again
+        first = browser.evaluate(_VIEW_HASH)
+        assert browser.wait_for(f"{_VIEW_HASH} !== {first}", 5.0), "the live view kept showing one frame"
+        loads = browser.evaluate("Number(document.getElementById('live').dataset.loaded)")
+        assert loads == 1, "one stream, not reopened"
+        text = browser.evaluate(_TEXTS)
+        assert text["s-target"].strip() == "found"
+        distance = float(text["s-distance"].split(" m")[0])
+        assert 1.0 < distance < 7.0
+        assert text["s-link"].startswith("up")
+        assert "ardupilot" in text["s-autopilot"] and "(verified)" in text["s-autopilot"]
+        assert text["s-mode"].startswith("STABILIZE")
+        assert text["s-latency"].count("/") == 2 and "ms" in text["s-latency"]
+        assert "Hz" in text["s-rate"]
+        assert "PLND_LAG" in text["lag-advice"]
+        assert "PLND_LAG" in text["params"] and "PLND_ORIENT" in text["params"]
+        assert "board in view" in text["doctor"] and "PASS" in text["doctor"]
+        assert "target found" in text["log"]
+        assert ".tar" not in text["recordings"] and "20" in text["recordings"]  # folder names, UTC times
+        ARTEFACTS.mkdir(parents=True, exist_ok=True)
+        shot = ARTEFACTS / "field-page.png"
+        shot.unlink(missing_ok=True)
+        browser.screenshot(shot)
     img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
     assert img is not None and img.shape[:2] == (1600, 1200)
     b, g, r = (img[..., i].astype(int) for i in range(3))
     assert ((g > 180) & (r < 80) & (b < 80)).sum() > 100, "the annotated frame is in the screenshot"
 
 
-def test_page_fits_a_phone(field: Field, tmp_path: Path) -> None:
-    """A phone-narrow window: one column, the live view across the width, nothing wider than the
-    window (no sideways scrolling), with every table filled. 500 px is the narrowest window
-    headless Chromium opens (it widens 390 to 500 and ignores a device scale factor); phones are
-    360-430 CSS px, so this is the closest a real browser here gets."""
-    exe = _chromium()
-    proc = _browse(exe, field.base + "/#doctor", tmp_path / "profile-phone", "--dump-dom", window="500,900")
-    assert proc.returncode == 0 and "<html" in proc.stdout, proc.stderr[-2000:]
-    dom = _Dom()
-    dom.feed(proc.stdout)
-    body = dom.attrs_by_id["body"]
-    assert int(body.get("data-doctor-loaded", "0")) >= 8 and int(body.get("data-params-loaded", "0")) == 11
-    window = int(body["data-window-width"])
-    assert window == 500, "Chromium kept the narrow window's width"
-    assert int(body["data-page-width"]) <= window, body
-    assert int(body["data-live-width"]) >= window - 50, body  # the view spans the column (less 42 px of padding)
-    shot = ARTEFACTS / "field-page-phone.png"
-    ARTEFACTS.mkdir(parents=True, exist_ok=True)
-    shot.unlink(missing_ok=True)
-    proc = _browse(exe, field.base + "/", tmp_path / "profile-phone-shot", f"--screenshot={shot}", window="500,900")
-    assert proc.returncode == 0 and shot.exists(), proc.stderr[-2000:]
+# What overflows the window sideways, measured in the page: every element's box, except those
+# inside a box that scrolls or clips sideways (that box is measured instead); and the smallest
+# text. The tables and the log must be such boxes and scroll inside them.
+_LAYOUT = """(() => {
+  const W = window.innerWidth, out = [];
+  const clips = (e) => ['auto', 'scroll', 'hidden'].includes(getComputedStyle(e).overflowX);
+  const inside = (e) => { for (let p = e.parentElement; p && p !== document.body; p = p.parentElement)
+    if (clips(p)) return true; return false; };
+  let minFont = 99, minFontAt = '';
+  for (const e of document.body.querySelectorAll('*')) {
+    const name = e.tagName.toLowerCase() + (e.id ? '#' + e.id : '');
+    const r = e.getBoundingClientRect();
+    if (r.width && !inside(e) && (r.left < -0.5 || r.right > W + 0.5))
+      out.push(name + ' ' + r.left.toFixed(0) + '..' + r.right.toFixed(0));
+    const own = [...e.childNodes].some((n) => n.nodeType === 3 && n.textContent.trim());
+    const f = parseFloat(getComputedStyle(e).fontSize);
+    if (own && r.width && f < minFont) { minFont = f; minFontAt = name; }
+  }
+  const live = document.getElementById('live').getBoundingClientRect();
+  const boxes = [...document.querySelectorAll('table, pre')].map((t) => {
+    const box = t.closest('.scroll') || t;
+    return [t.id, clips(box), box.getBoundingClientRect().right, box.scrollWidth, box.clientWidth]; });
+  return {W, page: document.documentElement.scrollWidth, overflow: out, minFont, minFontAt,
+          live: [live.left, live.width, live.height], boxes, dpr: devicePixelRatio};
+})()"""
+
+
+@pytest.mark.parametrize(("width", "scale"), [(360, 3.0), (390, 3.0), (412, 2.625)])
+def test_page_fits_a_phone(field: Field, tmp_path: Path, width: int, scale: float) -> None:
+    """Real phone widths (CSS px and device pixel ratio of a small Android, an iPhone 12-15 and a
+    Pixel), emulated over the DevTools protocol with ``mobile`` on, so the page's viewport meta
+    applies as on a phone (a headless window cannot be narrower than 500 px): nothing wider than
+    the screen, the live view across it at the frame's shape, tables and the log scrolling inside
+    their boxes, no text under 12 px. A full-page screenshot per width is kept."""
+    with Chromium(_chromium(), tmp_path / "profile") as browser:
+        browser.emulate_phone(width, 800, scale)
+        browser.navigate(field.base + "/#doctor")
+        assert browser.wait_for(_FILLED, 20.0), browser.evaluate("JSON.stringify(document.body.dataset)")
+        m = browser.evaluate(_LAYOUT)
+        assert m["W"] == width and m["dpr"] == scale, m  # the viewport was not widened to fit the page
+        assert m["page"] <= width, m  # no sideways scrolling
+        assert m["overflow"] == [], m
+        left, live_w, live_h = m["live"]
+        assert live_w >= width - 50 and left >= 0, m  # across the column (less the padding)
+        assert abs(live_h - live_w * 360 / 640) < 2, m  # scaled, not cropped or stretched
+        for name, clipped, right, scroll_w, client_w in m["boxes"]:
+            assert clipped and right <= width + 0.5, (name, m)  # a box that scrolls, within the screen
+            assert scroll_w <= client_w + 1, (name, m)  # and at these widths nothing is hidden in it
+        assert m["minFont"] >= 12, m
+        ARTEFACTS.mkdir(parents=True, exist_ok=True)
+        shot = ARTEFACTS / f"field-page-phone-{width}.png"
+        shot.unlink(missing_ok=True)
+        browser.evaluate("window.scrollTo(0, 0)")  # #doctor scrolled down: the header on top again
+        browser.screenshot(shot, full_page=True)
     img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
-    assert img is not None and img.shape[:2] == (900, 500), img.shape
+    assert img is not None and abs(img.shape[1] - round(width * scale)) <= 1, img.shape
 
 
 # -- the server's rules, on a real socket, without a daemon ----------------------------------------

@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 
 MAX_CLIENTS = 16
 IDLE_TIMEOUT_S = 10.0
+# /api/status answers are reused this long (the ages in them are at most this old).
+STATUS_REUSE_NS = 250_000_000
 COOKIE = "lt_token"
 _STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
            "/static/app.js": ("app.js", "text/javascript; charset=utf-8"),
@@ -133,6 +135,9 @@ class WebServer:
         }
         self.requests = 0
         self.unauthorized = 0
+        self.status_builds = 0
+        self._status_lock = threading.Lock()
+        self._status_cache: tuple[tuple[int | None, int], bytes] | None = None
         web = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -259,15 +264,11 @@ class WebServer:
             h.end_headers()
             write_mjpeg(self.frames, h.wfile)
         elif path == "/api/status":
-            out = status_json(self.board.latest, self.board.started_ns, self._clock_ns())
-            # what building the snapshots costs the processing thread (the longest one so far)
-            out["snapshot_build_max_ms"] = self.board.build_ns_max / 1e6
-            out["snapshot_build_p50_ms"] = _finite(quantiles_ms(tuple(self.board.build_ns), (50.0,))[0])
-            self._json(h, out)
+            self._send(h, 200, self.status_body(), "application/json")
         elif path == "/api/params":
             self._json(h, self.params_json())
         elif path == "/api/doctor":
-            checks = live_checks(self.board.latest, self.config)
+            checks = live_checks(self.board.read(), self.config)
             self._json(h, {"checks": [asdict(c) for c in checks]})
         elif path == "/api/log":
             n = _int_arg(query, "n", 50, 0, 200)
@@ -293,8 +294,26 @@ class WebServer:
         else:
             self._send(h, 404, b"not found\n", "text/plain; charset=utf-8")
 
+    def status_body(self) -> bytes:
+        """``/api/status``: built once per snapshot and ``STATUS_REUSE_NS`` (its ages move on),
+        however many pages ask: one build, the same bytes for all of them."""
+        status = self.board.read()
+        now = self._clock_ns()
+        key = (status.t_ns if status is not None else None, now // STATUS_REUSE_NS)
+        with self._status_lock:
+            if self._status_cache is not None and self._status_cache[0] == key:
+                return self._status_cache[1]
+            out = status_json(status, self.board.started_ns, now)
+            # what building the snapshots costs the processing thread (the longest one so far)
+            out["snapshot_build_max_ms"] = self.board.build_ns_max / 1e6
+            out["snapshot_build_p50_ms"] = _finite(quantiles_ms(tuple(self.board.build_ns), (50.0,))[0])
+            body = json.dumps(out, allow_nan=False).encode()
+            self._status_cache = (key, body)
+            self.status_builds += 1
+            return body
+
     def params_json(self) -> dict[str, Any]:
-        status = self.board.latest
+        status = self.board.read()
         if status is None:
             return {"kind": None, "params_done": False, "rows": [], "lag_advice": "no status yet", "advice_log": []}
         kind, rows = param_table(status, self.config)

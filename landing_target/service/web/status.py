@@ -1,9 +1,10 @@
 """What the field page shows, as immutable snapshots the processing thread publishes.
 
 :class:`StatusBoard` is called on the processing thread (its frame hook on every frame: one
-attribute store; its tick hook at most ``period_s``: builds one :class:`LiveStatus`). The web
-threads only read :attr:`StatusBoard.latest`, an immutable object swapped in whole, so no lock
-is shared with the pipeline. Times are on the monotonic clock unless named ``_utc``.
+attribute store; its tick hook at most every ``period_s``, and only while a reader asked in the
+last ``linger_s``: builds one :class:`LiveStatus`). The web threads read it through
+:meth:`StatusBoard.read`: an immutable object swapped in whole, so no lock is shared with the
+pipeline, and with no page open the pipeline builds nothing. Times are on the monotonic clock unless named ``_utc``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import collections
 import functools
 import itertools
 import logging
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -155,8 +157,11 @@ def link_facts(sink: TargetSink) -> LinkFacts:
 class StatusBoard:
     """Collects on the processing thread; :attr:`latest` is read by anyone."""
 
-    def __init__(self, period_s: float = 0.5, fps_expected: float | None = None) -> None:
+    def __init__(self, period_s: float = 0.5, fps_expected: float | None = None, linger_s: float = 5.0) -> None:
         self._period_ns = int(period_s * 1e9)
+        self._linger_ns = int(linger_s * 1e9)
+        self._asked_ns = 0
+        self._built = threading.Event()
         self._fps_expected = fps_expected
         self._loop: ProcessingLoop | None = None
         self._capture: CaptureThread | None = None
@@ -180,16 +185,34 @@ class StatusBoard:
         if timing is not None:
             self._detect_ns.append(timing.detect_pose_ns)
 
+    def read(self) -> LiveStatus | None:
+        """Any thread: the newest snapshot (None: the loop is not attached, or has not ticked).
+        Keeps the snapshots coming for ``linger_s``. When the newest is older than two periods
+        (nobody asked lately, or the loop is stuck), waits up to two periods for a fresh one."""
+        self._asked_ns = time.monotonic_ns()
+        if self._loop is None or self._fresh():
+            return self.latest
+        self._built.clear()
+        if not self._fresh():  # built between the first look and the clear
+            self._built.wait(2 * self._period_ns / 1e9)
+        return self.latest
+
+    def _fresh(self) -> bool:
+        latest = self.latest
+        return latest is not None and time.monotonic_ns() - latest.t_ns <= 2 * self._period_ns
+
     def on_tick(self) -> None:
-        """Processing thread, between frames: at most once per ``period_s`` build a snapshot."""
+        """Processing thread, between frames: at most once per ``period_s`` build a snapshot,
+        while someone reads them."""
         now = time.monotonic_ns()
-        if now - self._last_tick_ns < self._period_ns or self._loop is None:
+        if now - self._last_tick_ns < self._period_ns or self._loop is None or now - self._asked_ns > self._linger_ns:
             return
         self._last_tick_ns = now
         try:
             self.latest = self._build(now)
         except Exception:  # the page is never worth the loop: log once per kind, carry on
             log.exception("field page status not updated")
+        self._built.set()
         took = time.monotonic_ns() - now
         self.build_ns_max = max(self.build_ns_max, took)
         self.build_ns.append(took)

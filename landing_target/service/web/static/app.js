@@ -1,4 +1,4 @@
-// The field page: polls the daemon's read-only JSON endpoints and its newest annotated frame.
+// The field page: polls the daemon's read-only JSON endpoints and shows its annotated MJPEG stream.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
@@ -65,9 +65,17 @@ function showStatus(s) {
   document.body.dataset.liveWidth = String($("live").clientWidth);
 }
 
+let statusFailed = false;
+
 async function pollStatus() {
-  try { showStatus(await getJSON("/api/status")); }
-  catch (e) { $("verdict").textContent = "daemon not answering"; $("verdict").className = "badge bad"; }
+  try {
+    showStatus(await getJSON("/api/status"));
+    if (statusFailed && !document.hidden) { closeView(); openView(); }  // the daemon is back
+    statusFailed = false;
+  } catch (e) {
+    statusFailed = true;
+    $("verdict").textContent = "daemon not answering"; $("verdict").className = "badge bad";
+  }
   setTimeout(pollStatus, 1000);
 }
 
@@ -127,20 +135,41 @@ async function pollRecordings() {
   setTimeout(pollRecordings, 10000);
 }
 
-// The live view: one still frame at a time, the next asked for when this one has arrived, so a
-// slow phone link takes fewer frames instead of queueing them.
-function nextFrame() {
+// The live view: the daemon's MJPEG stream, one connection down which the daemon pushes each
+// encoded frame (polling stills cost the daemon an HTTP request per frame: most of the page's
+// CPU). A slow link gets the newest frame whenever it can take one, never a queue. Closed while
+// the page is hidden (nothing is encoded for nobody); reopened when it shows again, or when the
+// daemon answers again after a gap (a stream does not survive a restart).
+let viewOpen = false;
+
+function openView() {
   const img = $("live");
-  img.onload = () => {
+  img.onload = () => {  // a stream's first frame
     img.dataset.loaded = String(Number(img.dataset.loaded || 0) + 1);
     img.dataset.width = String(img.naturalWidth);
     img.dataset.height = String(img.naturalHeight);
     $("live-note").textContent = "live · " + img.naturalWidth + "x" + img.naturalHeight;
-    setTimeout(nextFrame, 150);
   };
-  img.onerror = () => { $("live-note").textContent = "no frame (retrying)"; setTimeout(nextFrame, 1000); };
-  img.src = "/frame.jpg?t=" + Date.now();
+  img.onerror = () => {
+    viewOpen = false;
+    $("live-note").textContent = "no frame (retrying)";
+    setTimeout(() => { if (!viewOpen && !document.hidden) openView(); }, 1000);
+  };
+  img.src = "/stream.mjpg?t=" + Date.now();
+  viewOpen = true;
 }
+
+function closeView() {
+  const img = $("live");
+  img.onerror = null;
+  img.removeAttribute("src");  // ends the connection
+  viewOpen = false;
+  $("live-note").textContent = "paused while the page is hidden";
+}
+
+document.addEventListener("visibilitychange", () => {
+  if (document.hidden) closeView(); else if (!viewOpen) openView();
+});
 
 $("doctor-run").addEventListener("click", runDoctor);
 if (location.hash === "#doctor") runDoctor();  // a bookmark that runs the checks on opening
@@ -148,4 +177,4 @@ pollStatus();
 pollParams();
 pollLog();
 pollRecordings();
-nextFrame();
+if (!document.hidden) openView();
