@@ -98,8 +98,10 @@ class PageClient(threading.Thread):
         try:
             _fetch(self.base + path)
             return True
-        except OSError:
+        except OSError as exc:
             self.errors += 1
+            if self.errors <= 3:  # what kind (the count is printed at the end)
+                print(f"page client: {path}: {exc}", file=sys.stderr, flush=True)
             return False
 
 
@@ -365,6 +367,7 @@ def main() -> int:
             windows: list[tuple[str, float, float]] = []
             cpu: dict[str, list[float]] = {}
             order = ("none", "clients")
+            load_start = os.getloadavg()[0]
             for i in range(args.pairs):
                 # ABBA: neither condition always comes first (the load of a shared machine drifts)
                 for name in order if i % 2 == 0 else order[::-1]:
@@ -384,8 +387,9 @@ def main() -> int:
             status = json.loads(_fetch(base + "/api/status"))
             lat = _latencies(tmp / "recs", windows)
             print(f"\nper-frame latency (capture -> bytes written, LANDING_TARGET sent), {args.pairs} pairs of "
-                  f"{args.phase_s:g} s phases without / with {args.clients} page clients (first {args.settle_s:g} s "
-                  f"of each phase skipped); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores:"
+                  f"{args.phase_s:g} s phases without / with {args.clients} page clients ({args.view}; first "
+                  f"{args.settle_s:g} s of each phase skipped); load average {load_start:.1f} at the start, "
+                  f"{os.getloadavg()[0]:.1f} at the end, on {os.cpu_count()} cores:"
                   )  # fmt: skip
             head = ("clients", "frames", "total p50", "p90", "mean", "detect+pose p50", "mean", "daemon CPU",
                     "processing thread CPU/frame")  # fmt: skip

@@ -130,6 +130,17 @@ def test_status_says_what_the_daemon_sees_and_sends(field: Field) -> None:
     assert s["status_age_s"] < 2.0
 
 
+def test_status_snapshots_built_only_while_read(field: Field) -> None:
+    """Nobody reading: the processing thread stops building snapshots 5 s after the last read
+    (twice a second before); the next read waits for a fresh one rather than show an old one."""
+    before = _json(field.base + "/api/status")
+    time.sleep(8.0)
+    after = _json(field.base + "/api/status")
+    built = after["snapshot_builds"] - before["snapshot_builds"]
+    assert 1 <= built <= 12, built  # 5 s of lingering at 2 a second and the fresh one (16 if always)
+    assert after["status_age_s"] < 1.1, after["status_age_s"]
+
+
 def test_params_table_and_plnd_lag_advice(field: Field) -> None:
     p = _json(field.base + "/api/params")
     assert p["kind"] == "ardupilot" and p["params_done"]
@@ -415,6 +426,29 @@ def test_token_required_and_compared(tmp_path: Path, server_parts: tuple[Any, Fr
 class _NoRedirect(urllib.request.HTTPRedirectHandler):
     def redirect_request(self, *args: Any, **kwargs: Any) -> None:
         return None
+
+
+def test_status_built_once_for_all_pages(tmp_path: Path, server_parts: tuple[Any, FramePublisher]) -> None:
+    """Many pages asking at once get the same bytes, built at most once per 250 ms."""
+    config, frames = server_parts
+    web = WebServer(config, "127.0.0.1", 0, StatusBoard(), frames, None, None, tmp_path)
+    web.start()
+    base = f"http://127.0.0.1:{web.address[1]}"
+    bodies: list[bytes] = []
+    try:
+        t0 = time.monotonic()
+        threads = [threading.Thread(target=lambda: bodies.extend(_get(base + "/api/status")[1] for _ in range(5)))
+                   for _ in range(8)]  # fmt: skip
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        elapsed = time.monotonic() - t0
+    finally:
+        web.close()
+    assert len(bodies) == 40 and all(json.loads(b)["ready"] is False for b in bodies)
+    assert web.status_builds <= elapsed / 0.25 + 2, (web.status_builds, elapsed)
+    assert len(set(bodies)) == web.status_builds
 
 
 def test_token_file_checked_like_the_signing_key(tmp_path: Path) -> None:

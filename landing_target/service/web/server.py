@@ -307,6 +307,7 @@ class WebServer:
             # what building the snapshots costs the processing thread (the longest one so far)
             out["snapshot_build_max_ms"] = self.board.build_ns_max / 1e6
             out["snapshot_build_p50_ms"] = _finite(quantiles_ms(tuple(self.board.build_ns), (50.0,))[0])
+            out["snapshot_builds"] = self.board.builds
             body = json.dumps(out, allow_nan=False).encode()
             self._status_cache = (key, body)
             self.status_builds += 1

@@ -175,6 +175,7 @@ class StatusBoard:
         self.started_ns = time.monotonic_ns()
         self.build_ns_max = 0  # the longest a tick took (the cost on the processing thread)
         self.build_ns: collections.deque[int] = collections.deque(maxlen=100)  # the last ticks
+        self.builds = 0
 
     def attach(self, loop: ProcessingLoop, capture: CaptureThread, sink: TargetSink) -> None:
         self._loop, self._capture, self._sink = loop, capture, sink
@@ -216,6 +217,7 @@ class StatusBoard:
         took = time.monotonic_ns() - now
         self.build_ns_max = max(self.build_ns_max, took)
         self.build_ns.append(took)
+        self.builds += 1
 
     def _build(self, now: int) -> LiveStatus:
         assert self._loop is not None and self._capture is not None and self._sink is not None
