@@ -168,6 +168,7 @@ class FramePublisher:
         self._pending: tuple[Frame, FrameResult | None, Any] | None = None
         self._cond = threading.Condition()
         self._jpeg: bytes | None = None
+        self._part: bytes | None = None  # the same as a multipart/x-mixed-replace part
         self._jpeg_seq = -1
         self._version = 0
         self._watchers = 0
@@ -214,8 +215,12 @@ class FramePublisher:
                     log.warning("frame %d not drawn: %s", frame.seq, exc)
                     ok = False
                 if ok:
+                    jpeg = buf.tobytes()
+                    # The stream's part, built once here for every reader: a reader copies nothing.
+                    head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
+                    part = b"".join((head.encode(), jpeg, b"\r\n"))
                     with self._cond:
-                        self._jpeg, self._jpeg_seq = buf.tobytes(), frame.seq
+                        self._jpeg, self._jpeg_seq, self._part = jpeg, frame.seq, part
                         self._version += 1
                         self.encoded += 1
                         self._cond.notify_all()
@@ -245,12 +250,13 @@ class FramePublisher:
             return None if self._jpeg is None else (self._jpeg_seq, self._jpeg)
 
     def wait_newer(self, seen: int, timeout_s: float = 1.0) -> tuple[int, bytes] | None:
-        """The next JPEG after version ``seen`` as (version, bytes); None on timeout or close."""
+        """The next frame after version ``seen`` as (version, its multipart part: boundary,
+        headers, JPEG, CRLF); None on timeout or close."""
         with self._cond:
             self._cond.wait_for(lambda: self._version != seen or self._closed, timeout=timeout_s)
-            if self._closed or self._version == seen or self._jpeg is None:
+            if self._closed or self._version == seen or self._part is None:
                 return None
-            return self._version, self._jpeg
+            return self._version, self._part
 
     @property
     def closed(self) -> bool:
@@ -275,9 +281,8 @@ def write_mjpeg(publisher: FramePublisher, wfile: Any) -> None:
                 got = publisher.wait_newer(seen)
                 if got is None:
                     continue
-                seen, jpeg = got
-                head = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n"
-                wfile.write(head.encode() + jpeg + b"\r\n")
+                seen, part = got
+                wfile.write(part)
                 wfile.flush()
         except OSError:
             return
