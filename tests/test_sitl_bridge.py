@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 from landing_target.errors import InputError
-from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, hold_error, ne_from_latlon, resolve_binary
+from landing_target.sim.sitl_bridge import ENV_ARDUPILOT, ENV_PX4, resolve_binary
+from landing_target.sim.sitl_geometry import hold_error, ne_from_latlon
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -457,10 +458,10 @@ def test_a_local_frd_target_is_placed_on_the_ground_from_the_true_pose() -> None
 
     import numpy as np
 
-    from landing_target.sim.sitl_bridge import _level_target_error_m
+    from landing_target.sim.sitl_geometry import level_target_error_m
     from landing_target.sim.vehicle import initial_state
 
     state = initial_state(np.array([0.0, 0.0, -10.0]), math.radians(90.0))
     f = SimpleNamespace(angle_x_rad=math.atan2(1.0, 10.0), angle_y_rad=-math.atan2(2.0, 10.0))
-    assert _level_target_error_m(f, state, np.array([-1.0, 2.0, 0.0])) < 1e-9
-    assert abs(_level_target_error_m(f, state, np.array([1.0, 2.0, 0.0])) - 2.0) < 1e-9
+    assert level_target_error_m(f, state, np.array([-1.0, 2.0, 0.0])) < 1e-9
+    assert abs(level_target_error_m(f, state, np.array([1.0, 2.0, 0.0])) - 2.0) < 1e-9

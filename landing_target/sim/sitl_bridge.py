@@ -17,7 +17,8 @@ never downloaded, never built here). The bridge:
    (ArduPilot LAND; PX4 AUTO precision land, sent only once the takeoff has ended), and measures
    the touchdown against the pad from the simulator's own position.
 
-Every flight ends in a :class:`BridgeResult`, a failed one too (``failure``: one line naming the
+Every flight ends in a :class:`~.sitl_result.BridgeResult` (its JSON summary there; the
+measurements' geometry in :mod:`.sitl_geometry`), a failed one too (``failure``: one line naming the
 phase and the autopilot's last words). A SITL whose simulated sensors fail before the landing
 begins is started again (at most ``attempts`` starts, each reason kept); anything else (a
 refused command, a failsafe, a timeout) is the flight's failure and is never restarted away.
@@ -37,7 +38,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -55,8 +56,17 @@ from landing_target.sim.scenario import Scenario
 from landing_target.sim.scene_pads import scene_board
 from landing_target.sim.sitl_autopilot import Kind, SitlAutopilot, autopilot_for, failsafe, sensor_loss
 from landing_target.sim.sitl_breakdown import SentTarget, TraceRow, breakdown, contact_row, write_trace
-from landing_target.sim.sitl_camera import BoundedRenderer, FrameStats, blank_frame
+from landing_target.sim.sitl_camera import BoundedRenderer, blank_frame
+from landing_target.sim.sitl_geometry import (
+    euler_from_quaternion,
+    hold_error,
+    hold_spread,
+    level_target_error_m,
+    ne_from_latlon,
+    true_range_m,
+)
 from landing_target.sim.sitl_handshake import CommandChannel, CommandFailed
+from landing_target.sim.sitl_result import BridgeResult, gimbal_summary
 from landing_target.sim.sitl_truth import DataflashTruth
 from landing_target.sim.vehicle import VehicleState
 from landing_target.types import FloatArray
@@ -65,7 +75,6 @@ log = logging.getLogger(__name__)
 
 ENV_ARDUPILOT = "LANDING_TARGET_ARDUPILOT_SITL"
 ENV_PX4 = "LANDING_TARGET_PX4_SITL"
-EARTH_RADIUS_M = 6378137.0
 HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot's CMAC test field, the SITL default
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -85,7 +94,6 @@ MSG_NAMES = {33: "GLOBAL_POSITION_INT", 245: "EXTENDED_SYS_STATE", 32: "LOCAL_PO
 HOLD_SETTLE_S = 10.0  # of a hold, what is left of the climb is not counted
 MAV_LANDED_STATE_ON_GROUND = 1
 STALL_S = 30.0  # a landing that has not come 0.2 m lower in this long is stuck
-TARGET_GAP_S = 1.0
 MAX_REENTRIES = 2  # times the landing mode is entered again after the autopilot left it
 HEADING_MARKS_M = (14.0, 10.0, 5.0, 2.0, 1.0, 0.5)  # heights the landing's heading is noted at
 # The console lines worth keeping: the flight's own (commander, navigator), not start-up noise.
@@ -100,233 +108,6 @@ def resolve_binary(flag: Path | None, env_var: str) -> Path:
     if not path.is_file() or not os.access(path, os.X_OK):
         raise InputError(f"{path}: not an executable SITL binary")
     return path
-
-
-@dataclass
-class BridgeResult:
-    autopilot: str
-    landed: bool = False
-    failure: str | None = None  # None when landed: else the phase and the autopilot's last words
-    touchdown_error_m: float | None = None
-    touchdown_rest_error_m: float | None = None  # PX4: where SIH let it come to rest (sitl_breakdown)
-    touchdown_estimate_error_m: float | None = None  # from the autopilot's own position estimate
-    time_to_land_s: float | None = None
-    frames: int = 0
-    frames_with_target: int = 0
-    messages_sent: int = 0
-    # The pad's centre first in the picture while the autopilot looks for a target: ArduPilot's
-    # AC_PrecLand runs in every mode once armed ("Target Found" may come during the climb), PX4's
-    # precland only once its mode is on (after a --sitl-hold, say).
-    pad_in_view_s: float | None = None
-    target_found_s: float | None = None
-    # Before the landing, with --sitl-hold: the spread of the autopilot's own position estimate
-    # about its own mean (horizontal RMS, north/east SD): the floor under any precision landing.
-    hold_rms_m: float | None = None
-    hold_axis_sd_m: tuple[float, float] | None = None
-    # The same against the setpoint the autopilot reports, where it reports one it uses (PX4;
-    # ArduCopter reports (0, 0, 0) through a GUIDED takeoff's hold).
-    hold_setpoint_rms_m: float | None = None
-    status: list[tuple[float, str]] = field(default_factory=list)
-    sitl_restarts: list[str] = field(default_factory=list)  # why each failed start was abandoned
-    landing: FrameStats = field(default_factory=FrameStats)
-    camera_fps: float = 0.0
-    seed: int = 0
-    pad_ne_m: tuple[float, float] = (0.0, 0.0)
-    blank_below_m: float = 0.0
-    dropped: dict[str, int] = field(default_factory=dict)
-    commands: list[str] = field(default_factory=list)
-    # ArduCopter: where the camera's and the touchdown's position came from (SIM_STATE moves in
-    # 1 cm steps; the SITL's dataflash log has the exact one, :mod:`.sitl_truth`), and the
-    # stepping error removed at touchdown.
-    truth_source: str = ""
-    signing: str | None = None  # None: no signing; else what was set up and whether we signed
-    truth_correction_ne_m: tuple[float, float] | None = None
-    touchdown_yaw_deg: float | None = None  # the simulator's own heading at touchdown
-    landing_start_yaw_deg: float | None = None  # ... and as the landing mode was entered
-    # ... and as the landing first came down through each of HEADING_MARKS_M (metres: degrees)
-    heading_by_height_deg: dict[str, float] = field(default_factory=dict)
-    yaw_turns: list[str] = field(default_factory=list)  # [landing] align_yaw: turns asked, acks
-    # [landing] distance_sensor: (sent - true) range along the body's down axis to the pad's plane,
-    # per DISTANCE_SENSOR sent; and the autopilot's own RANGEFINDER reading against the same truth.
-    distance_errors_m: list[tuple[float, float]] = field(default_factory=list)  # (true range, error)
-    autopilot_range_errors_m: list[tuple[float, float]] = field(default_factory=list)
-    # PX4: its EKF's height above the ground (ALTITUDE.bottom_clearance, vehicle_local_position's
-    # dist_bottom, sent only while dist_bottom_valid) against the true height: (true, error).
-    autopilot_hagl_errors_m: list[tuple[float, float]] = field(default_factory=list)
-    pad_yaw_deg: float = 0.0  # the pad's board +y heading (scenario [pad] yaw_deg)
-    # Several pads (scenario [pads]): the touchdown's distance from each other pad placed, and
-    # how many of their markers the pipeline saw and ignored.
-    other_pads_m: dict[str, float] = field(default_factory=dict)
-    other_pad_ids_seen: int = 0
-    # [camera.mount] stabilised: the gimbal reports the daemon read and what it did with each
-    # target; with [gimbal] sitl_mount also the pitch the SITL's mount commanded (its servo output)
-    # and the pitch in the last report the daemon read.
-    gimbal: dict[str, Any] | None = None
-    # Targets sent in MAV_FRAME_LOCAL_FRD (a stabilised camera) during the landing: where each
-    # puts the pad on the ground (the line of sight from the simulator's true position and
-    # heading), against the pad: (true height, horizontal distance).
-    level_target_errors_m: list[tuple[float, float]] = field(default_factory=list)
-    # PX4: the touchdown error split into its parts (:mod:`.sitl_breakdown`).
-    touchdown_breakdown: dict[str, Any] | None = None
-
-    def summary(self) -> dict[str, Any]:
-        found = (
-            self.target_found_s - self.pad_in_view_s
-            if self.target_found_s is not None and self.pad_in_view_s is not None
-            else None
-        )
-        gap, gaps_over = self.landing.target_gaps(TARGET_GAP_S)
-        landing_s = sum(self.landing.seconds)
-        return {
-            "autopilot": self.autopilot,
-            "landed": self.landed,
-            "failure": self.failure,
-            "touchdown_error_m": self.touchdown_error_m,
-            "touchdown_rest_error_m": self.touchdown_rest_error_m,
-            "touchdown_estimate_error_m": self.touchdown_estimate_error_m,
-            "time_to_land_s": self.time_to_land_s,
-            "frames": self.frames,
-            "frames_with_target": self.frames_with_target,
-            "messages_sent": self.messages_sent,
-            "target_found_after_in_view_s": found,
-            "last_target_height_m": self.landing.last_target_height_m,
-            "hold_rms_m": self.hold_rms_m,
-            "hold_axis_sd_m": list(self.hold_axis_sd_m) if self.hold_axis_sd_m is not None else None,
-            "hold_setpoint_rms_m": self.hold_setpoint_rms_m,
-            "sitl_restarts": len(self.sitl_restarts),
-            "sitl_restart_reasons": list(self.sitl_restarts),
-            "camera_fps_configured": self.camera_fps,
-            "landing_fps": round(sum(self.landing.frames) / landing_s, 2) if landing_s > 0 else None,
-            "landing_fps_by_height_m": self.landing.fps_by_height(),
-            "max_target_gap_s": gap,
-            "target_gaps_over_1s": gaps_over,
-            "landed_with_target_gap": self.landed and gaps_over > 0,
-            "sender_dropped": dict(self.dropped),
-            "seed": self.seed,
-            "pad_ne_m": list(self.pad_ne_m),
-            "blank_below_m": self.blank_below_m,
-            "truth_source": self.truth_source,
-            "signing": self.signing,
-            "target_found": any("Target Found" in t or "switching to horizontal approach" in t for _, t in self.status),
-            "truth_correction_ne_m": list(self.truth_correction_ne_m) if self.truth_correction_ne_m else None,
-            "landing_start_yaw_deg": self.landing_start_yaw_deg,
-            "touchdown_yaw_deg": self.touchdown_yaw_deg,
-            "heading_by_height_deg": dict(self.heading_by_height_deg),
-            "pad_yaw_deg": self.pad_yaw_deg,
-            # The heading at touchdown against the pad's (its board +y), wrapped to +-180.
-            "touchdown_heading_error_deg": (
-                None if self.touchdown_yaw_deg is None
-                else (self.touchdown_yaw_deg - self.pad_yaw_deg + 180.0) % 360.0 - 180.0
-            ),
-            "yaw_turns": list(self.yaw_turns),
-            "distance_sensor": _range_errors(self.distance_errors_m),
-            "autopilot_rangefinder": _range_errors(self.autopilot_range_errors_m),
-            "autopilot_hagl": _range_errors(self.autopilot_hagl_errors_m),
-            "other_pads_m": dict(self.other_pads_m),
-            "other_pad_ids_seen": self.other_pad_ids_seen,
-            "gimbal": dict(self.gimbal) if self.gimbal is not None else None,
-            "level_target_error": _range_errors(self.level_target_errors_m),
-            "touchdown_breakdown": self.touchdown_breakdown,
-        }
-
-
-def _range_errors(pairs: list[tuple[float, float]]) -> dict[str, Any] | None:
-    """Error figures of (true range, error) pairs, overall and by true range band."""
-    if not pairs:
-        return None
-    err = np.abs(np.array([e for _, e in pairs]))
-    rng = np.array([r for r, _ in pairs])
-    out: dict[str, Any] = {"n": len(pairs), "abs_median_m": round(float(np.median(err)), 4),
-                           "abs_p95_m": round(float(np.percentile(err, 95)), 4),
-                           "bias_m": round(float(np.mean([e for _, e in pairs])), 4)}  # fmt: skip
-    bands = {}
-    for lo, hi in ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 1e9)):
-        sel = err[(rng >= lo) & (rng < hi)]
-        if sel.size:
-            bands[f"{lo:g}-{hi:g}" if hi < 1e9 else f">{lo:g}"] = round(float(np.median(sel)), 4)
-    out["abs_median_by_range_m"] = bands
-    return out
-
-
-def _gimbal_summary(g: Any, mount_pitches_deg: list[float]) -> dict[str, Any]:
-    """What the daemon did with the gimbal's reports (:class:`~landing_target.mavlink.gimbal.GimbalAttitudes`)."""
-    out: dict[str, Any] = {"reports": g.reports, "unusable": g.unusable, "corrected": g.corrected,
-                           "nominal": g.nominal, "last_report_flags": g.last_flags,
-                           "awaiting_mount_type": g.awaiting_type,
-                           "mount_types": {f"MNT{k}_TYPE": v for k, v in g.mount_types.items()}}  # fmt: skip
-    if g.last_r_level_gimbal is not None:
-        # The gimbal's lens axis (its x) in the level frame: its pitch below the horizon.
-        x = g.last_r_level_gimbal[:, 0]
-        out["last_report_pitch_deg"] = round(-math.degrees(math.asin(max(-1.0, min(1.0, float(x[2]))))), 3)
-    if mount_pitches_deg:
-        out["sitl_mount_pitch_deg"] = {"min": round(min(mount_pitches_deg), 3), "max": round(max(mount_pitches_deg), 3),
-                                       "n": len(mount_pitches_deg)}  # fmt: skip
-    return out
-
-
-def _level_target_error_m(f: Any, state: VehicleState, pad_ned_m: FloatArray) -> float:
-    """How far from the pad a LOCAL_FRD target's line of sight meets the ground, from the
-    simulator's true position and heading (angle_x = atan2(right, down), angle_y =
-    -atan2(forward, down): :func:`landing_target.vision.geometry.los_angles`)."""
-    h = float(-state.position_ned_m[2])
-    fwd, right = -math.tan(f.angle_y_rad) * h, math.tan(f.angle_x_rad) * h
-    yaw = float(state.attitude_rad[2])
-    n = float(state.position_ned_m[0]) + fwd * math.cos(yaw) - right * math.sin(yaw)
-    e = float(state.position_ned_m[1]) + fwd * math.sin(yaw) + right * math.cos(yaw)
-    return math.hypot(n - float(pad_ned_m[0]), e - float(pad_ned_m[1]))
-
-
-def _true_range_m(position_ned_m: FloatArray, attitude_rad: FloatArray) -> float:
-    """From the simulator's truth: the range along the body's down axis to the ground plane
-    (the pad lies on it, at the home height)."""
-    roll, pitch = float(attitude_rad[0]), float(attitude_rad[1])
-    return float(-position_ned_m[2]) / (math.cos(roll) * math.cos(pitch))
-
-
-def ne_from_latlon(lat_deg: float, lon_deg: float, home: tuple[float, float, float]) -> FloatArray:
-    """North/east metres of a point from home (equirectangular: exact enough over 100 m)."""
-    dn = math.radians(lat_deg - home[0]) * EARTH_RADIUS_M
-    de = math.radians(lon_deg - home[1]) * EARTH_RADIUS_M * math.cos(math.radians(home[0]))
-    return np.array([dn, de])
-
-
-def euler_from_quaternion(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def hold_error(
-    estimate: list[tuple[float, float, float]], setpoint: list[tuple[float, float, float]], from_s: float
-) -> tuple[float, tuple[float, float]] | None:
-    """(horizontal RMS, (north, east) standard deviations) of the estimate (t_s, north_m, east_m)
-    minus the setpoint at the same time (the newest setpoint at or before each estimate), over
-    the estimates from ``from_s`` on; None without both."""
-    sp = sorted(setpoint)
-    if not sp:
-        return None
-    t_sp = np.array([t for t, _, _ in sp])
-    xy_sp = np.array([(n, e) for _, n, e in sp])
-    rows = [(t, n, e) for t, n, e in estimate if t >= from_s and t >= t_sp[0]]
-    if len(rows) < 2:
-        return None
-    est = np.array(rows)
-    idx = np.searchsorted(t_sp, est[:, 0], side="right") - 1
-    d = est[:, 1:3] - xy_sp[idx]
-    sd = d.std(axis=0)
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), (float(sd[0]), float(sd[1]))
-
-
-def hold_spread(estimate: list[tuple[float, float, float]], from_s: float) -> tuple[float, tuple[float, float]] | None:
-    """(horizontal RMS about the mean, (north, east) SDs) of the estimates from ``from_s`` on."""
-    rows = np.array([(n, e) for t, n, e in estimate if t >= from_s])
-    if len(rows) < 2:
-        return None
-    d = rows - rows.mean(axis=0)
-    sd = d.std(axis=0)
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), (float(sd[0]), float(sd[1]))
 
 
 def param_value(value: float, param_type: int, bytewise: bool) -> float:
@@ -574,7 +355,7 @@ class SitlBridge:
             if self._holding:
                 self._hold_sp.append((self.now_s(), m.x, m.y))
         elif t == "RANGEFINDER" and self._landing and self._pose_t_ns and m.distance > 0:
-            truth = _true_range_m(self._pos_ned, self._att)
+            truth = true_range_m(self._pos_ned, self._att)
             self.result.autopilot_range_errors_m.append((truth, float(m.distance) - truth))
         elif (
             t == "DISTANCE_SENSOR" and self.kind == "px4" and self._landing and self._pose_t_ns
@@ -582,7 +363,7 @@ class SitlBridge:
         ):  # fmt: skip
             # PX4's own stream of its distance_sensor topic (the daemon's, SIH's own is off),
             # not the daemon's message forwarded (that comes from the daemon's component).
-            truth = _true_range_m(self._pos_ned, self._att)
+            truth = true_range_m(self._pos_ned, self._att)
             self.result.autopilot_range_errors_m.append((truth, m.current_distance / 100.0 - truth))
         elif t == "ALTITUDE" and self.kind == "px4" and self._landing and self._pose_t_ns:
             if math.isfinite(m.bottom_clearance):
@@ -914,7 +695,7 @@ class SitlBridge:
             n_dist = sender.distance_sent
             if sender.submit(result):
                 if sender.distance_sent > n_dist and sender.last_distance is not None:
-                    truth = _true_range_m(state.position_ned_m, state.attitude_rad)
+                    truth = true_range_m(state.position_ned_m, state.attitude_rad)
                     sent_m = sender.last_distance.current_distance_cm / 100.0
                     self.result.distance_errors_m.append((truth, sent_m - truth))
                 self.result.messages_sent += 1
@@ -922,7 +703,7 @@ class SitlBridge:
                     stats.add_sent(self.now_s(), h)
                     f = sender.last_fields
                     if f is not None and f.frame == MAV_FRAME_LOCAL_FRD and h > 0.3:
-                        self.result.level_target_errors_m.append((h, _level_target_error_m(f, state, pad)))
+                        self.result.level_target_errors_m.append((h, level_target_error_m(f, state, pad)))
                     if self.kind == "px4" and f is not None and self._est_ne is not None:
                         self._sent.append(SentTarget(self.now_s(), (f.x_m, f.y_m), (float(state.position_ned_m[0]),
                                           float(state.position_ned_m[1])), (float(self._est_ne[0]),
@@ -1062,7 +843,7 @@ class SitlBridge:
         finally:
             self.result.dropped = dict(sender.stats().dropped)
             if sender.gimbal is not None:
-                self.result.gimbal = _gimbal_summary(sender.gimbal, self._mount_pitches)
+                self.result.gimbal = gimbal_summary(sender.gimbal, self._mount_pitches)
             if sender.yaw is not None:
                 al = sender.yaw.aligner
                 self.result.yaw_turns = [f"{al.turns_sent} turns, state {al.state} {al.stop_reason}".strip(),
