@@ -132,6 +132,22 @@ def skew_stack(a: FloatArray) -> FloatArray:
     )
 
 
+def pinhole(q: FloatArray, k: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Pixels (N x 2) of camera-frame points ``q`` (N x 3) through ``k`` (no distortion: ideal
+    pixels), and the projection's Jacobian with respect to each point (N x 2 x 3)."""
+    iz = 1.0 / q[:, 2]
+    fx, skew, cx, fy, cy = k[0, 0], k[0, 1], k[0, 2], k[1, 1], k[1, 2]
+    x, y = q[:, 0] * iz, q[:, 1] * iz
+    proj = np.column_stack([fx * x + skew * y + cx, fy * y + cy])
+    dpi = np.zeros((len(q), 2, 3))
+    dpi[:, 0, 0] = fx * iz
+    dpi[:, 0, 1] = skew * iz
+    dpi[:, 0, 2] = -(fx * x + skew * y) * iz
+    dpi[:, 1, 1] = fy * iz
+    dpi[:, 1, 2] = -fy * y * iz
+    return proj, dpi
+
+
 def _project(
     obj: FloatArray, r: FloatArray, t: FloatArray, omega: FloatArray, v: FloatArray, tau: FloatArray, k: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -141,16 +157,7 @@ def _project(
     a = obj @ r.T
     p = a + t
     q = p + tau[:, None] * (np.cross(omega, p) + v)
-    iz = 1.0 / q[:, 2]
-    fx, skew, cx, fy, cy = k[0, 0], k[0, 1], k[0, 2], k[1, 1], k[1, 2]
-    x, y = q[:, 0] * iz, q[:, 1] * iz
-    proj = np.column_stack([fx * x + skew * y + cx, fy * y + cy])
-    dpi = np.zeros((n, 2, 3))
-    dpi[:, 0, 0] = fx * iz
-    dpi[:, 0, 1] = skew * iz
-    dpi[:, 0, 2] = -(fx * x + skew * y) * iz
-    dpi[:, 1, 1] = fy * iz
-    dpi[:, 1, 2] = -fy * y * iz
+    proj, dpi = pinhole(q, k)
     om = np.broadcast_to(omega, (n, 3))
     m = np.eye(3)[None] + tau[:, None, None] * skew_stack(om)  # dQ/dP
     dq_dw = -m @ skew_stack(a)

@@ -104,16 +104,7 @@ def _parts(
     omega, v = theta[0:3], theta[3:6]
     delta = s * theta[6:9] + c * theta[9:12]
     q = p + tau[:, None] * (np.cross(omega, p) + v) + np.cross(delta, p)
-    iz = 1.0 / q[:, 2]
-    fx, skew, cx, fy, cy = k[0, 0], k[0, 1], k[0, 2], k[1, 1], k[1, 2]
-    x, y = q[:, 0] * iz, q[:, 1] * iz
-    proj = np.column_stack([fx * x + skew * y + cx, fy * y + cy])
-    dpi = np.zeros((n, 2, 3))
-    dpi[:, 0, 0] = fx * iz
-    dpi[:, 0, 1] = skew * iz
-    dpi[:, 0, 2] = -(fx * x + skew * y) * iz
-    dpi[:, 1, 1] = fy * iz
-    dpi[:, 1, 2] = -fy * y * iz
+    proj, dpi = pose_rolling.pinhole(q, k)
     sk = pose_rolling.skew_stack
     m = np.eye(3)[None] + tau[:, None, None] * sk(np.broadcast_to(omega, (n, 3))) + sk(delta)  # dQ/dP
     dq = np.concatenate([-m @ sk(a_pts), m, -tau[:, None, None] * sk(p), tau[:, None, None] * np.eye(3)[None]], axis=2)
