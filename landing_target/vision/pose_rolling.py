@@ -132,6 +132,22 @@ def skew_stack(a: FloatArray) -> FloatArray:
     )
 
 
+def damped_pose_step(h: FloatArray, grad: FloatArray, r: FloatArray,
+                     t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:  # fmt: skip
+    """One Gauss-Newton step of a fit whose first six unknowns are the pose (a small rotation
+    w: R <- exp(w) R, then t): the step solving ``h step = -grad`` (a 1e-12 relative damping
+    keeps a nearly singular system solvable), and the pose it moves to; None when singular or
+    not finite. The rest of the step (the model's own terms) is the caller's to apply."""
+    try:
+        step = np.asarray(np.linalg.solve(h + 1e-12 * float(np.trace(h)) * np.eye(len(h)), -grad), dtype=np.float64)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(step)):
+        return None
+    dr, _ = cv2.Rodrigues(step[:3].reshape(3, 1))
+    return step, np.asarray(dr, dtype=np.float64) @ r, np.asarray(t + step[3:6], dtype=np.float64)
+
+
 def pinhole(q: FloatArray, k: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Pixels (N x 2) of camera-frame points ``q`` (N x 3) through ``k`` (no distortion: ideal
     pixels), and the projection's Jacobian with respect to each point (N x 2 x 3)."""
@@ -213,15 +229,10 @@ def fit(
             h = jac.T @ jw + lam * float(np.mean(w2[w2 > 0]))
             g = jw.T @ res
             g[6:] += (lam[6:, 6:] * float(np.mean(w2[w2 > 0]))) @ (theta - mean)
-            try:
-                step = np.linalg.solve(h + 1e-12 * float(np.trace(h)) * np.eye(12), -g)
-            except np.linalg.LinAlgError:
+            stepped = damped_pose_step(h, g, r, t)
+            if stepped is None:
                 return None
-            if not np.all(np.isfinite(step)):
-                return None
-            dr, _ = cv2.Rodrigues(step[:3].reshape(3, 1))
-            r = np.asarray(dr, dtype=np.float64) @ r
-            t = t + step[3:6]
+            step, r, t = stepped
             theta = theta + step[6:]
             if float(np.max(np.abs(step[:6]))) < 1e-9:
                 break

@@ -234,15 +234,10 @@ def fit(
                 grad = jw.T @ res
                 grad[6:18] += lam[6:, 6:] @ (theta - mu)
                 grad[18:] += lam_f[18:, 18:] @ (f_hz - f_searched)
-                try:
-                    step = np.linalg.solve(h + 1e-12 * float(np.trace(h)) * np.eye(21), -grad)
-                except np.linalg.LinAlgError:
+                stepped = pose_rolling.damped_pose_step(h, grad, r, t)
+                if stepped is None:
                     return None
-                if not np.all(np.isfinite(step)):
-                    return None
-                dr, _ = cv2.Rodrigues(step[:3].reshape(3, 1))
-                r = np.asarray(dr, dtype=np.float64) @ r
-                t = t + step[3:6]
+                step, r, t = stepped
                 theta = theta + step[6:18]
                 f_hz = np.clip(f_hz + np.clip(step[18:], -SIGMA_F_HZ, SIGMA_F_HZ), *BAND_HZ)
                 if float(np.max(np.abs(step[:6]))) < 1e-9:
